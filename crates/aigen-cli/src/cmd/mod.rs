@@ -1,0 +1,6 @@
+//! One module per subcommand: each has an `Args` struct (clap) and a `run` that turns it into
+//! library calls. Libraries never see clap types.
+
+pub mod data;
+pub mod demo;
+pub mod quickstart;

@@ -1,0 +1,61 @@
+//! `aigen`: generate, evaluate and export navigation instructions for Vision-and-Language
+//! Navigation. A thin binary over the library crates: it parses arguments, turns them into
+//! library configurations, draws progress and maps errors to exit codes
+//! (0 ok, 1 ran but found problems, 2 error).
+
+mod cmd;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "aigen", version, about = "Instruction generation for Vision-and-Language Navigation")]
+struct Cli {
+    /// Log filter for stderr (e.g. `info`, `debug`, `aigen_data=trace`); also `RUST_LOG`.
+    #[arg(long, global = true, default_value = "info")]
+    log: String,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Build the embedded synthetic demo world and run the pipeline on it.
+    Quickstart(cmd::quickstart::Args),
+    /// Validate annotation files against navigation graphs, or summarise them.
+    #[command(subcommand)]
+    Data(cmd::data::DataCommand),
+    /// Write the synthetic demo world (graphs, objects, annotations) to a directory.
+    Demo(cmd::demo::Args),
+}
+
+/// What a command reports when it ran to the end.
+pub enum Outcome {
+    Ok,
+    /// The command ran but found problems (validation findings): exit code 1.
+    Findings,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(&cli.log));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
+    let result = match cli.command {
+        Command::Quickstart(args) => cmd::quickstart::run(args),
+        Command::Data(c) => cmd::data::run(c),
+        Command::Demo(args) => cmd::demo::run(args),
+    };
+    match result {
+        Ok(Outcome::Ok) => ExitCode::SUCCESS,
+        Ok(Outcome::Findings) => ExitCode::from(1),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

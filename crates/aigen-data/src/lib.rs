@@ -1,0 +1,17 @@
+//! The data layer of aigen: annotation records (R2R, REVERIE), Matterport3D-style navigation
+//! graphs, per-step trajectory views, object sources, feature stores and the synthetic demo world.
+//!
+//! Nothing here touches tensors, so the crate builds in seconds and can be used on its own.
+
+pub mod annotations;
+pub mod error;
+pub mod graph;
+pub mod ids;
+pub mod json;
+pub mod objects;
+pub mod trajectory;
+
+
+pub use error::{DataError, Result};
+
+pub use ids::{InstrId, ScanId, ViewpointId};

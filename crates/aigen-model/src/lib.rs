@@ -1,0 +1,1 @@
+//! aigen-model
