@@ -11,7 +11,8 @@ pub mod json;
 pub mod objects;
 pub mod trajectory;
 
-
 pub use error::{DataError, Result};
 
+pub use annotations::{Dataset, Episode, Grouping};
+pub use graph::{GraphSet, NavGraph};
 pub use ids::{InstrId, ScanId, ViewpointId};
