@@ -4,12 +4,14 @@
 //! Nothing here touches tensors, so the crate builds in seconds and can be used on its own.
 
 pub mod annotations;
+pub mod demo;
 pub mod error;
 pub mod graph;
 pub mod ids;
 pub mod json;
 pub mod objects;
 pub mod trajectory;
+pub mod validate;
 
 pub use error::{DataError, Result};
 
