@@ -17,7 +17,7 @@ use crate::error::Result;
 use crate::graph::{heading_elevation, wrap_angle, NavGraph};
 use crate::ids::{scan_viewpoint_key, ScanId};
 use crate::json::write_atomic;
-use crate::objects::{ObjectTable, ViewpointObject, VIEWS};
+use crate::objects::{ObjectSource, ObjectTable, ViewpointObject, VIEWS};
 use crate::trajectory::view_angles;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -173,7 +173,8 @@ impl DemoWorld {
             };
             for (split, count) in plan {
                 for _ in 0..count {
-                    let Some(ep) = episode(&mut rng, &building, &graph, &placed, path_id) else {
+                    let Some(ep) = episode(&mut rng, &building, &graph, &placed, &objects, path_id)
+                    else {
                         continue;
                     };
                     path_id += 1;
@@ -526,12 +527,29 @@ fn episode(
     b: &Building,
     g: &NavGraph,
     placed: &[Placed],
+    objects: &ObjectTable,
     path_id: u64,
 ) -> Option<DemoEpisode> {
     for _ in 0..50 {
         let target = &placed[rng.gen_range(0..placed.len())];
         let room = &b.rooms[target.room];
-        let goal_vp = *room.viewpoints.choose(rng)?;
+        // End where the target is visible in some view (a very close object can be outside all).
+        let target_id = target.obj_id.to_string();
+        let visible_from: Vec<usize> = room
+            .viewpoints
+            .iter()
+            .copied()
+            .filter(|&v| {
+                let vp = b.viewpoints[v].0.as_str().into();
+                objects
+                    .panorama_objects(&b.scan, &vp)
+                    .iter()
+                    .any(|o| o.obj_id == target_id)
+            })
+            .collect();
+        let Some(&goal_vp) = visible_from.choose(rng) else {
+            continue;
+        };
         let goal = g
             .node_index(&b.viewpoints[goal_vp].0.as_str().into(), "demo")
             .ok()?;

@@ -1,12 +1,148 @@
-//! `aigen data` (in progress).
+//! `aigen data validate` and `aigen data stats`.
+
 use crate::Outcome;
+use aigen_data::annotations::load_episodes;
+use aigen_data::objects::ObjectTable;
+use aigen_data::stats::{file_stats, FileStats};
+use aigen_data::validate::validate_episodes;
+use aigen_data::GraphSet;
+use anyhow::{bail, Context};
+use std::path::{Path, PathBuf};
 
 #[derive(clap::Subcommand)]
 pub enum DataCommand {
-    /// Validate annotation files against the navigation graphs.
-    Validate,
+    /// Check annotation files against the navigation graphs: viewpoints exist, consecutive
+    /// viewpoints are connected, `distance` equals the path length, REVERIE targets are visible
+    /// at the end. Exit 0 clean, 1 problems found, 2 unusable input.
+    Validate(Sources),
+    /// Counts per file, path lengths, instruction lengths and target objects.
+    Stats(StatsArgs),
 }
 
-pub fn run(_c: DataCommand) -> anyhow::Result<Outcome> {
+#[derive(clap::Args)]
+pub struct Sources {
+    /// R2R or REVERIE annotation files (JSON lists).
+    #[arg(required = true)]
+    pub files: Vec<PathBuf>,
+    /// Directory of `<scan>_connectivity.json` files [default: <data-root>/Matterport3D/connectivity].
+    #[arg(long)]
+    pub connectivity: Option<PathBuf>,
+    /// REVERIE object boxes (merged `BBoxes.json`, or a directory of per-viewpoint files)
+    /// [default: <data-root>/REVERIE/BBoxes.json when it exists].
+    #[arg(long)]
+    pub bboxes: Option<PathBuf>,
+    /// Root of a data directory laid out like `../shared/data` (or the demo world).
+    #[arg(long, env = "AIGEN_DATA")]
+    pub data_root: Option<PathBuf>,
+    /// Print findings as JSON lines instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(clap::Args)]
+pub struct StatsArgs {
+    #[command(flatten)]
+    pub sources: Sources,
+}
+
+impl Sources {
+    fn graphs(&self) -> anyhow::Result<GraphSet> {
+        let dir = match (&self.connectivity, &self.data_root) {
+            (Some(d), _) => d.clone(),
+            (None, Some(root)) => root.join("Matterport3D/connectivity"),
+            (None, None) => bail!("no connectivity graphs: give --connectivity <dir> or --data-root <dir> (or set AIGEN_DATA)"),
+        };
+        if !dir.is_dir() {
+            bail!("connectivity directory {} does not exist", dir.display());
+        }
+        Ok(GraphSet::new(dir))
+    }
+
+    fn objects(&self) -> anyhow::Result<Option<ObjectTable>> {
+        let path = match (&self.bboxes, &self.data_root) {
+            (Some(p), _) => p.clone(),
+            (None, Some(root)) if root.join("REVERIE/BBoxes.json").exists() => root.join("REVERIE/BBoxes.json"),
+            _ => return Ok(None),
+        };
+        let table = if path.is_dir() {
+            ObjectTable::load_reverie_dir(&path)
+        } else {
+            ObjectTable::load_reverie_merged(&path)
+        };
+        Ok(Some(table.with_context(|| format!("reading object boxes {}", path.display()))?))
+    }
+}
+
+fn name(p: &Path) -> String {
+    p.display().to_string()
+}
+
+pub fn run(c: DataCommand) -> anyhow::Result<Outcome> {
+    match c {
+        DataCommand::Validate(s) => validate(&s),
+        DataCommand::Stats(a) => stats(&a.sources),
+    }
+}
+
+fn validate(s: &Sources) -> anyhow::Result<Outcome> {
+    let mut graphs = s.graphs()?;
+    let objects = s.objects()?;
+    let mut total = 0;
+    for file in &s.files {
+        let episodes = load_episodes(file)?;
+        let findings = validate_episodes(&name(file), &episodes, &mut graphs, objects.as_ref())?;
+        for f in &findings {
+            if s.json {
+                println!("{}", serde_json::to_string(f)?);
+            } else {
+                println!("{f}");
+            }
+        }
+        eprintln!(
+            "{}: {} records, {} finding(s){}",
+            name(file),
+            episodes.len(),
+            findings.len(),
+            if objects.is_none() && episodes.iter().any(|e| e.obj_id.is_some()) {
+                " (REVERIE visibility not checked: no --bboxes)"
+            } else {
+                ""
+            }
+        );
+        total += findings.len();
+    }
+    Ok(if total == 0 { Outcome::Ok } else { Outcome::Findings })
+}
+
+fn stats(s: &Sources) -> anyhow::Result<Outcome> {
+    let mut graphs = s.graphs().ok();
+    let objects = s.objects()?;
+    let mut all: Vec<FileStats> = Vec::new();
+    for file in &s.files {
+        let episodes = load_episodes(file)?;
+        all.push(file_stats(&name(file), &episodes, graphs.as_mut(), objects.as_ref())?);
+    }
+    if s.json {
+        println!("{}", serde_json::to_string_pretty(&all)?);
+        return Ok(Outcome::Ok);
+    }
+    for st in &all {
+        println!("{} ({})", st.file, st.dataset);
+        println!("  items {}  paths {}  instructions {}  scans {}  start-only {}", st.items, st.paths, st.instructions, st.scans, st.start_only_items);
+        let v = &st.path_viewpoints;
+        println!("  viewpoints/path   min {:.0}  mean {:.2}  max {:.0}", v.min, v.mean, v.max);
+        if let Some(l) = &st.path_length_m {
+            println!("  path length (m)   min {:.2}  mean {:.2}  max {:.2}", l.min, l.mean, l.max);
+        }
+        let w = &st.instruction_words;
+        println!("  words/instruction min {:.0}  mean {:.2}  max {:.0}", w.min, w.mean, w.max);
+        if let Some(n) = st.target_objects {
+            println!("  target objects    {n}");
+        }
+        if !st.top_target_names.is_empty() {
+            let top: Vec<String> = st.top_target_names.iter().map(|(n, c)| format!("{n} {c}")).collect();
+            println!("  top targets       {}", top.join(", "));
+        }
+    }
     Ok(Outcome::Ok)
 }
