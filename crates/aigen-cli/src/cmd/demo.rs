@@ -1,9 +1,61 @@
-//! `aigen demo` (in progress).
+//! `aigen demo`: write the synthetic demo world to a directory.
+
 use crate::Outcome;
+use aigen_data::demo::{DemoConfig, DemoWorld};
+use anyhow::Context;
+use std::path::PathBuf;
 
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Output directory (laid out like `../shared/data`: Matterport3D/, REVERIE/, R2R/).
+    #[arg(long, default_value = "aigen-demo")]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub world: WorldArgs,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<Outcome> {
+/// The demo world's knobs, shared with `aigen quickstart`.
+#[derive(clap::Args, Clone)]
+pub struct WorldArgs {
+    /// Seed of the generator: the same seed always gives the same world, byte for byte.
+    #[arg(long, default_value_t = DemoConfig::default().seed)]
+    pub seed: u64,
+    /// Buildings used for training (and val_seen).
+    #[arg(long, default_value_t = DemoConfig::default().train_buildings)]
+    pub train_buildings: usize,
+    /// Buildings only in val_unseen and test.
+    #[arg(long, default_value_t = DemoConfig::default().unseen_buildings)]
+    pub unseen_buildings: usize,
+    /// Training episodes per building.
+    #[arg(long, default_value_t = DemoConfig::default().train_episodes_per_building)]
+    pub train_episodes: usize,
+    /// Validation episodes per building.
+    #[arg(long, default_value_t = DemoConfig::default().val_episodes_per_building)]
+    pub val_episodes: usize,
+}
+
+impl WorldArgs {
+    pub fn config(&self) -> DemoConfig {
+        DemoConfig {
+            seed: self.seed,
+            train_buildings: self.train_buildings,
+            unseen_buildings: self.unseen_buildings,
+            train_episodes_per_building: self.train_episodes,
+            val_episodes_per_building: self.val_episodes,
+        }
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<Outcome> {
+    let world = DemoWorld::generate(args.world.config());
+    world
+        .write(&args.out)
+        .with_context(|| format!("writing the demo world to {}", args.out.display()))?;
+    eprintln!(
+        "wrote the SYNTHETIC demo world (seed {}, {} buildings) to {}",
+        args.world.seed,
+        world.connectivity.len(),
+        args.out.display()
+    );
     Ok(Outcome::Ok)
 }
