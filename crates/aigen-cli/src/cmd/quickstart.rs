@@ -39,7 +39,10 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let mut graphs = GraphSet::new(data.join("Matterport3D/connectivity"));
     let objects = ObjectTable::load_reverie_merged(&data.join("REVERIE/BBoxes.json"))?;
     let mut problems = 0;
-    println!("{:<34} {:>6} {:>8} {:>7} {:>9} {:>8}", "file", "items", "instr", "scans", "len (m)", "findings");
+    println!(
+        "{:<34} {:>6} {:>8} {:>7} {:>9} {:>8}",
+        "file", "items", "instr", "scans", "len (m)", "findings"
+    );
     for dataset in ["REVERIE", "R2R"] {
         for split in ["train", "val_seen", "val_unseen", "test"] {
             let rel = format!("{dataset}/{dataset}_{split}.json");
@@ -51,10 +54,20 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             }
             problems += findings.len();
             let st = file_stats(&rel, &episodes, Some(&mut graphs), Some(&objects))?;
-            let len = st.path_length_m.as_ref().filter(|l| l.count > 0).map(|l| format!("{:.2}", l.mean)).unwrap_or_else(|| "-".into());
+            let len = st
+                .path_length_m
+                .as_ref()
+                .filter(|l| l.count > 0)
+                .map(|l| format!("{:.2}", l.mean))
+                .unwrap_or_else(|| "-".into());
             println!(
                 "{:<34} {:>6} {:>8} {:>7} {:>9} {:>8}",
-                rel, st.items, st.instructions, st.scans, len, findings.len()
+                rel,
+                st.items,
+                st.instructions,
+                st.scans,
+                len,
+                findings.len()
             );
         }
     }

@@ -1,0 +1,137 @@
+//! The `aigen` binary end to end: exit codes (0 ok, 1 findings, 2 unusable input), messages that
+//! name file and record, and the quickstart on the demo world.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn aigen(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_aigen"))
+        .args(args)
+        .env_remove("AIGEN_DATA")
+        .output()
+        .expect("the aigen binary runs")
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+fn demo(dir: &Path) {
+    let out = aigen(&[
+        "demo",
+        "--out",
+        dir.to_str().unwrap(),
+        "--train-buildings",
+        "2",
+        "--unseen-buildings",
+        "1",
+        "--train-episodes",
+        "6",
+        "--val-episodes",
+        "3",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+}
+
+#[test]
+fn quickstart_runs_on_the_demo_world() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = aigen(&[
+        "quickstart",
+        "--out",
+        dir.path().to_str().unwrap(),
+        "--train-buildings",
+        "2",
+        "--unseen-buildings",
+        "1",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(text(&out.stdout).contains("REVERIE/REVERIE_val_unseen.json"));
+    assert!(dir.path().join("data/README.txt").exists());
+}
+
+#[test]
+fn validate_exit_codes() {
+    let dir = tempfile::tempdir().unwrap();
+    demo(dir.path());
+    let root = dir.path().to_str().unwrap();
+    let train = dir.path().join("REVERIE/REVERIE_train.json");
+    let out = aigen(&[
+        "data",
+        "validate",
+        "--data-root",
+        root,
+        train.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+
+    // A record whose path jumps between unconnected viewpoints: a finding, exit 1.
+    let mut records: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&train).unwrap()).unwrap();
+    let first = records[0].clone();
+    let mut bad = first.clone();
+    let path = bad["path"].as_array().unwrap().clone();
+    bad["path"] = serde_json::json!([path[0], path[path.len() - 1]]);
+    bad["id"] = serde_json::json!("999999_1");
+    bad["path_id"] = serde_json::json!(999999);
+    bad["objId"] = serde_json::json!(1);
+    records.as_array_mut().unwrap().push(bad);
+    let jumped = dir.path().join("jumped.json");
+    std::fs::write(&jumped, records.to_string()).unwrap();
+    let out = aigen(&[
+        "data",
+        "validate",
+        "--data-root",
+        root,
+        jumped.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    assert!(
+        stdout.contains("jumped.json: record 999999_1: field `path[1]`")
+            && stdout.contains("not an edge"),
+        "{stdout}"
+    );
+
+    // Malformed JSON: exit 2 with the file named.
+    let broken = dir.path().join("broken.json");
+    std::fs::write(&broken, "[{\"id\": \"1_2\", ").unwrap();
+    let out = aigen(&[
+        "data",
+        "validate",
+        "--data-root",
+        root,
+        broken.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("broken.json: malformed JSON at line 1"),
+        "{}",
+        text(&out.stderr)
+    );
+
+    // No graphs at all: exit 2 with a hint.
+    let out = aigen(&["data", "validate", train.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("--connectivity"));
+}
+
+#[test]
+fn stats_json() {
+    let dir = tempfile::tempdir().unwrap();
+    demo(dir.path());
+    let file = dir.path().join("R2R/R2R_val_seen.json");
+    let out = aigen(&[
+        "data",
+        "stats",
+        "--json",
+        "--data-root",
+        dir.path().to_str().unwrap(),
+        file.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v[0]["items"], 6);
+    assert_eq!(v[0]["instructions"], 18);
+    assert!(v[0]["path_length_m"]["mean"].as_f64().unwrap() > 2.0);
+}
