@@ -61,7 +61,9 @@ impl Sources {
     fn objects(&self) -> anyhow::Result<Option<ObjectTable>> {
         let path = match (&self.bboxes, &self.data_root) {
             (Some(p), _) => p.clone(),
-            (None, Some(root)) if root.join("REVERIE/BBoxes.json").exists() => root.join("REVERIE/BBoxes.json"),
+            (None, Some(root)) if root.join("REVERIE/BBoxes.json").exists() => {
+                root.join("REVERIE/BBoxes.json")
+            }
             _ => return Ok(None),
         };
         let table = if path.is_dir() {
@@ -69,7 +71,9 @@ impl Sources {
         } else {
             ObjectTable::load_reverie_merged(&path)
         };
-        Ok(Some(table.with_context(|| format!("reading object boxes {}", path.display()))?))
+        Ok(Some(table.with_context(|| {
+            format!("reading object boxes {}", path.display())
+        })?))
     }
 }
 
@@ -111,7 +115,11 @@ fn validate(s: &Sources) -> anyhow::Result<Outcome> {
         );
         total += findings.len();
     }
-    Ok(if total == 0 { Outcome::Ok } else { Outcome::Findings })
+    Ok(if total == 0 {
+        Outcome::Ok
+    } else {
+        Outcome::Findings
+    })
 }
 
 fn stats(s: &Sources) -> anyhow::Result<Outcome> {
@@ -120,7 +128,12 @@ fn stats(s: &Sources) -> anyhow::Result<Outcome> {
     let mut all: Vec<FileStats> = Vec::new();
     for file in &s.files {
         let episodes = load_episodes(file)?;
-        all.push(file_stats(&name(file), &episodes, graphs.as_mut(), objects.as_ref())?);
+        all.push(file_stats(
+            &name(file),
+            &episodes,
+            graphs.as_mut(),
+            objects.as_ref(),
+        )?);
     }
     if s.json {
         println!("{}", serde_json::to_string_pretty(&all)?);
@@ -128,19 +141,35 @@ fn stats(s: &Sources) -> anyhow::Result<Outcome> {
     }
     for st in &all {
         println!("{} ({})", st.file, st.dataset);
-        println!("  items {}  paths {}  instructions {}  scans {}  start-only {}", st.items, st.paths, st.instructions, st.scans, st.start_only_items);
+        println!(
+            "  items {}  paths {}  instructions {}  scans {}  start-only {}",
+            st.items, st.paths, st.instructions, st.scans, st.start_only_items
+        );
         let v = &st.path_viewpoints;
-        println!("  viewpoints/path   min {:.0}  mean {:.2}  max {:.0}", v.min, v.mean, v.max);
+        println!(
+            "  viewpoints/path   min {:.0}  mean {:.2}  max {:.0}",
+            v.min, v.mean, v.max
+        );
         if let Some(l) = &st.path_length_m {
-            println!("  path length (m)   min {:.2}  mean {:.2}  max {:.2}", l.min, l.mean, l.max);
+            println!(
+                "  path length (m)   min {:.2}  mean {:.2}  max {:.2}",
+                l.min, l.mean, l.max
+            );
         }
         let w = &st.instruction_words;
-        println!("  words/instruction min {:.0}  mean {:.2}  max {:.0}", w.min, w.mean, w.max);
+        println!(
+            "  words/instruction min {:.0}  mean {:.2}  max {:.0}",
+            w.min, w.mean, w.max
+        );
         if let Some(n) = st.target_objects {
             println!("  target objects    {n}");
         }
         if !st.top_target_names.is_empty() {
-            let top: Vec<String> = st.top_target_names.iter().map(|(n, c)| format!("{n} {c}")).collect();
+            let top: Vec<String> = st
+                .top_target_names
+                .iter()
+                .map(|(n, c)| format!("{n} {c}"))
+                .collect();
             println!("  top targets       {}", top.join(", "));
         }
     }
