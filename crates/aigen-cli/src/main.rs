@@ -9,7 +9,11 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "aigen", version, about = "Instruction generation for Vision-and-Language Navigation")]
+#[command(
+    name = "aigen",
+    version,
+    about = "Instruction generation for Vision-and-Language Navigation"
+)]
 struct Cli {
     /// Log filter for stderr (e.g. `info`, `debug`, `aigen_data=trace`); also `RUST_LOG`.
     #[arg(long, global = true, default_value = "info")]
