@@ -1,0 +1,120 @@
+//! BLEU-1..4 as coco-caption's `Bleu(4)` computes it (`bleu_scorer.py`, option `closest`):
+//! clipped n-gram counts against the per-n-gram maximum over references, the reference length
+//! closest to the hypothesis (ties to the shorter), and the toolkit's smoothing constants
+//! `(correct + 1e-15) / (guess + 1e-9)` applied at both the sentence and corpus level.
+//! Corpus BLEU comes from summed statistics, not from the mean of sentence scores.
+
+use crate::ngrams::{NgramCounts, Vocabulary};
+use crate::{MetricScore, TokenizedItem};
+use std::collections::HashMap;
+
+const SMALL: f64 = 1e-9;
+const TINY: f64 = 1e-15;
+
+/// BLEU-1..BLEU-4 (index 0..3), corpus and per item.
+// Index loops mirror the reference's parallel per-n arrays.
+#[allow(clippy::needless_range_loop)]
+pub fn bleu(items: &[TokenizedItem]) -> [MetricScore; 4] {
+    let mut vocab = Vocabulary::default();
+    let mut per_item: [Vec<f64>; 4] = Default::default();
+    let mut total_test = 0usize;
+    let mut total_ref = 0usize;
+    let mut total_guess = [0usize; 4];
+    let mut total_correct = [0usize; 4];
+
+    for item in items {
+        let test = NgramCounts::new(&mut vocab, &item.candidate, 4);
+        let mut max_ref: HashMap<crate::ngrams::Ngram, usize> = HashMap::new();
+        let mut ref_lens = Vec::with_capacity(item.references.len());
+        for r in &item.references {
+            let counts = NgramCounts::new(&mut vocab, r, 4);
+            ref_lens.push(counts.len);
+            for (g, c) in counts.iter() {
+                let e = max_ref.entry(*g).or_insert(0);
+                *e = (*e).max(c);
+            }
+        }
+        let test_len = test.len;
+        // min over (|l - testlen|, l): closest, ties to the shorter.
+        let ref_len = ref_lens
+            .iter()
+            .copied()
+            .min_by_key(|&l| (l.abs_diff(test_len), l))
+            .unwrap_or(0);
+        let mut guess = [0usize; 4];
+        let mut correct = [0usize; 4];
+        for k in 0..4 {
+            guess[k] = (test_len + 1).saturating_sub(k + 1);
+        }
+        for (g, c) in test.iter() {
+            correct[g.len() - 1] += c.min(max_ref.get(g).copied().unwrap_or(0));
+        }
+        total_test += test_len;
+        total_ref += ref_len;
+        let mut b = 1.0f64;
+        let ratio = (test_len as f64 + TINY) / (ref_len as f64 + SMALL);
+        for k in 0..4 {
+            total_guess[k] += guess[k];
+            total_correct[k] += correct[k];
+            b *= (correct[k] as f64 + TINY) / (guess[k] as f64 + SMALL);
+            let mut s = b.powf(1.0 / (k as f64 + 1.0));
+            if ratio < 1.0 {
+                s *= (1.0 - 1.0 / ratio).exp();
+            }
+            per_item[k].push(s);
+        }
+    }
+
+    let ratio = (total_test as f64 + TINY) / (total_ref as f64 + SMALL);
+    let mut b = 1.0f64;
+    let mut corpus = [0.0f64; 4];
+    for k in 0..4 {
+        b *= (total_correct[k] as f64 + TINY) / (total_guess[k] as f64 + SMALL);
+        corpus[k] = b.powf(1.0 / (k as f64 + 1.0));
+        if ratio < 1.0 {
+            corpus[k] *= (1.0 - 1.0 / ratio).exp();
+        }
+    }
+    let [p0, p1, p2, p3] = per_item;
+    [
+        MetricScore {
+            corpus: corpus[0],
+            per_item: p0,
+        },
+        MetricScore {
+            corpus: corpus[1],
+            per_item: p1,
+        },
+        MetricScore {
+            corpus: corpus[2],
+            per_item: p2,
+        },
+        MetricScore {
+            corpus: corpus[3],
+            per_item: p3,
+        },
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn identical_sentence_scores_one() {
+        let items = vec![TokenizedItem::new("a b c d e", vec!["a b c d e"])];
+        let s = bleu(&items);
+        for m in &s {
+            assert!((m.corpus - 1.0).abs() < 1e-8, "{}", m.corpus);
+        }
+    }
+
+    #[test]
+    fn closest_reference_length_ties_to_shorter() {
+        // hypothesis of 3 words, references of 2 and 4 words: closest ties, the shorter (2) wins,
+        // so there is no brevity penalty.
+        let items = vec![TokenizedItem::new("a b c", vec!["a b c d", "a b"])];
+        let s = bleu(&items);
+        assert!((s[0].corpus - 1.0).abs() < 1e-8);
+    }
+}

@@ -1,0 +1,5 @@
+//! Tokenization as the coco-caption toolkit does it before scoring.
+
+pub mod ptb;
+
+pub use ptb::{tokenize_call, PUNCTUATION_FILTER};

@@ -1,0 +1,865 @@
+//! A native re-implementation of what coco-caption's tokenizer step produces: Stanford
+//! PTBTokenizer 3.4.1 run with `-preserveLines -lowerCase` (one caption per line), followed by the
+//! toolkit's punctuation filter.
+//!
+//! Only the lexer behaviour observable on caption-like text is reproduced, rule by rule, and
+//! checked against the real tokenizer's output on every R2R and REVERIE instruction
+//! (see the golden fixture `tests/fixtures/ptb_golden.json`). Notable quirks kept on purpose:
+//! lowercasing happens before the filter (so `-lsb-` survives), letters joined by a period stay
+//! one token (`stairs.Turn -> stairs.turn`), and the last line of each call lexes its final
+//! two-letter contraction differently (`she'll` at the very end gives `she ` ll`, the backquote
+//! then being filtered).
+
+/// Tokens the toolkit drops after tokenizing (`PUNCTUATIONS` in `ptbtokenizer.py`).
+pub const PUNCTUATION_FILTER: [&str; 17] = [
+    "''", "'", "``", "`", "-LRB-", "-RRB-", "-LCB-", "-RCB-", ".", "?", "!", ",", ":", "-", "--",
+    "...", ";",
+];
+
+/// Tokenizes the captions of one tokenizer call (one caption per line, in order) and applies the
+/// punctuation filter; returns one space-joined string per caption.
+///
+/// Captions must not contain line breaks: the caller decides how `\r`/`\n` are handled (the
+/// protocol replaces both with spaces). The last caption of the call is lexed with the
+/// end-of-input quirk, so refs and candidates must be separate calls, as in the toolkit.
+pub fn tokenize_call<S: AsRef<str>>(captions: &[S]) -> Vec<String> {
+    let n = captions.len();
+    captions
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let tokens = lex_line(c.as_ref(), i + 1 == n);
+            let kept: Vec<String> = tokens
+                .into_iter()
+                .map(|t| t.to_lowercase())
+                .filter(|t| !is_filtered(t))
+                .collect();
+            kept.join(" ")
+        })
+        .collect()
+}
+
+/// The filter compares against the lowercased tokens, which is why the upper-case bracket
+/// names in the toolkit's list never match.
+fn is_filtered(token: &str) -> bool {
+    PUNCTUATION_FILTER.contains(&token)
+}
+
+fn is_space(c: char) -> bool {
+    matches!(
+        c,
+        ' ' | '\t' | '\u{000B}' | '\u{000C}' | '\u{00A0}' | '\u{3000}' | '\u{2000}'..='\u{200A}'
+    )
+}
+
+fn is_letter(c: char) -> bool {
+    c.is_alphabetic()
+}
+
+fn is_digit(c: char) -> bool {
+    c.is_ascii_digit() || (!c.is_ascii() && c.is_numeric() && !is_vulgar_fraction(c))
+}
+
+fn is_alnum(c: char) -> bool {
+    is_letter(c) || is_digit(c)
+}
+
+fn is_vulgar_fraction(c: char) -> bool {
+    matches!(c, '\u{00BC}'..='\u{00BE}' | '\u{2150}'..='\u{215F}')
+}
+
+fn is_apostrophe(c: char) -> bool {
+    c == '\'' || c == '\u{2019}'
+}
+
+/// Symbols the 3.4.1 lexer emits as tokens of their own; any other non-word character is
+/// untokenizable there and silently deleted (its default `untokenizable=firstDelete`).
+fn is_misc_symbol(c: char) -> bool {
+    matches!(c,
+        '+' | '%' | '&' | '~' | '^' | '|' | '\\' | '*' | '=' | '@' | '<' | '>' | '_' | '/' | '$'
+        | '#' | '\u{201E}'
+        | '\u{00A1}'..='\u{00BB}' | '\u{00BF}' | '\u{00D7}' | '\u{00F7}'
+        | '\u{2016}' | '\u{2017}' | '\u{2020}'..='\u{2023}' | '\u{2030}'..='\u{2038}'
+        | '\u{203B}' | '\u{203E}'..='\u{2042}' | '\u{2044}' | '\u{207A}'..='\u{207F}'
+        | '\u{208A}'..='\u{208E}' | '\u{20A0}'..='\u{20CF}' | '\u{2100}'..='\u{214F}'
+        | '\u{2190}'..='\u{23FF}' | '\u{2460}'..='\u{27BF}' | '\u{2800}'..='\u{28FF}'
+        | '\u{2E80}'..='\u{2EFF}' | '\u{3001}'..='\u{303F}' | '\u{3200}'..='\u{33FF}'
+        | '\u{FF01}'..='\u{FF0F}' | '\u{FF1A}'..='\u{FF20}' | '\u{FF3B}'..='\u{FF40}'
+        | '\u{FF5B}'..='\u{FF65}' | '\u{FFE0}'..='\u{FFEE}')
+}
+
+/// Abbreviations that may end a sentence: before a capitalised word (or at the end of the
+/// input) the lexer emits the abbreviation and an extra `.` token.
+const ABBREV_SENTENCE_FINAL: &[&str] = &[
+    "jr", "sr", "inc", "ltd", "co", "corp", "bros", "jan", "feb", "mar", "apr", "jun", "jul",
+    "aug", "sep", "sept", "oct", "nov", "dec", "mon", "tue", "tues", "wed", "thu", "thurs", "fri",
+    "blvd", "rd", "etc", "est", "al", "sq", "calif", "fla", "plc", "pty", "ga", "va",
+];
+
+/// Abbreviations that keep their period and never end a sentence.
+const ABBREV_INNER: &[&str] = &[
+    "mr", "mrs", "ms", "dr", "st", "ave", "mt", "ft", "dept", "vs", "cf", "gov", "gen", "sen",
+    "rep", "rev", "prof", "sgt", "capt", "col", "lt", "adm", "pres", "hon", "messrs", "mlle",
+    "mme", "ph", "pvt", "sens", "ste", "supt", "wm",
+];
+
+/// Abbreviations that keep their period only before a number (`no. 5`, `fig. 3`).
+const ABBREV_BEFORE_NUMBER: &[&str] = &["no", "nos", "ca", "fig", "pp", "op"];
+
+/// After a single letter or an acronym with periods, one of these words (followed by a space,
+/// `?`, `!` or the end) makes the period a sentence end.
+const SENTENCE_STARTERS: &[&str] = &[
+    "A",
+    "About",
+    "According",
+    "Additionally",
+    "After",
+    "All",
+    "Also",
+    "Although",
+    "An",
+    "Another",
+    "As",
+    "At",
+    "Before",
+    "Both",
+    "But",
+    "By",
+    "Did",
+    "During",
+    "Each",
+    "Earlier",
+    "Following",
+    "For",
+    "From",
+    "He",
+    "Her",
+    "Here",
+    "His",
+    "How",
+    "However",
+    "If",
+    "In",
+    "It",
+    "Its",
+    "Last",
+    "Later",
+    "Many",
+    "More",
+    "Most",
+    "Mr.",
+    "Mrs.",
+    "Ms.",
+    "Now",
+    "On",
+    "Once",
+    "One",
+    "Other",
+    "Our",
+    "She",
+    "Since",
+    "So",
+    "Some",
+    "Such",
+    "That",
+    "The",
+    "Their",
+    "Then",
+    "There",
+    "These",
+    "They",
+    "This",
+    "Two",
+    "Under",
+    "Upon",
+    "We",
+    "When",
+    "While",
+    "What",
+    "Who",
+    "Why",
+    "Yet",
+    "You",
+];
+
+/// Whole words the lexer splits in two (case kept; lowercased later).
+fn split_special(word: &str) -> Option<usize> {
+    match word.to_lowercase().as_str() {
+        "cannot" => Some(3),
+        "gonna" | "gotta" | "wanna" | "lemme" | "gimme" => Some(3),
+        _ => None,
+    }
+}
+
+struct Lexer<'a> {
+    chars: &'a [char],
+    /// True for the last line of a tokenizer call: nothing follows its final character.
+    at_eof: bool,
+    out: Vec<String>,
+}
+
+fn lex_line(line: &str, at_eof: bool) -> Vec<String> {
+    let chars: Vec<char> = line.chars().collect();
+    let mut lexer = Lexer {
+        chars: &chars,
+        at_eof,
+        out: Vec::new(),
+    };
+    lexer.run();
+    lexer.out
+}
+
+impl Lexer<'_> {
+    fn at(&self, i: usize) -> Option<char> {
+        self.chars.get(i).copied()
+    }
+
+    fn text(&self, a: usize, b: usize) -> String {
+        self.chars[a..b].iter().collect()
+    }
+
+    fn emit(&mut self, s: impl Into<String>) {
+        self.out.push(s.into());
+    }
+
+    fn run(&mut self) {
+        let mut i = 0;
+        while i < self.chars.len() {
+            let c = self.chars[i];
+            if is_space(c) {
+                i += 1;
+                continue;
+            }
+            i = self.step(i);
+        }
+    }
+
+    /// Lexes one token starting at `i` (not a space); returns the position after it.
+    fn step(&mut self, i: usize) -> usize {
+        let c = self.chars[i];
+        if let Some(end) = self.url_or_email(i) {
+            let t = self.text(i, end);
+            self.emit(t);
+            return end;
+        }
+        if is_alnum(c)
+            || ((c == '-' || c == '+') && self.at(i + 1).is_some_and(|d| d.is_ascii_digit()))
+        {
+            return self.word(i);
+        }
+        match c {
+            '.' => {
+                let run = self.run_of(i, '.');
+                if run >= 3 {
+                    self.emit("...");
+                    i + run.min(5)
+                } else {
+                    self.emit(".");
+                    i + 1
+                }
+            }
+            '\u{2026}' => {
+                self.emit("...");
+                i + 1
+            }
+            '?' | '!' => {
+                let mut j = i;
+                while self.at(j).is_some_and(|d| d == '?' || d == '!') {
+                    j += 1;
+                }
+                let t = self.text(i, j);
+                self.emit(t);
+                j
+            }
+            ':' | ';' | '=' | '<' | '>' if self.smiley(i).is_some() => {
+                let end = self.smiley(i).unwrap_or(i + 1);
+                let t = normalize_brackets(&self.text(i, end));
+                self.emit(t);
+                end
+            }
+            ',' | ';' | ':' => {
+                self.emit(c.to_string());
+                i + 1
+            }
+            '-' => {
+                let run = self.run_of(i, '-');
+                match run {
+                    1 => self.emit("-"),
+                    2..=4 => self.emit("--"),
+                    _ => {
+                        let t = self.text(i, i + run);
+                        self.emit(t)
+                    }
+                }
+                i + run
+            }
+            '\u{2013}' | '\u{2014}' => {
+                self.emit("--");
+                i + 1
+            }
+            '"' => {
+                let left = self.at(i + 1).is_some_and(|d| is_alnum(d) || d == '$');
+                self.emit(if left { "``" } else { "''" });
+                i + 1
+            }
+            '`' => {
+                if self.at(i + 1) == Some('`') {
+                    self.emit("``");
+                    i + 2
+                } else {
+                    self.emit("`");
+                    i + 1
+                }
+            }
+            '\'' | '\u{2019}' => self.apostrophe(i),
+            '\u{2018}' | '\u{2039}' => {
+                self.emit("`");
+                i + 1
+            }
+            '\u{203A}' => {
+                self.emit("'");
+                i + 1
+            }
+            '\u{201C}' | '\u{00AB}' => {
+                self.emit("``");
+                i + 1
+            }
+            '\u{201D}' | '\u{00BB}' => {
+                self.emit("''");
+                i + 1
+            }
+            '(' => self.one(i, "-LRB-"),
+            ')' => self.one(i, "-RRB-"),
+            '[' => self.one(i, "-LSB-"),
+            ']' => self.one(i, "-RSB-"),
+            '{' => self.one(i, "-LCB-"),
+            '}' => self.one(i, "-RCB-"),
+            '&' => {
+                for (entity, value) in [("&amp;", "&"), ("&lt;", "<"), ("&gt;", ">")] {
+                    if self.starts_with(i, entity) {
+                        self.emit(value);
+                        return i + entity.chars().count();
+                    }
+                }
+                self.one(i, "&")
+            }
+            '#' if self.at(i + 1).is_some_and(is_letter) => {
+                let mut j = i + 1;
+                while self.at(j).is_some_and(|d| is_alnum(d) || d == '_') {
+                    j += 1;
+                }
+                let t = self.text(i, j);
+                self.emit(t);
+                j
+            }
+            '\u{00BD}' => self.one(i, "1/2"),
+            '\u{00BC}' => self.one(i, "1/4"),
+            '\u{00BE}' => self.one(i, "3/4"),
+            '\u{2153}' => self.one(i, "1/3"),
+            '\u{2154}' => self.one(i, "2/3"),
+            c if is_misc_symbol(c) => self.one(i, &c.to_string()),
+            _ => i + 1, // untokenizable: deleted, as the 3.4.1 lexer does by default
+        }
+    }
+
+    fn one(&mut self, i: usize, token: &str) -> usize {
+        self.emit(token);
+        i + 1
+    }
+
+    fn starts_with(&self, i: usize, s: &str) -> bool {
+        (i..).zip(s.chars()).all(|(j, c)| self.at(j) == Some(c))
+    }
+
+    fn run_of(&self, i: usize, c: char) -> usize {
+        let mut j = i;
+        while self.at(j) == Some(c) {
+            j += 1;
+        }
+        j - i
+    }
+
+    /// `[<>]?[:;=][-o*']?[()DPdpO\\{@|\[\]]` not followed by a letter or digit.
+    fn smiley(&self, i: usize) -> Option<usize> {
+        let mut j = i;
+        if matches!(self.at(j), Some('<' | '>')) {
+            j += 1;
+        }
+        if !matches!(self.at(j), Some(':' | ';' | '=')) {
+            return None;
+        }
+        j += 1;
+        if matches!(self.at(j), Some('-' | 'o' | '*' | '\''))
+            && matches!(
+                self.at(j + 1),
+                Some('(' | ')' | 'D' | 'P' | 'd' | 'p' | 'O' | '\\' | '{' | '@' | '|' | '[' | ']')
+            )
+        {
+            j += 1;
+        }
+        if !matches!(
+            self.at(j),
+            Some('(' | ')' | 'D' | 'P' | 'd' | 'p' | 'O' | '\\' | '{' | '@' | '|' | '[' | ']')
+        ) {
+            return None;
+        }
+        j += 1;
+        if self.at(j).is_some_and(is_alnum) {
+            return None;
+        }
+        Some(j)
+    }
+
+    fn url_or_email(&self, i: usize) -> Option<usize> {
+        let stop =
+            |c: char| is_space(c) || matches!(c, '"' | '<' | '>' | '|' | '(' | ')' | '{' | '}');
+        let mut end = i;
+        while self.at(end).is_some_and(|c| !stop(c)) {
+            end += 1;
+        }
+        let run: String = self.text(i, end);
+        let lower = run.to_lowercase();
+        let is_url = lower.starts_with("http://")
+            || lower.starts_with("https://")
+            || lower.starts_with("www.");
+        let is_email = {
+            let mut parts = run.splitn(2, '@');
+            match (parts.next(), parts.next()) {
+                (Some(user), Some(host)) => {
+                    !user.is_empty()
+                        && user
+                            .chars()
+                            .next()
+                            .is_some_and(|c| c.is_ascii_alphanumeric())
+                        && host.contains('.')
+                        && !host.contains('@')
+                        && host
+                            .chars()
+                            .next()
+                            .is_some_and(|c| c.is_ascii_alphanumeric())
+                }
+                _ => false,
+            }
+        };
+        if !(is_url || is_email) {
+            return None;
+        }
+        let mut e = end;
+        while e > i && matches!(self.chars[e - 1], '.' | '!' | '?' | ',' | '-' | '\'') {
+            e -= 1;
+        }
+        (e > i).then_some(e)
+    }
+
+    /// An apostrophe that is not part of a word: a reduced auxiliary (`'s`, `'ll`), `'n'`,
+    /// a decade (`'90s`), or a quote (left before a letter, right otherwise).
+    fn apostrophe(&mut self, i: usize) -> usize {
+        if let Some(len) = self.aux_after(i) {
+            let t = format!("'{}", self.text(i + 1, i + len));
+            self.emit(t);
+            return i + len;
+        }
+        if matches!(self.at(i + 1), Some('n' | 'N')) && self.at(i + 2).is_some_and(is_apostrophe) {
+            let t = format!("'{}'", self.chars[i + 1]);
+            self.emit(t);
+            return i + 3;
+        }
+        if self.at(i + 1).is_some_and(|c| c.is_ascii_digit())
+            && self.at(i + 2).is_some_and(|c| c.is_ascii_digit())
+            && !self.at(i + 3).is_some_and(|c| c.is_ascii_digit())
+        {
+            let mut j = i + 3;
+            if matches!(self.at(j), Some('s' | 'S')) {
+                j += 1;
+            }
+            if !self.at(j).is_some_and(is_alnum) {
+                let t = format!("'{}", self.text(i + 1, j));
+                self.emit(t);
+                return j;
+            }
+        }
+        if self.chars[i] == '\'' && self.at(i + 1) == Some('\'') {
+            self.emit("''");
+            return i + 2;
+        }
+        let left = self.at(i + 1).is_some_and(is_letter);
+        self.emit(if left { "`" } else { "'" });
+        i + 1
+    }
+
+    /// Length (apostrophe included) of a reduced auxiliary starting at the apostrophe `i`:
+    /// `'s 'm 'd` anywhere before a non-letter, `'re 've 'll` only when some character follows
+    /// (the lexer's lookahead needs one, hence the end-of-input quirk).
+    fn aux_after(&self, i: usize) -> Option<usize> {
+        if !self.at(i).is_some_and(is_apostrophe) {
+            return None;
+        }
+        let a = self.at(i + 1)?.to_ascii_lowercase();
+        let b = self.at(i + 2).map(|c| c.to_ascii_lowercase());
+        let boundary = |k: usize| !self.at(k).is_some_and(is_letter);
+        if matches!(a, 's' | 'm' | 'd') && boundary(i + 2) {
+            return Some(2);
+        }
+        let two = matches!(
+            (a, b),
+            ('r', Some('e')) | ('v', Some('e')) | ('l', Some('l'))
+        );
+        if two && boundary(i + 3) {
+            let something_follows = i + 3 < self.chars.len() || !self.at_eof;
+            if something_follows {
+                return Some(3);
+            }
+        }
+        None
+    }
+
+    /// A token starting with a letter or digit (or a signed number).
+    fn word(&mut self, i: usize) -> usize {
+        let word_end = self.scan_word(i);
+        let thing_end = self.scan_thing(i);
+        let number_end = self.scan_number(i);
+        let acronym_end = self.scan_acronym(i);
+        let amp_end = self.scan_upper_amp(i);
+        let end = word_end.max(thing_end).max(number_end).max(amp_end);
+
+        if let Some(a) = acronym_end {
+            if a > end {
+                return self.finish_acronym(i, a);
+            }
+        }
+        // Single letter followed by a period: an initial (`a T. Stop` keeps `t.`).
+        if end == i + 1
+            && is_letter(self.chars[i])
+            && self.at(end) == Some('.')
+            && !self.at(end + 1).is_some_and(is_alnum)
+        {
+            return self.finish_acronym(i, end + 1);
+        }
+        let token = self.text(i, end);
+        // Abbreviations.
+        let letters_end = {
+            let mut k = i;
+            while self.at(k).is_some_and(is_letter) {
+                k += 1;
+            }
+            k
+        };
+        // A sentence-final abbreviation wins over a word joined by a period (`Feb.x`).
+        if letters_end > i
+            && self.at(letters_end) == Some('.')
+            && ABBREV_SENTENCE_FINAL.contains(&self.text(i, letters_end).to_lowercase().as_str())
+        {
+            return self.abbrev_sentence_final(i, letters_end);
+        }
+        if end == word_end && self.at(end) == Some('.') && token.chars().all(is_letter) {
+            let lower = token.to_lowercase();
+            let after = end + 1;
+            let next_alnum = self.at(after).is_some_and(is_alnum);
+            if !next_alnum && ABBREV_INNER.contains(&lower.as_str()) {
+                self.emit(format!("{token}."));
+                return after;
+            }
+            if !next_alnum && ABBREV_BEFORE_NUMBER.contains(&lower.as_str()) {
+                let mut k = after;
+                if self.at(k).is_some_and(is_space) {
+                    k += 1;
+                }
+                if self.at(k).is_some_and(|c| c.is_ascii_digit()) {
+                    self.emit(format!("{token}."));
+                    return after;
+                }
+            }
+        }
+        // `word.` before `,;:` keeps its period.
+        if end == word_end
+            && word_end >= thing_end
+            && is_letter(self.chars[i])
+            && self.at(end) == Some('.')
+            && self
+                .at(end + 1)
+                .is_some_and(|c| matches!(c, ',' | ';' | ':'))
+        {
+            self.emit(format!("{token}."));
+            return end + 1;
+        }
+        // Contractions.
+        if token.eq_ignore_ascii_case("y")
+            && self.at(end).is_some_and(is_apostrophe)
+            && self
+                .text(end + 1, (end + 4).min(self.chars.len()))
+                .eq_ignore_ascii_case("all")
+        {
+            let t = format!("{token}{}", self.chars[end]);
+            self.emit(t);
+            return end + 1;
+        }
+        if self.at(end).is_some_and(is_apostrophe) {
+            let last = self.chars[end - 1];
+            if end - i >= 2
+                && matches!(last, 'n' | 'N')
+                && matches!(self.at(end + 1), Some('t' | 'T'))
+                && !self.at(end + 2).is_some_and(is_letter)
+            {
+                let head = self.text(i, end - 1);
+                self.emit(head);
+                let t = format!("{}'{}", last, self.chars[end + 1]);
+                self.emit(t);
+                return end + 2;
+            }
+        }
+        if !self.at(end).is_some_and(is_letter) {
+            if let Some(k) = split_special(&token) {
+                let (a, b) =
+                    token.split_at(token.char_indices().nth(k).map_or(token.len(), |(p, _)| p));
+                self.emit(a);
+                self.emit(b);
+                return end;
+            }
+        }
+        self.emit(token);
+        end
+    }
+
+    /// `abbrev.` that may end a sentence: an extra `.` before a capitalised word or at the end
+    /// of the input. `end` is the position of the period.
+    fn abbrev_sentence_final(&mut self, i: usize, end: usize) -> usize {
+        let token = self.text(i, end + 1);
+        self.emit(token);
+        let after = end + 1;
+        let upper_follows = self.at(after).is_some_and(is_space) && {
+            let mut k = after;
+            while self.at(k).is_some_and(is_space) {
+                k += 1;
+            }
+            self.at(k).is_some_and(|c| c.is_uppercase())
+        };
+        let at_end = after >= self.chars.len() && self.at_eof;
+        if upper_follows || at_end {
+            self.emit(".");
+        }
+        after
+    }
+
+    /// `L (L|D)* ([.!?] L (L|D)*)*`
+    fn scan_word(&self, i: usize) -> usize {
+        if !self.at(i).is_some_and(is_letter) {
+            return i;
+        }
+        let mut j = i + 1;
+        loop {
+            while self.at(j).is_some_and(is_alnum) {
+                j += 1;
+            }
+            if self.at(j).is_some_and(|c| matches!(c, '.' | '!' | '?'))
+                && self.at(j + 1).is_some_and(is_letter)
+            {
+                j += 1;
+                continue;
+            }
+            return j;
+        }
+    }
+
+    /// `([dDoOlL]'(L|D))? (L|D)+ ([-_/] ([dDoOlL]'(L|D))? (L|D)+)*`
+    fn scan_thing(&self, i: usize) -> usize {
+        let segment = |mut j: usize| -> Option<usize> {
+            if self
+                .at(j)
+                .is_some_and(|c| matches!(c, 'd' | 'D' | 'o' | 'O' | 'l' | 'L'))
+                && self.at(j + 1).is_some_and(is_apostrophe)
+                && self.at(j + 2).is_some_and(is_alnum)
+                && self.aux_after(j + 1).is_none()
+            {
+                j += 2;
+            }
+            let start = j;
+            while self.at(j).is_some_and(is_alnum) {
+                j += 1;
+            }
+            (j > start).then_some(j)
+        };
+        let Some(mut j) = segment(i) else { return i };
+        // At most two slashes join (`a/b/c/d` lexes as `a/b/c`, `/`, `d`).
+        let mut slashes = 0;
+        while let Some(sep) = self.at(j).filter(|c| matches!(c, '-' | '_' | '/')) {
+            if sep == '/' && slashes == 2 {
+                break;
+            }
+            match segment(j + 1) {
+                Some(k) => {
+                    slashes += usize::from(sep == '/');
+                    j = k
+                }
+                None => break,
+            }
+        }
+        j
+    }
+
+    /// `[-+]? (D+ | D* ([.:,] D+)+)`
+    fn scan_number(&self, i: usize) -> usize {
+        let mut j = i;
+        if matches!(self.at(j), Some('-' | '+')) {
+            j += 1;
+        }
+        let start = j;
+        while self.at(j).is_some_and(|c| c.is_ascii_digit()) {
+            j += 1;
+        }
+        loop {
+            if self.at(j).is_some_and(|c| matches!(c, '.' | ':' | ','))
+                && self.at(j + 1).is_some_and(|c| c.is_ascii_digit())
+            {
+                j += 1;
+                while self.at(j).is_some_and(|c| c.is_ascii_digit()) {
+                    j += 1;
+                }
+            } else {
+                break;
+            }
+        }
+        if j == start {
+            i
+        } else {
+            j
+        }
+    }
+
+    /// `L (. L)+ .` — an acronym with periods such as `t.v.` or `u.s.a.`.
+    fn scan_acronym(&self, i: usize) -> Option<usize> {
+        let mut j = i;
+        let mut letters = 0;
+        while self.at(j).is_some_and(is_letter) && self.at(j + 1) == Some('.') {
+            letters += 1;
+            j += 2;
+        }
+        (letters >= 2 && !self.at(j).is_some_and(is_alnum)).then_some(j)
+    }
+
+    /// Upper-case names joined by `&` (`AT&T`, `R&D`).
+    fn scan_upper_amp(&self, i: usize) -> usize {
+        let upper = |c: char| c.is_ascii_uppercase();
+        let mut j = i;
+        while self.at(j).is_some_and(upper) {
+            j += 1;
+        }
+        if j == i {
+            return i;
+        }
+        let mut end = i;
+        while self.at(j) == Some('&') && self.at(j + 1).is_some_and(upper) {
+            j += 1;
+            while self.at(j).is_some_and(upper) {
+                j += 1;
+            }
+            end = j;
+        }
+        if self.at(end).is_some_and(is_alnum) {
+            return i;
+        }
+        end
+    }
+
+    /// An initial or acronym ending in a period: before a sentence-starting word the period is a
+    /// sentence end (a single letter gives it back as its own token, an acronym adds one).
+    fn finish_acronym(&mut self, i: usize, end: usize) -> usize {
+        let token = self.text(i, end);
+        let mut k = end;
+        let mut spaces = 0;
+        while self.at(k).is_some_and(is_space) {
+            k += 1;
+            spaces += 1;
+        }
+        let mut sentence_end = false;
+        if spaces > 0 {
+            let mut w = k;
+            while self.at(w).is_some_and(|c| is_letter(c) || c == '.') {
+                w += 1;
+            }
+            let mut next = self.text(k, w);
+            let mut after = w;
+            if !SENTENCE_STARTERS.contains(&next.as_str()) && next.ends_with('.') {
+                next.pop();
+                after = w - 1;
+            }
+            let boundary = match self.at(after) {
+                None => true,
+                Some(c) => is_space(c) || c == '?' || c == '!',
+            };
+            sentence_end = boundary && SENTENCE_STARTERS.contains(&next.as_str());
+        }
+        if sentence_end {
+            if end - i == 2 {
+                let letter = self.text(i, i + 1);
+                self.emit(letter);
+                self.emit(".");
+            } else {
+                self.emit(token);
+                self.emit(".");
+            }
+        } else {
+            self.emit(token);
+        }
+        end
+    }
+}
+
+fn normalize_brackets(s: &str) -> String {
+    let mut out = String::new();
+    for c in s.chars() {
+        match c {
+            '(' => out.push_str("-LRB-"),
+            ')' => out.push_str("-RRB-"),
+            '[' => out.push_str("-LSB-"),
+            ']' => out.push_str("-RSB-"),
+            '{' => out.push_str("-LCB-"),
+            '}' => out.push_str("-RCB-"),
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tok(s: &str) -> String {
+        tokenize_call(&[s, "x"]).remove(0)
+    }
+
+    #[test]
+    fn contractions_and_specials() {
+        assert_eq!(
+            tok("Don't go, I can't. You cannot!"),
+            "do n't go i ca n't you can not"
+        );
+        assert_eq!(
+            tok("it's the rooms' door; gonna"),
+            "it 's the rooms door gon na"
+        );
+    }
+
+    #[test]
+    fn joined_sentences_and_numbers() {
+        assert_eq!(
+            tok("the stairs.Turn left. room 3.Stop"),
+            "the stairs.turn left room 3 stop"
+        );
+        assert_eq!(
+            tok("#1 $5 100% (left) [x]"),
+            "# 1 $ 5 100 % -lrb- left -rrb- -lsb- x -rsb-"
+        );
+        assert_eq!(
+            tok("the t.v. near ft. 5, you., ½"),
+            "the t.v. near ft. 5 you. 1/2"
+        );
+    }
+
+    #[test]
+    fn last_line_quirk() {
+        assert_eq!(tokenize_call(&["she'll"]), vec!["she ll"]);
+        assert_eq!(tokenize_call(&["she'll", "x"])[0], "she 'll");
+        assert_eq!(tokenize_call(&["Jr."]), vec!["jr."]);
+    }
+}
