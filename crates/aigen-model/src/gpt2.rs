@@ -1,0 +1,326 @@
+//! GPT-2 decoder (Radford et al. 2019) with Hugging Face parameter names
+//! (`transformer.wte`, `transformer.h.N.attn.c_attn`, ...), so HF `GPT2LMHeadModel` safetensors
+//! load directly. Pre-LN blocks: `x += attn(ln_1(x)); x += mlp(ln_2(x))`, causal attention
+//! `softmax(q k^T / sqrt(hd)) v`, tied LM head `logits = ln_f(x) wte^T`.
+//!
+//! Inputs are embeddings, not ids, so the trajectory prefix can be spliced in front of the text;
+//! `embed_ids` gives the usual token path. Incremental decoding writes into a preallocated
+//! [`KvCache`] owned by the caller (never shared with training, which passes `None`).
+
+use crate::config::{Activation, Gpt2Config};
+use crate::error::{ModelError, Result};
+use crate::layers::{embedding, merge_heads, split_heads, AttnMask, Conv1D, LayerNorm};
+use tch::nn::Path;
+use tch::{Device, Kind, Tensor};
+
+/// Keys and values of every layer for `capacity` positions, filled left to right.
+#[derive(Debug)]
+pub struct KvCache {
+    keys: Vec<Tensor>,
+    values: Vec<Tensor>,
+    /// `(B, capacity)` int64, 1 where the position holds a real token.
+    valid: Tensor,
+    any_padding: bool,
+    len: i64,
+    capacity: i64,
+}
+
+impl KvCache {
+    /// Allocates `(B, nh, capacity, hd)` per layer on `device` in `kind`.
+    pub fn new(cfg: &Gpt2Config, batch: i64, capacity: i64, kind: Kind, device: Device) -> Self {
+        let hd = cfg.n_embd / cfg.n_head;
+        let shape = [batch, cfg.n_head, capacity, hd];
+        let layers = cfg.n_layer as usize;
+        KvCache {
+            keys: (0..layers)
+                .map(|_| Tensor::zeros(shape, (kind, device)))
+                .collect(),
+            values: (0..layers)
+                .map(|_| Tensor::zeros(shape, (kind, device)))
+                .collect(),
+            valid: Tensor::ones([batch, capacity], (Kind::Int64, device)),
+            any_padding: false,
+            len: 0,
+            capacity,
+        }
+    }
+
+    /// Number of positions already written.
+    pub fn len(&self) -> i64 {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    pub fn capacity(&self) -> i64 {
+        self.capacity
+    }
+
+    pub fn batch(&self) -> i64 {
+        self.valid.size()[0]
+    }
+
+    /// Keeps rows `index` (beam reordering, finished-row pruning); `index: (B')` int64.
+    pub fn select_rows(&mut self, index: &Tensor) {
+        for t in self.keys.iter_mut().chain(self.values.iter_mut()) {
+            *t = t.index_select(0, index);
+        }
+        self.valid = self.valid.index_select(0, index);
+    }
+
+    fn reserve(&mut self, t_new: i64, mask: Option<&Tensor>) -> Result<()> {
+        if self.len + t_new > self.capacity {
+            return Err(ModelError::input(
+                "kv_cache",
+                format!(
+                    "{} + {} positions exceed capacity {}",
+                    self.len, t_new, self.capacity
+                ),
+            ));
+        }
+        if let Some(m) = mask {
+            self.valid.narrow(1, self.len, t_new).copy_(m);
+            self.any_padding = true;
+        }
+        Ok(())
+    }
+}
+
+#[derive(Debug)]
+struct Attention {
+    c_attn: Conv1D,
+    c_proj: Conv1D,
+    heads: i64,
+    dropout: f64,
+}
+
+impl Attention {
+    fn forward(
+        &self,
+        x: &Tensor,
+        mask: &AttnMask,
+        cache: Option<(&mut Tensor, &mut Tensor, i64)>,
+        train: bool,
+    ) -> Tensor {
+        let qkv = self.c_attn.forward(x).chunk(3, 2);
+        let q = split_heads(&qkv[0], self.heads);
+        let k = split_heads(&qkv[1], self.heads);
+        let v = split_heads(&qkv[2], self.heads);
+        let p = if train { self.dropout } else { 0.0 };
+        let y = match cache {
+            None => mask.attend(&q, &k, &v, p),
+            Some((kc, vc, past)) => {
+                let t = k.size()[2];
+                kc.narrow(2, past, t).copy_(&k);
+                vc.narrow(2, past, t).copy_(&v);
+                let keys = kc.narrow(2, 0, past + t);
+                let values = vc.narrow(2, 0, past + t);
+                mask.attend(&q, &keys, &values, p)
+            }
+        };
+        self.c_proj
+            .forward(&merge_heads(&y))
+            .dropout(self.dropout, train)
+    }
+}
+
+#[derive(Debug)]
+struct Block {
+    ln_1: LayerNorm,
+    attn: Attention,
+    ln_2: LayerNorm,
+    c_fc: Conv1D,
+    mlp_proj: Conv1D,
+    act: Activation,
+    dropout: f64,
+}
+
+impl Block {
+    fn new(p: Path, cfg: &Gpt2Config, act: Activation) -> Self {
+        let h = cfg.n_embd;
+        let std = cfg.initializer_range;
+        // HF scales residual projections by 1/sqrt(2 L) at init.
+        let proj_std = std / (2.0 * cfg.n_layer as f64).sqrt();
+        let a = &p / "attn";
+        let m = &p / "mlp";
+        Block {
+            ln_1: LayerNorm::new(&p / "ln_1", h, cfg.layer_norm_epsilon),
+            attn: Attention {
+                c_attn: Conv1D::new(&a / "c_attn", h, 3 * h, std),
+                c_proj: Conv1D::new(&a / "c_proj", h, h, proj_std),
+                heads: cfg.n_head,
+                dropout: cfg.attn_pdrop,
+            },
+            ln_2: LayerNorm::new(&p / "ln_2", h, cfg.layer_norm_epsilon),
+            c_fc: Conv1D::new(&m / "c_fc", h, cfg.inner(), std),
+            mlp_proj: Conv1D::new(&m / "c_proj", cfg.inner(), h, proj_std),
+            act,
+            dropout: cfg.resid_pdrop,
+        }
+    }
+
+    fn forward(
+        &self,
+        x: &Tensor,
+        mask: &AttnMask,
+        cache: Option<(&mut Tensor, &mut Tensor, i64)>,
+        train: bool,
+    ) -> Tensor {
+        let x = x + self.attn.forward(&self.ln_1.forward(x), mask, cache, train);
+        let h = self.act.apply(&self.c_fc.forward(&self.ln_2.forward(&x)));
+        &x + self.mlp_proj.forward(&h).dropout(self.dropout, train)
+    }
+}
+
+/// Inputs to [`Gpt2Model::forward`].
+pub struct Gpt2Input<'a> {
+    /// `(B, T, H)` token or feature embeddings, before position embeddings are added.
+    pub embeds: &'a Tensor,
+    /// `(B, T)` int64 positions looked up in `wpe`.
+    pub position_ids: &'a Tensor,
+    /// `(B, T)` 1 for real tokens, 0 for padding; `None` = no padding. With a cache it covers the
+    /// new positions only (the cache remembers earlier ones).
+    pub attention_mask: Option<&'a Tensor>,
+}
+
+/// `GPT2LMHeadModel`: the transformer under `transformer.` plus the tied LM head.
+#[derive(Debug)]
+pub struct Gpt2Model {
+    pub config: Gpt2Config,
+    pub wte: Tensor,
+    pub wpe: Tensor,
+    blocks: Vec<Block>,
+    ln_f: LayerNorm,
+}
+
+impl Gpt2Model {
+    /// Creates the parameters under `p` (pass `vs.root() / "transformer"` for HF layout).
+    pub fn new(p: Path, config: &Gpt2Config) -> Result<Self> {
+        config.validate()?;
+        let act = config.activation()?;
+        let h = &p / "h";
+        Ok(Gpt2Model {
+            wte: embedding(
+                &p / "wte",
+                config.vocab_size,
+                config.n_embd,
+                config.initializer_range,
+            ),
+            wpe: embedding(
+                &p / "wpe",
+                config.n_positions,
+                config.n_embd,
+                config.initializer_range,
+            ),
+            blocks: (0..config.n_layer)
+                .map(|i| Block::new(&h / i, config, act))
+                .collect(),
+            ln_f: LayerNorm::new(&p / "ln_f", config.n_embd, config.layer_norm_epsilon),
+            config: config.clone(),
+        })
+    }
+
+    /// Token embeddings `(B, T) -> (B, T, H)`.
+    pub fn embed_ids(&self, ids: &Tensor) -> Tensor {
+        Tensor::embedding(&self.wte, ids, -1, false, false)
+    }
+
+    /// Final hidden states (after `ln_f`).
+    ///
+    /// # Shapes
+    /// `embeds: (B, T, H)`, `position_ids: (B, T)`, `attention_mask: (B, T)` -> `(B, T, H)`.
+    /// With a cache holding `past` positions, the new tokens are positions `past .. past + T`.
+    pub fn forward(
+        &self,
+        input: &Gpt2Input,
+        cache: Option<&mut KvCache>,
+        train: bool,
+    ) -> Result<Tensor> {
+        let (b, t, h) = input.embeds.size3().map_err(|_| {
+            ModelError::input(
+                "embeds",
+                format!("expected (B, T, H), got {:?}", input.embeds.size()),
+            )
+        })?;
+        if h != self.config.n_embd {
+            return Err(ModelError::input(
+                "embeds",
+                format!("width {h} != n_embd {}", self.config.n_embd),
+            ));
+        }
+        if input.position_ids.size() != [b, t] {
+            return Err(ModelError::input(
+                "position_ids",
+                format!(
+                    "shape {:?} != (B, T) = {:?}",
+                    input.position_ids.size(),
+                    [b, t]
+                ),
+            ));
+        }
+        if let Some(m) = input.attention_mask {
+            if m.size() != [b, t] {
+                return Err(ModelError::input(
+                    "attention_mask",
+                    format!("shape {:?} != {:?}", m.size(), [b, t]),
+                ));
+            }
+        }
+        let positions = Tensor::embedding(&self.wpe, input.position_ids, -1, false, false);
+        let mut x = (input.embeds + positions).dropout(self.config.embd_pdrop, train);
+        match cache {
+            None => {
+                let mask = AttnMask::causal(input.attention_mask, 0, t);
+                for block in &self.blocks {
+                    x = block.forward(&x, &mask, None, train);
+                }
+            }
+            Some(cache) => {
+                if cache.batch() != b {
+                    return Err(ModelError::input(
+                        "kv_cache",
+                        format!("batch {} != input batch {b}", cache.batch()),
+                    ));
+                }
+                let past = cache.len;
+                cache.reserve(t, input.attention_mask)?;
+                let valid = cache
+                    .any_padding
+                    .then(|| cache.valid.narrow(1, 0, past + t));
+                let mask = AttnMask::causal(valid.as_ref(), past, t);
+                for (i, block) in self.blocks.iter().enumerate() {
+                    let (k, v) = (&mut cache.keys[i], &mut cache.values[i]);
+                    x = block.forward(&x, &mask, Some((k, v, past)), train);
+                }
+                cache.len += t;
+            }
+        }
+        Ok(self.ln_f.forward(&x))
+    }
+
+    /// Tied LM head: `(.., H) -> (.., V)`.
+    pub fn logits(&self, hidden: &Tensor) -> Tensor {
+        hidden.matmul(&self.wte.tr())
+    }
+}
+
+/// Positions `0 .. T` for every row: `(B, T)`.
+pub fn arange_positions(batch: i64, t: i64, offset: i64, device: Device) -> Tensor {
+    Tensor::arange_start(offset, offset + t, (Kind::Int64, device))
+        .unsqueeze(0)
+        .expand([batch, t], false)
+}
+
+/// Maps a HF GPT-2 checkpoint key (`GPT2LMHeadModel`: `transformer.*`, or `GPT2Model`: bare) to
+/// our variable name under `var_prefix` (empty for a bare LM).
+pub fn hf_key_use(key: &str, var_prefix: &str) -> crate::weights::KeyUse {
+    use crate::weights::KeyUse;
+    if key == "lm_head.weight" || key.ends_with(".attn.bias") || key.ends_with(".attn.masked_bias")
+    {
+        return KeyUse::Unused;
+    }
+    let bare = key.strip_prefix("transformer.").unwrap_or(key);
+    KeyUse::Var(format!("{var_prefix}transformer.{bare}"))
+}
