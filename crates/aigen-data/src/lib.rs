@@ -10,6 +10,7 @@ pub mod graph;
 pub mod ids;
 pub mod json;
 pub mod objects;
+pub mod sample;
 pub mod stats;
 pub mod trajectory;
 pub mod validate;

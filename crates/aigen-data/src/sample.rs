@@ -1,0 +1,298 @@
+//! HM3D-AutoVLN-style path sampling on any connectivity graphs: pick a target object, end at a
+//! viewpoint from which it is visible, start some hops away, and take the shortest path.
+//!
+//! Each scan draws from its own random stream, seeded from the run's seed and the scan id, so a
+//! scan's paths do not change when other scans are added, excluded or sampled elsewhere.
+//! Paths are deduplicated on (scan, path, object).
+
+use crate::error::{DataError, Result};
+use crate::graph::NavGraph;
+use crate::ids::{ScanId, ViewpointId};
+use crate::json::{self, Record};
+use crate::objects::{display_name, ObjectSource};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use serde_json::Value;
+use std::collections::BTreeSet;
+use std::io::BufRead;
+use std::path::Path;
+
+/// An unlabelled trajectory to write an instruction for.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Trajectory {
+    /// Unique id of the trajectory within its file.
+    pub id: String,
+    pub scan: ScanId,
+    pub path: Vec<ViewpointId>,
+    pub heading: f64,
+    /// Target object id and name, when the trajectory leads to an object.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub objid: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub obj_name: Option<String>,
+    /// Viewpoints from which the target is visible (DUET's `pos_vps`).
+    pub pos_vps: Vec<ViewpointId>,
+}
+
+/// Settings of the sampler.
+#[derive(Clone, Debug)]
+pub struct SampleConfig {
+    pub seed: u64,
+    /// Paths to draw per scan (fewer when the scan does not have that many distinct ones).
+    pub per_scan: usize,
+    /// Allowed number of edges on the path.
+    pub min_hops: usize,
+    pub max_hops: usize,
+    /// Allowed path length in metres.
+    pub min_length_m: f64,
+    pub max_length_m: f64,
+    /// Scans never sampled (e.g. validation scans).
+    pub exclude: BTreeSet<ScanId>,
+}
+
+impl Default for SampleConfig {
+    fn default() -> Self {
+        SampleConfig {
+            seed: 0,
+            per_scan: 100,
+            min_hops: 3,
+            max_hops: 6,
+            min_length_m: 5.0,
+            max_length_m: 20.0,
+            exclude: BTreeSet::new(),
+        }
+    }
+}
+
+fn scan_seed(seed: u64, scan: &ScanId) -> u64 {
+    // FNV-1a over the scan id, mixed with the run's seed: stable across platforms and runs.
+    let mut h: u64 = 0xcbf29ce484222325 ^ seed.wrapping_mul(0x9E3779B97F4A7C15);
+    for b in scan.0.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x100000001b3);
+    }
+    h
+}
+
+/// Samples trajectories in one scan. Returns at most `config.per_scan` distinct paths.
+pub fn sample_scan(
+    graph: &NavGraph,
+    objects: &dyn ObjectSource,
+    config: &SampleConfig,
+) -> Vec<Trajectory> {
+    if config.exclude.contains(&graph.scan) || graph.is_empty() {
+        return Vec::new();
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(scan_seed(config.seed, &graph.scan));
+    // Every object visible from some viewpoint: (object id, name, viewpoints), in a fixed order.
+    let mut targets: Vec<(String, String, Vec<usize>)> = Vec::new();
+    {
+        let mut by_obj: std::collections::BTreeMap<String, (String, Vec<usize>)> =
+            Default::default();
+        for (i, node) in graph.nodes().iter().enumerate() {
+            for o in objects.panorama_objects(&graph.scan, &node.id) {
+                by_obj
+                    .entry(o.obj_id.clone())
+                    .or_insert_with(|| (o.name.clone(), Vec::new()))
+                    .1
+                    .push(i);
+            }
+        }
+        for (id, (name, vps)) in by_obj {
+            targets.push((id, name, vps));
+        }
+    }
+    if targets.is_empty() {
+        return Vec::new();
+    }
+    let mut seen = BTreeSet::new();
+    let mut out = Vec::new();
+    let attempts = config.per_scan * 20;
+    for _ in 0..attempts {
+        if out.len() >= config.per_scan {
+            break;
+        }
+        let (obj_id, name, vps) = &targets[rng.gen_range(0..targets.len())];
+        let goal = vps[rng.gen_range(0..vps.len())];
+        let starts: Vec<(usize, Vec<usize>)> = (0..graph.len())
+            .filter_map(|s| {
+                let p = graph.shortest_path(s, goal)?;
+                let hops = p.len() - 1;
+                let len = graph.distance(s, goal);
+                ((config.min_hops..=config.max_hops).contains(&hops)
+                    && len >= config.min_length_m
+                    && len <= config.max_length_m)
+                    .then_some((s, p))
+            })
+            .collect();
+        let Some((_, path)) = starts.choose(&mut rng) else {
+            continue;
+        };
+        let key = (path.clone(), obj_id.clone());
+        let heading = rng.gen_range(0.0..std::f64::consts::TAU);
+        if !seen.insert(key) {
+            continue;
+        }
+        out.push(Trajectory {
+            id: format!("{}_{}", graph.scan, out.len()),
+            scan: graph.scan.clone(),
+            path: path.iter().map(|&n| graph.nodes()[n].id.clone()).collect(),
+            heading,
+            objid: Some(obj_id.clone()),
+            obj_name: Some(display_name(name)),
+            pos_vps: vps.iter().map(|&n| graph.nodes()[n].id.clone()).collect(),
+        });
+    }
+    out
+}
+
+/// Reads trajectories from a JSON-lines file in the sampler's format or HM3D-AutoVLN's
+/// augmentation format (`instr_id`, `scan`, `path`, `pos_vps`, `objid`; `heading` optional).
+/// Ids must be unique.
+pub fn load_trajectories_jsonl(path: &Path) -> Result<Vec<Trajectory>> {
+    let file = std::fs::File::open(path).map_err(|source| DataError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    let mut out = Vec::new();
+    let mut ids = BTreeSet::new();
+    for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
+        let line = line.map_err(|e| match e.kind() {
+            std::io::ErrorKind::InvalidData => {
+                DataError::field(path, format!("line {}", i + 1), "<line>", "not valid UTF-8")
+            }
+            _ => DataError::Io {
+                path: path.to_owned(),
+                source: e,
+            },
+        })?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let value: Value = serde_json::from_str(&line).map_err(|e| DataError::Json {
+            path: path.to_owned(),
+            line: i + 1,
+            column: e.column(),
+            message: e.to_string(),
+        })?;
+        let rec = Record::new(path, format!("line {}", i + 1), &value)?;
+        let id = match rec.opt("id").or_else(|| rec.opt("instr_id")) {
+            Some(Value::String(s)) => s.clone(),
+            Some(Value::Number(n)) => n.to_string(),
+            _ => return Err(rec.err("id", "missing (`id` or `instr_id`)")),
+        };
+        let rec = Record {
+            id: format!("{id} (line {})", i + 1),
+            ..rec
+        };
+        let vps = rec.str_array("path")?;
+        if vps.is_empty() {
+            return Err(rec.err("path", "empty path"));
+        }
+        let pos_vps = match rec.opt("pos_vps") {
+            Some(_) => rec
+                .str_array("pos_vps")?
+                .into_iter()
+                .map(ViewpointId::from)
+                .collect(),
+            None => Vec::new(),
+        };
+        let objid = match rec.opt("objid") {
+            Some(Value::String(s)) => Some(s.clone()),
+            Some(Value::Number(n)) => Some(n.to_string()),
+            Some(other) => {
+                return Err(rec.err(
+                    "objid",
+                    format!("expected a string or number, found {}", json::kind(other)),
+                ))
+            }
+            None => None,
+        };
+        let obj_name = match rec.opt("obj_name") {
+            Some(_) => Some(rec.str("obj_name")?.to_owned()),
+            None => None,
+        };
+        if !ids.insert(id.clone()) {
+            return Err(rec.err("id", "duplicate id"));
+        }
+        out.push(Trajectory {
+            id,
+            scan: ScanId(rec.str("scan")?.to_owned()),
+            path: vps.into_iter().map(ViewpointId::from).collect(),
+            heading: rec.opt_f64("heading")?.unwrap_or(0.0),
+            objid,
+            obj_name,
+            pos_vps,
+        });
+    }
+    Ok(out)
+}
+
+/// Writes trajectories as JSON lines (atomically).
+pub fn write_trajectories_jsonl(path: &Path, trajectories: &[Trajectory]) -> Result<()> {
+    let mut text = String::new();
+    for t in trajectories {
+        text.push_str(&serde_json::to_string(t).expect("trajectories serialise"));
+        text.push('\n');
+    }
+    json::write_atomic(path, text.as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::demo::{DemoConfig, DemoWorld};
+
+    #[test]
+    fn sampling_is_seeded_valid_and_deduplicated() {
+        let world = DemoWorld::generate(DemoConfig {
+            train_buildings: 2,
+            unseen_buildings: 0,
+            train_episodes_per_building: 1,
+            val_episodes_per_building: 1,
+            ..Default::default()
+        });
+        let graphs = world.graphs();
+        let cfg = SampleConfig {
+            per_scan: 30,
+            min_length_m: 0.0,
+            max_length_m: 100.0,
+            ..Default::default()
+        };
+        let a = sample_scan(&graphs[0], &world.objects, &cfg);
+        assert_eq!(a, sample_scan(&graphs[0], &world.objects, &cfg));
+        assert!(!a.is_empty());
+        let mut keys = BTreeSet::new();
+        for t in &a {
+            let nodes = graphs[0].resolve(&t.path, "t").unwrap();
+            assert!((3..=6).contains(&(nodes.len() - 1)));
+            graphs[0].path_length(&nodes, "t").unwrap();
+            assert!(t.pos_vps.contains(t.path.last().unwrap()));
+            assert!(keys.insert((t.path.clone(), t.objid.clone())));
+        }
+        let other = sample_scan(
+            &graphs[0],
+            &world.objects,
+            &SampleConfig {
+                seed: 1,
+                ..cfg.clone()
+            },
+        );
+        assert_ne!(a, other);
+        let excluded = SampleConfig {
+            exclude: [graphs[0].scan.clone()].into(),
+            ..cfg
+        };
+        assert!(sample_scan(&graphs[0], &world.objects, &excluded).is_empty());
+
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.jsonl");
+        write_trajectories_jsonl(&p, &a).unwrap();
+        assert_eq!(load_trajectories_jsonl(&p).unwrap(), a);
+        std::fs::write(&p, "{\"instr_id\": \"0_3_0\", \"scan\": \"s\", \"path\": [\"a\", \"b\"], \"pos_vps\": [\"b\"], \"objid\": 3, \"instruction\": \"x\"}\n{\"instr_id\": \"0_3_0\", \"scan\": \"s\", \"path\": [\"a\"]}\n").unwrap();
+        let e = load_trajectories_jsonl(&p).unwrap_err().to_string();
+        assert!(e.contains("line 2") && e.contains("duplicate"), "{e}");
+    }
+}
