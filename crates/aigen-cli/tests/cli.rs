@@ -135,3 +135,35 @@ fn stats_json() {
     assert_eq!(v[0]["instructions"], 18);
     assert!(v[0]["path_length_m"]["mean"].as_f64().unwrap() > 2.0);
 }
+
+#[test]
+fn sample_paths_on_the_demo_world_is_seeded() {
+    let dir = tempfile::tempdir().unwrap();
+    demo(dir.path());
+    let conn = dir.path().join("Matterport3D/connectivity");
+    let boxes = dir.path().join("REVERIE/BBoxes.json");
+    let run = |out: &str, seed: &str| {
+        let out_path = dir.path().join(out);
+        let o = aigen(&[
+            "sample-paths",
+            "--connectivity",
+            conn.to_str().unwrap(),
+            "--objects",
+            boxes.to_str().unwrap(),
+            "--out",
+            out_path.to_str().unwrap(),
+            "--per-scan",
+            "10",
+            "--min-length-m",
+            "0",
+            "--seed",
+            seed,
+        ]);
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        std::fs::read_to_string(out_path).unwrap()
+    };
+    let a = run("a.jsonl", "1");
+    assert_eq!(a, run("b.jsonl", "1"));
+    assert_ne!(a, run("c.jsonl", "2"));
+    assert_eq!(a.lines().count(), 30);
+}
