@@ -31,13 +31,6 @@ enum Command {
     Data(cmd::data::DataCommand),
     /// Write the synthetic demo world (graphs, objects, annotations) to a directory.
     Demo(cmd::demo::Args),
-    /// Inspect and check precomputed panorama feature files (TSV, HDF5, safetensors).
-    #[command(subcommand)]
-    Features(cmd::features::FeaturesCommand),
-    /// Caption metrics (coco-caption numbers, natively) and diversity of generated instructions.
-    Eval(cmd::eval::Args),
-    /// Score agent trajectories on an R2R or REVERIE split (SR, SPL, nDTW, RGS, ...).
-    NavEval(cmd::nav_eval::Args),
     /// Sample HM3D-AutoVLN-style trajectories (target object, end where visible, shortest path).
     SamplePaths(cmd::sample_paths::Args),
 }
@@ -62,9 +55,6 @@ fn main() -> ExitCode {
         Command::Quickstart(args) => cmd::quickstart::run(args),
         Command::Data(c) => cmd::data::run(c),
         Command::Demo(args) => cmd::demo::run(args),
-        Command::Features(c) => cmd::features::run(c),
-        Command::Eval(args) => cmd::eval::run(args),
-        Command::NavEval(args) => cmd::nav_eval::run(args),
         Command::SamplePaths(args) => cmd::sample_paths::run(args),
     };
     match result {

@@ -3,8 +3,5 @@
 
 pub mod data;
 pub mod demo;
-pub mod eval;
-pub mod features;
-pub mod nav_eval;
 pub mod quickstart;
 pub mod sample_paths;
