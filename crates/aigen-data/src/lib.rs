@@ -11,6 +11,7 @@ pub mod ids;
 pub mod json;
 pub mod objects;
 pub mod sample;
+pub mod shard;
 pub mod stats;
 pub mod trajectory;
 pub mod validate;
