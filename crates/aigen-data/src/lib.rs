@@ -6,6 +6,7 @@
 pub mod annotations;
 pub mod demo;
 pub mod error;
+pub mod export;
 pub mod graph;
 pub mod ids;
 pub mod json;
