@@ -6,10 +6,16 @@
 
 pub mod bleu;
 pub mod cider_d;
+pub mod diversity;
 pub mod error;
+pub mod evaluate;
+pub mod meteor;
+pub mod nav;
 mod ngrams;
 pub mod numpy;
+pub mod protocol;
 pub mod rouge_l;
+pub mod spice;
 pub mod tokenize;
 
 pub use error::{MetricsError, Result};

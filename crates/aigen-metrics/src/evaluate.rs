@@ -1,0 +1,134 @@
+//! One call that scores a matched set with the chosen metrics, in the toolkit's units
+//! (fractions 0-1; CIDEr-D on the toolkit's x10 scale).
+
+use crate::protocol::{tokenize_set, MatchedSet};
+use crate::{bleu, cider_d, diversity, meteor, rouge_l, spice, MetricScore};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+/// The caption metrics, named as the toolkit names its outputs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Metric {
+    Bleu,
+    Meteor,
+    RougeL,
+    CiderD,
+    Spice,
+}
+
+impl Metric {
+    pub const ALL: [Metric; 5] = [
+        Metric::Bleu,
+        Metric::Meteor,
+        Metric::RougeL,
+        Metric::CiderD,
+        Metric::Spice,
+    ];
+}
+
+impl std::str::FromStr for Metric {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.to_ascii_lowercase().as_str() {
+            "bleu" => Ok(Metric::Bleu),
+            "meteor" => Ok(Metric::Meteor),
+            "rouge" | "rouge_l" | "rouge-l" => Ok(Metric::RougeL),
+            "cider" | "cider-d" | "cider_d" | "ciderd" => Ok(Metric::CiderD),
+            "spice" => Ok(Metric::Spice),
+            other => Err(format!(
+                "unknown metric `{other}` (bleu, meteor, rouge_l, cider_d, spice)"
+            )),
+        }
+    }
+}
+
+/// A metric's result: scores, or why there are none.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[serde(tag = "status", rename_all = "snake_case")]
+pub enum Outcome {
+    Available {
+        corpus: f64,
+        per_item: Vec<f64>,
+        /// How the number was computed (for example "native" or "meteor-1.5.jar via java").
+        engine: String,
+    },
+    Unavailable {
+        reason: String,
+    },
+}
+
+impl Outcome {
+    fn native(s: MetricScore) -> Self {
+        Outcome::Available {
+            corpus: s.corpus,
+            per_item: s.per_item,
+            engine: "native".to_string(),
+        }
+    }
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct Options {
+    pub metrics: Vec<Metric>,
+    pub meteor_jar: Option<PathBuf>,
+    pub spice_jar: Option<PathBuf>,
+    /// Tokenized training sentences for %novel.
+    pub train: Option<Vec<String>>,
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Report {
+    pub keys: Vec<String>,
+    /// Keyed by the toolkit's names: Bleu_1..Bleu_4, METEOR, ROUGE_L, CIDEr, SPICE.
+    pub metrics: BTreeMap<String, Outcome>,
+    pub diversity: diversity::Diversity,
+}
+
+pub fn evaluate(set: &MatchedSet, options: &Options) -> Report {
+    let items = tokenize_set(set);
+    let mut metrics = BTreeMap::new();
+    for m in &options.metrics {
+        match m {
+            Metric::Bleu => {
+                for (k, s) in bleu::bleu(&items).into_iter().enumerate() {
+                    metrics.insert(format!("Bleu_{}", k + 1), Outcome::native(s));
+                }
+            }
+            Metric::RougeL => {
+                metrics.insert("ROUGE_L".into(), Outcome::native(rouge_l::rouge_l(&items)));
+            }
+            Metric::CiderD => {
+                metrics.insert("CIDEr".into(), Outcome::native(cider_d::cider_d(&items)));
+            }
+            Metric::Meteor => {
+                let outcome = meteor::locate_jar(options.meteor_jar.as_deref())
+                    .and_then(|jar| meteor::meteor_with_jar(&jar, &items))
+                    .map(|s| Outcome::Available {
+                        corpus: s.corpus,
+                        per_item: s.per_item,
+                        engine: "meteor-1.5.jar via java".to_string(),
+                    })
+                    .unwrap_or_else(|reason| Outcome::Unavailable { reason });
+                metrics.insert("METEOR".into(), outcome);
+            }
+            Metric::Spice => {
+                let outcome = spice::locate_jar(options.spice_jar.as_deref())
+                    .and_then(|jar| spice::spice_with_jar(&jar, &items))
+                    .map(|s| Outcome::Available {
+                        corpus: s.corpus,
+                        per_item: s.per_item,
+                        engine: "spice-1.0.jar via java".to_string(),
+                    })
+                    .unwrap_or_else(|reason| Outcome::Unavailable { reason });
+                metrics.insert("SPICE".into(), outcome);
+            }
+        }
+    }
+    let cands: Vec<String> = items.iter().map(|i| i.candidate.clone()).collect();
+    let diversity = diversity::diversity(&cands, options.train.as_deref());
+    Report {
+        keys: set.keys.clone(),
+        metrics,
+        diversity,
+    }
+}
