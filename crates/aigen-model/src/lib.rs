@@ -2,12 +2,19 @@
 //! discriminator conditioned on a trajectory prefix, with Hugging Face-compatible weights,
 //! incremental decoding and a differentiable Gumbel-softmax bridge between the two.
 
+pub mod batch;
 pub mod bert;
 pub mod config;
+pub mod decode;
+pub mod discriminator;
 pub mod error;
+pub mod generator;
 pub mod gpt2;
+pub mod gumbel;
 pub mod hf;
 mod layers;
+pub mod model_dir;
+pub mod prefix;
 pub mod weights;
 
 pub use error::{ModelError, Result};

@@ -1,0 +1,455 @@
+//! Incremental decoding over a preallocated [`KvCache`]: batched greedy, beam search (width,
+//! length penalty), sampling (temperature, top-k, top-p), all with optional no-repeat-n-gram.
+//! Runs without autograd. Sampling draws from an explicit seeded ChaCha RNG on the CPU, so a
+//! seed gives the same instructions on every device and thread count.
+
+use crate::error::{ModelError, Result};
+use crate::gpt2::{Gpt2Input, Gpt2Model, KvCache};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tch::{Kind, Tensor};
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum Strategy {
+    Greedy,
+    /// Beam search; hypotheses are ranked by `sum log p / length^length_penalty` (length counts
+    /// the EOS), and a batch row stops once `width` hypotheses finished and no running beam
+    /// can beat the worst of them (HF's `early_stopping=False` rule).
+    Beam {
+        width: usize,
+        length_penalty: f64,
+    },
+    /// Ancestral sampling from `softmax(logits / temperature)` restricted to the `top_k` most
+    /// likely tokens (0 = all) and the smallest set with mass >= `top_p` (1.0 = all).
+    Sample {
+        temperature: f64,
+        top_k: usize,
+        top_p: f64,
+    },
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct DecodeOptions {
+    pub strategy: Strategy,
+    pub max_new_tokens: usize,
+    /// Forbid repeating any n-gram of this size within an instruction (0 = off).
+    pub no_repeat_ngram: usize,
+    pub seed: u64,
+}
+
+impl DecodeOptions {
+    pub fn greedy(max_new_tokens: usize) -> Self {
+        DecodeOptions {
+            strategy: Strategy::Greedy,
+            max_new_tokens,
+            no_repeat_ngram: 0,
+            seed: 0,
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
+        if self.max_new_tokens == 0 {
+            return Err(ModelError::input("max_new_tokens", "must be at least 1"));
+        }
+        match self.strategy {
+            Strategy::Beam { width: 0, .. } => {
+                Err(ModelError::input("beam.width", "must be at least 1"))
+            }
+            Strategy::Sample { temperature, .. }
+                if temperature <= 0.0 || !temperature.is_finite() =>
+            {
+                Err(ModelError::input(
+                    "sample.temperature",
+                    format!("must be positive, got {temperature}"),
+                ))
+            }
+            Strategy::Sample { top_p, .. } if !(top_p > 0.0 && top_p <= 1.0) => Err(
+                ModelError::input("sample.top_p", format!("must be in (0, 1], got {top_p}")),
+            ),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// One generated instruction per batch row (EOS stripped) and its score: the sum of token
+/// log-probabilities (EOS included) for greedy and sampling, the length-normalised score for beam.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decoded {
+    pub tokens: Vec<Vec<i64>>,
+    pub scores: Vec<f64>,
+}
+
+/// Where decoding starts: the embedded prompt, ending with the token that predicts the first
+/// new one (BOS). Rows may be left-padded.
+pub struct DecodeStart {
+    /// `(B, P, H)`.
+    pub embeds: Tensor,
+    /// `(B, P)` int64, 1 = real.
+    pub mask: Tensor,
+    /// `(B, P)` int64 positions.
+    pub positions: Tensor,
+}
+
+/// Tokens that would complete an n-gram already present in `seq`.
+fn banned_tokens(seq: &[i64], n: usize) -> Vec<i64> {
+    if n == 0 || seq.len() + 1 < n {
+        return Vec::new();
+    }
+    let tail = &seq[seq.len() + 1 - n..];
+    seq.windows(n)
+        .filter(|w| &w[..n - 1] == tail)
+        .map(|w| w[n - 1])
+        .collect()
+}
+
+fn ban(logits: &mut Tensor, seqs: &[Vec<i64>], n: usize) {
+    let (mut rows, mut toks) = (Vec::new(), Vec::new());
+    for (r, s) in seqs.iter().enumerate() {
+        for t in banned_tokens(s, n) {
+            rows.push(r as i64);
+            toks.push(t);
+        }
+    }
+    if !rows.is_empty() {
+        let d = logits.device();
+        let idx = [
+            Some(Tensor::from_slice(&rows).to_device(d)),
+            Some(Tensor::from_slice(&toks).to_device(d)),
+        ];
+        let _ = logits.index_put_(
+            &idx,
+            &Tensor::from(f32::NEG_INFINITY)
+                .to_device(d)
+                .to_kind(logits.kind()),
+            false,
+        );
+    }
+}
+
+fn to_vec_i64(t: &Tensor) -> Vec<i64> {
+    Vec::<i64>::try_from(
+        t.to_kind(Kind::Int64)
+            .to_device(tch::Device::Cpu)
+            .view([-1]),
+    )
+    .unwrap_or_default()
+}
+
+fn to_vec_f64(t: &Tensor) -> Vec<f64> {
+    Vec::<f64>::try_from(
+        t.to_kind(Kind::Double)
+            .to_device(tch::Device::Cpu)
+            .view([-1]),
+    )
+    .unwrap_or_default()
+}
+
+/// Samples one token per row of `probs: (B, V)` (unnormalised allowed) by inverse CDF with `u`.
+fn sample_rows(probs: &Tensor, rng: &mut ChaCha8Rng) -> Tensor {
+    let (b, _) = probs.size2().unwrap_or((1, 1));
+    let u: Vec<f64> = (0..b).map(|_| rng.gen::<f64>()).collect();
+    let probs = probs.to_kind(Kind::Double);
+    let cum = probs.cumsum(-1, Kind::Double);
+    let total = cum.select(1, -1).unsqueeze(1);
+    let threshold = Tensor::from_slice(&u)
+        .to_device(probs.device())
+        .unsqueeze(1)
+        * &total;
+    let last = probs.size()[1] - 1;
+    cum.lt_tensor(&threshold)
+        .sum_dim_intlist(-1, false, Kind::Int64)
+        .clamp_max(last)
+}
+
+fn sample_step(
+    logits: &Tensor,
+    temperature: f64,
+    top_k: usize,
+    top_p: f64,
+    rng: &mut ChaCha8Rng,
+) -> Tensor {
+    let v = logits.size()[1];
+    let mut l = logits.to_kind(Kind::Float) / temperature;
+    if top_k > 0 && (top_k as i64) < v {
+        let (vals, _) = l.topk(top_k as i64, -1, true, true);
+        let kth = vals.narrow(1, top_k as i64 - 1, 1);
+        l = l.masked_fill(&l.lt_tensor(&kth), f64::NEG_INFINITY);
+    }
+    let probs = l.softmax(-1, Kind::Float);
+    if top_p < 1.0 {
+        let (sorted, order) = probs.sort(-1, true);
+        let before = sorted.cumsum(-1, Kind::Float) - &sorted;
+        let kept = sorted.masked_fill(&before.ge(top_p), 0.0);
+        order
+            .gather(1, &sample_rows(&kept, rng).unsqueeze(1), false)
+            .squeeze_dim(1)
+    } else {
+        sample_rows(&probs, rng)
+    }
+}
+
+/// Decodes from `start`; `embed` turns `(B, 1)` new token ids into `(B, 1, H)` inputs.
+pub fn decode(
+    lm: &Gpt2Model,
+    start: &DecodeStart,
+    embed: &dyn Fn(&Tensor) -> Tensor,
+    eos: i64,
+    opts: &DecodeOptions,
+) -> Result<Decoded> {
+    opts.validate()?;
+    let _guard = tch::no_grad_guard();
+    let (b, p, _) = start.embeds.size3().map_err(|_| {
+        ModelError::input(
+            "embeds",
+            format!("expected (B, P, H), got {:?}", start.embeds.size()),
+        )
+    })?;
+    let capacity = p + opts.max_new_tokens as i64;
+    if capacity > lm.config.n_positions {
+        return Err(ModelError::input(
+            "max_new_tokens",
+            format!(
+                "prompt {p} + {} new tokens exceed n_positions {}",
+                opts.max_new_tokens, lm.config.n_positions
+            ),
+        ));
+    }
+    let padded = start.mask.min().int64_value(&[]) == 0;
+    let width = match opts.strategy {
+        Strategy::Beam { width, .. } => width as i64,
+        _ => 1,
+    };
+    let mut cache = KvCache::new(
+        &lm.config,
+        b,
+        capacity,
+        start.embeds.kind(),
+        start.embeds.device(),
+    );
+    let input = Gpt2Input {
+        embeds: &start.embeds,
+        position_ids: &start.positions,
+        attention_mask: padded.then_some(&start.mask),
+    };
+    let hidden = lm.forward(&input, Some(&mut cache), false)?;
+    let last = hidden.select(1, p - 1);
+    let next_pos = start.positions.select(1, p - 1) + 1;
+    let mut step_fn = |cache: &mut KvCache, ids: &Tensor, pos: &Tensor| -> Result<Tensor> {
+        let x = embed(&ids.view([-1, 1]));
+        let pos = pos.view([-1, 1]);
+        let h = lm.forward(
+            &Gpt2Input {
+                embeds: &x,
+                position_ids: &pos,
+                attention_mask: None,
+            },
+            Some(cache),
+            false,
+        )?;
+        Ok(h.select(1, 0))
+    };
+    match opts.strategy {
+        Strategy::Beam { length_penalty, .. } => beam(
+            lm,
+            &mut cache,
+            last,
+            next_pos,
+            &mut step_fn,
+            eos,
+            b,
+            width,
+            length_penalty,
+            opts,
+        ),
+        _ => {
+            let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+            let mut tokens = vec![Vec::new(); b as usize];
+            let mut scores = vec![0.0; b as usize];
+            let mut done = vec![false; b as usize];
+            let mut last = last;
+            let mut pos = next_pos;
+            for step in 0..opts.max_new_tokens {
+                let mut logits = lm.logits(&last).to_kind(Kind::Float);
+                ban(&mut logits, &tokens, opts.no_repeat_ngram);
+                let ids = match opts.strategy {
+                    Strategy::Sample {
+                        temperature,
+                        top_k,
+                        top_p,
+                    } => sample_step(&logits, temperature, top_k, top_p, &mut rng),
+                    _ => logits.argmax(-1, false),
+                };
+                let logp = logits
+                    .log_softmax(-1, Kind::Float)
+                    .gather(1, &ids.unsqueeze(1), false);
+                let (idv, lpv) = (to_vec_i64(&ids), to_vec_f64(&logp));
+                for r in 0..b as usize {
+                    if done[r] {
+                        continue;
+                    }
+                    scores[r] += lpv[r];
+                    if idv[r] == eos {
+                        done[r] = true;
+                    } else {
+                        tokens[r].push(idv[r]);
+                    }
+                }
+                if done.iter().all(|&d| d) || step + 1 == opts.max_new_tokens {
+                    break;
+                }
+                last = step_fn(&mut cache, &ids, &pos)?;
+                pos += 1;
+            }
+            Ok(Decoded { tokens, scores })
+        }
+    }
+}
+
+type StepFn<'a> = dyn FnMut(&mut KvCache, &Tensor, &Tensor) -> Result<Tensor> + 'a;
+
+#[allow(clippy::too_many_arguments)]
+fn beam(
+    lm: &Gpt2Model,
+    cache: &mut KvCache,
+    last: Tensor,
+    next_pos: Tensor,
+    step_fn: &mut StepFn,
+    eos: i64,
+    b: i64,
+    w: i64,
+    length_penalty: f64,
+    opts: &DecodeOptions,
+) -> Result<Decoded> {
+    let device = last.device();
+    let expand =
+        Tensor::arange(b, (Kind::Int64, device)).repeat_interleave_self_int(w, Some(0), None);
+    cache.select_rows(&expand);
+    let mut last = last.index_select(0, &expand);
+    let mut pos = next_pos.index_select(0, &expand);
+    let (bu, wu) = (b as usize, w as usize);
+    let mut running: Vec<Vec<i64>> = vec![Vec::new(); bu * wu];
+    // Only beam 0 is live at the start, so the first step does not pick w copies of one token.
+    let mut beam_scores: Vec<f64> = (0..bu * wu)
+        .map(|i| if i % wu == 0 { 0.0 } else { -1e9 })
+        .collect();
+    let mut finished: Vec<Vec<(f64, Vec<i64>)>> = vec![Vec::new(); bu];
+    let mut done = vec![false; bu];
+    let norm = |score: f64, len: usize| score / (len as f64).powf(length_penalty);
+    for step in 0..opts.max_new_tokens {
+        let mut logp = lm
+            .logits(&last)
+            .to_kind(Kind::Float)
+            .log_softmax(-1, Kind::Float);
+        ban(&mut logp, &running, opts.no_repeat_ngram);
+        let v = logp.size()[1];
+        let total = logp
+            + Tensor::from_slice(&beam_scores)
+                .to_kind(Kind::Float)
+                .to_device(device)
+                .unsqueeze(1);
+        let (vals, idx) = total.view([b, w * v]).topk(2 * w, -1, true, true);
+        let (vals, idx) = (to_vec_f64(&vals), to_vec_i64(&idx));
+        let mut src = Vec::with_capacity(bu * wu);
+        let mut next_tok = Vec::with_capacity(bu * wu);
+        let mut next_scores = Vec::with_capacity(bu * wu);
+        for bi in 0..bu {
+            if done[bi] {
+                for _ in 0..wu {
+                    src.push((bi * wu) as i64);
+                    next_tok.push(eos);
+                    next_scores.push(-1e9);
+                }
+                continue;
+            }
+            let mut chosen = 0;
+            for rank in 0..2 * wu {
+                let (score, flat) = (vals[bi * 2 * wu + rank], idx[bi * 2 * wu + rank]);
+                let (beam, tok) = ((flat / v) as usize, flat % v);
+                let row = bi * wu + beam;
+                if tok == eos {
+                    if rank < wu {
+                        let hyp = &mut finished[bi];
+                        hyp.push((norm(score, step + 1), running[row].clone()));
+                        hyp.sort_by(|a, b| b.0.total_cmp(&a.0));
+                        hyp.truncate(wu);
+                    }
+                } else {
+                    src.push(row as i64);
+                    next_tok.push(tok);
+                    next_scores.push(score);
+                    chosen += 1;
+                }
+                if chosen == wu {
+                    break;
+                }
+            }
+            let best_running = next_scores[bi * wu];
+            if finished[bi].len() >= wu && finished[bi][wu - 1].0 >= norm(best_running, step + 1) {
+                done[bi] = true;
+            }
+        }
+        if done.iter().all(|&d| d) {
+            break;
+        }
+        running = src
+            .iter()
+            .zip(&next_tok)
+            .map(|(&s, &t)| {
+                let mut seq = running[s as usize].clone();
+                seq.push(t);
+                seq
+            })
+            .collect();
+        beam_scores = next_scores;
+        if step + 1 == opts.max_new_tokens {
+            break;
+        }
+        let src_t = Tensor::from_slice(&src).to_device(device);
+        cache.select_rows(&src_t);
+        pos = pos.index_select(0, &src_t);
+        last = step_fn(
+            cache,
+            &Tensor::from_slice(&next_tok).to_device(device),
+            &pos,
+        )?;
+        pos += 1;
+    }
+    let mut tokens = Vec::with_capacity(bu);
+    let mut scores = Vec::with_capacity(bu);
+    for bi in 0..bu {
+        let mut hyps = std::mem::take(&mut finished[bi]);
+        if !done[bi] {
+            for k in 0..wu {
+                let row = bi * wu + k;
+                if beam_scores[row] > -1e8 {
+                    hyps.push((
+                        norm(beam_scores[row], running[row].len().max(1)),
+                        running[row].clone(),
+                    ));
+                }
+            }
+        }
+        hyps.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let (s, t) = hyps
+            .into_iter()
+            .next()
+            .unwrap_or((f64::NEG_INFINITY, Vec::new()));
+        tokens.push(t);
+        scores.push(s);
+    }
+    Ok(Decoded { tokens, scores })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::banned_tokens;
+
+    #[test]
+    fn banned_tokens_complete_seen_ngrams() {
+        // "a b c a b" with 3-grams: "a b c" seen, tail "a b" -> c banned.
+        assert_eq!(banned_tokens(&[1, 2, 3, 1, 2], 3), vec![3]);
+        assert_eq!(banned_tokens(&[1, 2, 3], 3), Vec::<i64>::new());
+        assert_eq!(banned_tokens(&[5, 5], 2), vec![5]);
+        assert!(banned_tokens(&[1, 2], 0).is_empty());
+    }
+}

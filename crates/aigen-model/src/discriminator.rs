@@ -1,0 +1,218 @@
+//! AIGeN's instruction discriminator (paper §3.2): a BERT encoder over
+//! `[prefix | BOS | instruction]`, masked mean pooling, a linear head and a sigmoid;
+//! `D(I, x) = sigmoid(w · mean_t h_t + b)`. Its token embedding
+//! (`bert.embeddings.word_embeddings`) is over the *generator's* vocabulary, so an instruction
+//! may arrive as ids or as distributions (`probs x E`, Gumbel-softmax samples) and gradients
+//! flow back into the generator. Its transformer layers can start from a pretrained BERT.
+
+use crate::batch::{positions_from_mask, PrefixTensors};
+use crate::bert::{self, BertInput, BertModel};
+use crate::config::{read_json, BertConfig};
+use crate::error::{ModelError, Result};
+use crate::layers::Linear;
+use crate::prefix::{PrefixConfig, TrajectoryPrefix};
+use crate::weights::{self, KeyUse, LoadReport};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use tch::nn::VarStore;
+use tch::{Device, Kind, Tensor};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DiscriminatorConfig {
+    /// The encoder; `vocab_size` is the generator's vocabulary.
+    pub bert: BertConfig,
+    pub prefix: PrefixConfig,
+    /// BOS of the generator vocabulary, separating prefix and instruction.
+    pub bos_token_id: i64,
+}
+
+impl DiscriminatorConfig {
+    pub fn validate(&self) -> Result<()> {
+        self.bert.validate()?;
+        self.prefix.validate()?;
+        if self.bos_token_id < 0 || self.bos_token_id >= self.bert.vocab_size {
+            return Err(ModelError::config(
+                "bos_token_id",
+                format!(
+                    "{} outside vocabulary of {}",
+                    self.bos_token_id, self.bert.vocab_size
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// An instruction as the discriminator reads it.
+pub enum Instruction<'a> {
+    /// `ids: (B, T)` int64, `mask: (B, T)`.
+    Ids { ids: &'a Tensor, mask: &'a Tensor },
+    /// `probs: (B, T, V)` rows summing to 1, `mask: (B, T)`.
+    Soft { probs: &'a Tensor, mask: &'a Tensor },
+}
+
+/// Parameters: `bert.*` (HF names), `prefix.*`, `head.*`.
+pub struct Discriminator {
+    pub vs: VarStore,
+    pub bert: BertModel,
+    pub prefix: TrajectoryPrefix,
+    head: Linear,
+    pub config: DiscriminatorConfig,
+}
+
+impl Discriminator {
+    pub fn new(config: &DiscriminatorConfig, device: Device) -> Result<Self> {
+        config.validate()?;
+        let vs = VarStore::new(device);
+        let c = &config.bert;
+        let bert = BertModel::new(vs.root() / "bert", c)?;
+        let prefix = TrajectoryPrefix::new(
+            vs.root() / "prefix",
+            &config.prefix,
+            c.hidden_size,
+            c.initializer_range,
+            c.layer_norm_eps,
+        )?;
+        let head = Linear::new(vs.root() / "head", c.hidden_size, 1, c.initializer_range);
+        Ok(Discriminator {
+            vs,
+            bert,
+            prefix,
+            head,
+            config: config.clone(),
+        })
+    }
+
+    /// Real-vs-fake logits (use with BCE-with-logits; `sigmoid` gives `D`).
+    ///
+    /// # Shapes
+    /// `prefix: (B, P)`, instruction `(B, T)` or `(B, T, V)` -> `(B)`.
+    pub fn logits(
+        &self,
+        prefix: &PrefixTensors,
+        instruction: Instruction,
+        train: bool,
+    ) -> Result<Tensor> {
+        let wte = &self.bert.word_embeddings;
+        let (te, tmask) = match instruction {
+            Instruction::Ids { ids, mask } => (self.prefix.embed_text(ids, wte), mask),
+            Instruction::Soft { probs, mask } => {
+                let v = self.config.bert.vocab_size;
+                if probs.size().len() != 3 || probs.size()[2] != v {
+                    return Err(ModelError::input(
+                        "instruction",
+                        format!("soft tokens {:?} are not (B, T, V={v})", probs.size()),
+                    ));
+                }
+                (self.prefix.embed_soft_text(probs, wte), mask)
+            }
+        };
+        let b = prefix.batch();
+        if te.size()[0] != b || tmask.size() != te.size()[..2] {
+            return Err(ModelError::input(
+                "instruction",
+                format!(
+                    "tokens {:?} / mask {:?} do not fit prefix batch {b}",
+                    te.size(),
+                    tmask.size()
+                ),
+            ));
+        }
+        let pe = self.prefix.forward(prefix, wte, self.config.bos_token_id)?;
+        let embeds = Tensor::cat(&[pe, te], 1);
+        let mask = Tensor::cat(
+            &[prefix.mask.shallow_clone(), tmask.to_kind(Kind::Int64)],
+            1,
+        );
+        let positions = positions_from_mask(&mask);
+        let input = BertInput {
+            embeds: &embeds,
+            position_ids: &positions,
+            token_type_ids: None,
+            attention_mask: Some(&mask),
+        };
+        let hidden = self.bert.forward(&input, train)?;
+        let m = mask.to_kind(hidden.kind()).unsqueeze(-1);
+        let pooled = (&hidden * &m).sum_dim_intlist(1, false, hidden.kind())
+            / m.sum_dim_intlist(1, false, m.kind());
+        Ok(self.head.forward(&pooled).squeeze_dim(-1))
+    }
+
+    /// `D(I, x) = sigmoid(logits)`.
+    pub fn probability(
+        &self,
+        prefix: &PrefixTensors,
+        instruction: Instruction,
+        train: bool,
+    ) -> Result<Tensor> {
+        Ok(self.logits(prefix, instruction, train)?.sigmoid())
+    }
+
+    /// Initialises `bert.*` from a HF BERT directory (e.g. MiniLM). The checkpoint must match
+    /// the encoder's sizes (a config mismatch names the field); its word embeddings are over a
+    /// different vocabulary and are skipped, as are poolers and heads.
+    pub fn init_from_bert(&mut self, dir: &Path) -> Result<LoadReport> {
+        let theirs: BertConfig = read_json(&dir.join("config.json"))?;
+        let ours = &self.config.bert;
+        for (field, a, b) in [
+            ("hidden_size", ours.hidden_size, theirs.hidden_size),
+            (
+                "num_hidden_layers",
+                ours.num_hidden_layers,
+                theirs.num_hidden_layers,
+            ),
+            (
+                "num_attention_heads",
+                ours.num_attention_heads,
+                theirs.num_attention_heads,
+            ),
+            (
+                "intermediate_size",
+                ours.intermediate_size,
+                theirs.intermediate_size,
+            ),
+            (
+                "max_position_embeddings",
+                ours.max_position_embeddings,
+                theirs.max_position_embeddings,
+            ),
+            (
+                "type_vocab_size",
+                ours.type_vocab_size,
+                theirs.type_vocab_size,
+            ),
+        ] {
+            if a != b {
+                return Err(ModelError::config(
+                    field,
+                    format!(
+                        "{}: checkpoint has {b}, discriminator has {a}",
+                        dir.display()
+                    ),
+                ));
+            }
+        }
+        if ours.hidden_act != theirs.hidden_act {
+            return Err(ModelError::config(
+                "hidden_act",
+                format!(
+                    "{}: checkpoint `{}` != `{}`",
+                    dir.display(),
+                    theirs.hidden_act,
+                    ours.hidden_act
+                ),
+            ));
+        }
+        let word = "bert.embeddings.word_embeddings.weight";
+        weights::load(
+            &self.vs,
+            &dir.join("model.safetensors"),
+            |k| match bert::hf_key_use(k, "bert.") {
+                KeyUse::Var(n) if n == word => KeyUse::Unused,
+                other => other,
+            },
+            |name| !name.starts_with("bert.") || name == word,
+        )
+    }
+}

@@ -1,0 +1,197 @@
+//! AIGeN's instruction generator: a GPT-2 decoder reading `[prefix | BOS | instruction]` and
+//! predicting `instruction + EOS` (paper §3.1). Teacher forcing computes the LM head only on the
+//! text positions; decoding lives in [`crate::decode`].
+
+use crate::batch::{positions_from_mask, PrefixTensors, TextBatch};
+use crate::config::Gpt2Config;
+use crate::error::{ModelError, Result};
+use crate::gpt2::{Gpt2Input, Gpt2Model};
+use crate::prefix::{PrefixConfig, TrajectoryPrefix};
+use serde::{Deserialize, Serialize};
+use tch::nn::VarStore;
+use tch::{Device, Kind, Tensor};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GeneratorConfig {
+    /// The language model, as a HF GPT-2 config (exported verbatim with the LM).
+    pub gpt2: Gpt2Config,
+    pub prefix: PrefixConfig,
+    pub bos_token_id: i64,
+    pub eos_token_id: i64,
+}
+
+impl GeneratorConfig {
+    /// GPT-2 medium-sized as in the paper (L=12, d=768, H=12), GPT-2's `<|endoftext|>` as BOS/EOS.
+    pub fn paper() -> Self {
+        GeneratorConfig {
+            gpt2: Gpt2Config::paper(),
+            prefix: PrefixConfig::paper(),
+            bos_token_id: 50256,
+            eos_token_id: 50256,
+        }
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        self.gpt2.validate()?;
+        self.prefix.validate()?;
+        for (field, id) in [
+            ("bos_token_id", self.bos_token_id),
+            ("eos_token_id", self.eos_token_id),
+        ] {
+            if id < 0 || id >= self.gpt2.vocab_size {
+                return Err(ModelError::config(
+                    field,
+                    format!("{id} outside vocabulary of {}", self.gpt2.vocab_size),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Parameters: `transformer.*` (HF GPT-2 names) and `prefix.*`.
+pub struct Generator {
+    pub vs: VarStore,
+    pub lm: Gpt2Model,
+    pub prefix: TrajectoryPrefix,
+    pub config: GeneratorConfig,
+}
+
+/// Soft or hard instruction tokens fed to the generator's text positions.
+pub enum TextInput<'a> {
+    /// `(B, T)` ids.
+    Ids(&'a Tensor),
+    /// `(B, T, V)` distributions (Gumbel-softmax samples) multiplied into `wte`.
+    Soft(&'a Tensor),
+}
+
+impl Generator {
+    pub fn new(config: &GeneratorConfig, device: Device) -> Result<Self> {
+        config.validate()?;
+        let vs = VarStore::new(device);
+        let lm = Gpt2Model::new(vs.root() / "transformer", &config.gpt2)?;
+        let g = &config.gpt2;
+        let prefix = TrajectoryPrefix::new(
+            vs.root() / "prefix",
+            &config.prefix,
+            g.n_embd,
+            g.initializer_range,
+            g.layer_norm_epsilon,
+        )?;
+        Ok(Generator {
+            vs,
+            lm,
+            prefix,
+            config: config.clone(),
+        })
+    }
+
+    pub fn device(&self) -> Device {
+        self.vs.device()
+    }
+
+    /// The prefix embeddings, their mask and positions: the decoder's starting state.
+    ///
+    /// # Shapes
+    /// -> `embeds: (B, P, H)`, `mask: (B, P)`, `positions: (B, P)`.
+    pub fn prefix_state(&self, prefix: &PrefixTensors) -> Result<(Tensor, Tensor, Tensor)> {
+        let embeds = self
+            .prefix
+            .forward(prefix, &self.lm.wte, self.config.bos_token_id)?;
+        let positions = positions_from_mask(&prefix.mask);
+        Ok((embeds, prefix.mask.shallow_clone(), positions))
+    }
+
+    /// Hidden states at `BOS, x_1, …, x_{T-1}`: row `j` predicts text token `j`.
+    ///
+    /// # Shapes
+    /// `prefix: (B, P)`, text `(B, T)` or `(B, T, V)`, `text_mask: (B, T)` -> `(B, T, H)`;
+    /// only the first `T - 1` text inputs are read (the last target has no successor).
+    pub fn forward_text(
+        &self,
+        prefix: &PrefixTensors,
+        text: TextInput,
+        text_mask: &Tensor,
+        train: bool,
+    ) -> Result<Tensor> {
+        let (pe, pmask, _) = self.prefix_state(prefix)?;
+        let (b, p) = (prefix.batch(), prefix.len());
+        let t = text_mask.size()[1];
+        let te = match text {
+            TextInput::Ids(ids) => self
+                .prefix
+                .embed_text(&ids.narrow(1, 0, t - 1), &self.lm.wte),
+            TextInput::Soft(probs) => {
+                if probs.size().len() != 3 || probs.size()[2] != self.config.gpt2.vocab_size {
+                    return Err(ModelError::input(
+                        "text",
+                        format!(
+                            "soft tokens {:?} are not (B, T, V={})",
+                            probs.size(),
+                            self.config.gpt2.vocab_size
+                        ),
+                    ));
+                }
+                self.prefix
+                    .embed_soft_text(&probs.narrow(1, 0, t - 1), &self.lm.wte)
+            }
+        };
+        if te.size()[0] != b {
+            return Err(ModelError::input(
+                "text",
+                format!("batch {} != prefix batch {b}", te.size()[0]),
+            ));
+        }
+        let total = p + t - 1;
+        if total > self.config.gpt2.n_positions {
+            return Err(ModelError::input(
+                "text",
+                format!(
+                    "prefix {p} + text {t} positions exceed n_positions {}",
+                    self.config.gpt2.n_positions
+                ),
+            ));
+        }
+        let embeds = Tensor::cat(&[pe, te], 1);
+        let mask = Tensor::cat(
+            &[pmask, text_mask.narrow(1, 0, t - 1).to_kind(Kind::Int64)],
+            1,
+        );
+        let positions = positions_from_mask(&mask);
+        let padded = mask.min().int64_value(&[]) == 0;
+        let input = Gpt2Input {
+            embeds: &embeds,
+            position_ids: &positions,
+            attention_mask: padded.then_some(&mask),
+        };
+        let hidden = self.lm.forward(&input, None, train)?;
+        Ok(hidden.narrow(1, p - 1, t))
+    }
+
+    /// Teacher-forced next-token logits for `text.targets`.
+    ///
+    /// # Shapes
+    /// `prefix: (B, P)`, `text.targets: (B, T)` -> `(B, T, V)`; row `j` scores target `j`.
+    pub fn teacher_forced_logits(
+        &self,
+        prefix: &PrefixTensors,
+        text: &TextBatch,
+        train: bool,
+    ) -> Result<Tensor> {
+        let h = self.forward_text(prefix, TextInput::Ids(&text.targets), &text.mask, train)?;
+        Ok(self.lm.logits(&h))
+    }
+
+    /// Like [`Self::teacher_forced_logits`] with soft inputs `(B, T, V)` (differentiable rollouts).
+    pub fn soft_logits(
+        &self,
+        prefix: &PrefixTensors,
+        probs: &Tensor,
+        mask: &Tensor,
+        train: bool,
+    ) -> Result<Tensor> {
+        let h = self.forward_text(prefix, TextInput::Soft(probs), mask, train)?;
+        Ok(self.lm.logits(&h))
+    }
+}
