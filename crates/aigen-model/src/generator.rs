@@ -4,6 +4,7 @@
 
 use crate::batch::{positions_from_mask, PrefixTensors, TextBatch};
 use crate::config::Gpt2Config;
+use crate::decode::{decode, DecodeOptions, DecodeStart, Decoded};
 use crate::error::{ModelError, Result};
 use crate::gpt2::{Gpt2Input, Gpt2Model};
 use crate::prefix::{PrefixConfig, TrajectoryPrefix};
@@ -193,5 +194,21 @@ impl Generator {
     ) -> Result<Tensor> {
         let h = self.forward_text(prefix, TextInput::Soft(probs), mask, train)?;
         Ok(self.lm.logits(&h))
+    }
+
+    /// Decodes one instruction per trajectory (no autograd; see [`crate::decode`]).
+    ///
+    /// # Shapes
+    /// `prefix: (B, P)` -> `B` token lists without EOS.
+    pub fn generate(&self, prefix: &PrefixTensors, options: &DecodeOptions) -> Result<Decoded> {
+        let _guard = tch::no_grad_guard();
+        let (embeds, mask, positions) = self.prefix_state(prefix)?;
+        let start = DecodeStart {
+            embeds,
+            mask,
+            positions,
+        };
+        let embed = |ids: &Tensor| self.prefix.embed_text(ids, &self.lm.wte);
+        decode(&self.lm, &start, &embed, self.config.eos_token_id, options)
     }
 }

@@ -346,3 +346,395 @@ mod bridge {
         assert_eq!(run(&lm.model), run(&g.lm));
     }
 }
+
+mod decoding {
+    use super::*;
+    use aigen_model::batch::{PrefixBatch, PrefixTensors, StepGeometry, TrajectoryInput};
+    use aigen_model::config::Gpt2Config;
+    use aigen_model::decode::{DecodeOptions, Strategy};
+    use aigen_model::generator::{Generator, GeneratorConfig, TextInput};
+    use aigen_model::prefix::PrefixConfig;
+
+    const V: i64 = 40;
+
+    fn generator() -> Generator {
+        tch::manual_seed(11);
+        let config = GeneratorConfig {
+            gpt2: Gpt2Config::sized(V, 64, 32, 2, 4),
+            prefix: PrefixConfig {
+                visual_width: 5,
+                use_visual: true,
+                use_objects: true,
+                use_geometry: true,
+            },
+            bos_token_id: V - 1,
+            eos_token_id: V - 1,
+        };
+        let g = Generator::new(&config, Device::Cpu).unwrap();
+        // Larger weights than HF's init, so that greedy paths are long and varied.
+        tch::no_grad(|| {
+            for (_, mut v) in g.vs.variables() {
+                let noise = v.randn_like() * 0.3;
+                let _ = v.g_add_(&noise);
+            }
+        });
+        g
+    }
+
+    fn trajectory(steps: usize, objects: Vec<i64>, seed: f32) -> TrajectoryInput {
+        TrajectoryInput {
+            visual: (0..steps * 5)
+                .map(|i| ((i as f32 + seed) * 0.37).sin())
+                .collect(),
+            geometry: (0..steps)
+                .map(|s| StepGeometry {
+                    turn_rad: s as f32 * 0.5 - seed,
+                    elevation_change_rad: 0.1,
+                    distance_m: 2.0 + s as f32,
+                    level: 0.0,
+                })
+                .collect(),
+            object_tokens: objects,
+        }
+    }
+
+    fn batch(g: &Generator, xs: &[TrajectoryInput]) -> PrefixTensors {
+        PrefixBatch::new(xs, &g.config.prefix, V)
+            .unwrap()
+            .to_device(Device::Cpu)
+    }
+
+    /// Greedy without a cache: recompute the whole sequence for every new token.
+    fn naive_greedy(g: &Generator, x: &TrajectoryInput, max_new: usize) -> Vec<i64> {
+        let prefix = batch(g, std::slice::from_ref(x));
+        let mut seq: Vec<i64> = Vec::new();
+        for _ in 0..max_new {
+            let mut ids = seq.clone();
+            ids.push(0);
+            let n = ids.len() as i64;
+            let ids = Tensor::from_slice(&ids).view([1, n]);
+            let mask = ids.ones_like();
+            let h = tch::no_grad(|| g.forward_text(&prefix, TextInput::Ids(&ids), &mask, false))
+                .unwrap();
+            let next =
+                g.lm.logits(&h.select(1, n - 1))
+                    .argmax(-1, false)
+                    .int64_value(&[0]);
+            if next == g.config.eos_token_id {
+                break;
+            }
+            seq.push(next);
+        }
+        seq
+    }
+
+    #[test]
+    fn cached_batched_greedy_equals_naive_recomputation_per_row() {
+        let g = generator();
+        let xs = vec![
+            trajectory(3, vec![4, 5], 0.0),
+            trajectory(1, vec![], 1.0),
+            trajectory(2, vec![7, 8, 9, 10], 2.0),
+        ];
+        let out = g
+            .generate(&batch(&g, &xs), &DecodeOptions::greedy(12))
+            .unwrap();
+        for (i, x) in xs.iter().enumerate() {
+            assert_eq!(out.tokens[i], naive_greedy(&g, x, 12), "row {i}");
+        }
+        assert!(
+            out.tokens.iter().any(|t| t.len() >= 3),
+            "degenerate test: {:?}",
+            out.tokens
+        );
+    }
+
+    fn sum_logprob(g: &Generator, x: &TrajectoryInput, tokens: &[i64], with_eos: bool) -> f64 {
+        let prefix = batch(g, std::slice::from_ref(x));
+        let mut ids = tokens.to_vec();
+        if with_eos {
+            ids.push(g.config.eos_token_id);
+        }
+        let n = ids.len() as i64;
+        let ids_t = Tensor::from_slice(&ids).view([1, n]);
+        let h = tch::no_grad(|| {
+            g.forward_text(&prefix, TextInput::Ids(&ids_t), &ids_t.ones_like(), false)
+        })
+        .unwrap();
+        let logp = g.lm.logits(&h).log_softmax(-1, Kind::Double);
+        logp.gather(2, &ids_t.unsqueeze(-1), false)
+            .sum(Kind::Double)
+            .double_value(&[])
+    }
+
+    #[test]
+    fn beam_search_scores_are_length_normalised_log_probabilities() {
+        let g = generator();
+        let xs = vec![trajectory(2, vec![3], 0.5), trajectory(3, vec![], 1.5)];
+        let prefix = batch(&g, &xs);
+        let greedy = g.generate(&prefix, &DecodeOptions::greedy(10)).unwrap();
+        let beam1 = DecodeOptions {
+            strategy: Strategy::Beam {
+                width: 1,
+                length_penalty: 1.0,
+            },
+            ..DecodeOptions::greedy(10)
+        };
+        assert_eq!(g.generate(&prefix, &beam1).unwrap().tokens, greedy.tokens);
+        let lp = 0.7;
+        let beam = DecodeOptions {
+            strategy: Strategy::Beam {
+                width: 4,
+                length_penalty: lp,
+            },
+            ..DecodeOptions::greedy(10)
+        };
+        let out = g.generate(&prefix, &beam).unwrap();
+        for (i, x) in xs.iter().enumerate() {
+            let t = &out.tokens[i];
+            let ended = t.len() < 10;
+            let len = t.len() + usize::from(ended);
+            let want = sum_logprob(&g, x, t, ended) / (len as f64).powf(lp);
+            assert!(
+                (out.scores[i] - want).abs() < 1e-4,
+                "row {i}: beam score {} vs recomputed {want}",
+                out.scores[i]
+            );
+        }
+    }
+
+    #[test]
+    fn sampling_is_seeded_and_top_k_one_is_greedy() {
+        let g = generator();
+        let xs = vec![trajectory(2, vec![3], 0.5), trajectory(3, vec![6], 1.5)];
+        let prefix = batch(&g, &xs);
+        let sample = |seed, top_k, top_p| {
+            let o = DecodeOptions {
+                strategy: Strategy::Sample {
+                    temperature: 1.3,
+                    top_k,
+                    top_p,
+                },
+                max_new_tokens: 15,
+                no_repeat_ngram: 0,
+                seed,
+            };
+            g.generate(&prefix, &o).unwrap().tokens
+        };
+        assert_eq!(sample(5, 0, 0.9), sample(5, 0, 0.9));
+        let draws: Vec<_> = (0..6).map(|s| sample(s, 0, 1.0)).collect();
+        assert!(
+            draws.iter().any(|d| d != &draws[0]),
+            "six seeds gave identical samples"
+        );
+        assert_eq!(
+            sample(9, 1, 1.0),
+            g.generate(&prefix, &DecodeOptions::greedy(15))
+                .unwrap()
+                .tokens
+        );
+        // top_p that keeps only the top token is greedy too.
+        assert_eq!(
+            sample(9, 0, 1e-6),
+            g.generate(&prefix, &DecodeOptions::greedy(15))
+                .unwrap()
+                .tokens
+        );
+    }
+
+    #[test]
+    fn no_repeat_ngram_forbids_repeated_bigrams() {
+        let g = generator();
+        let xs = vec![trajectory(2, vec![3], 0.5), trajectory(3, vec![6], 1.5)];
+        let prefix = batch(&g, &xs);
+        for strategy in [
+            Strategy::Greedy,
+            Strategy::Beam {
+                width: 3,
+                length_penalty: 1.0,
+            },
+        ] {
+            let o = DecodeOptions {
+                strategy,
+                max_new_tokens: 30,
+                no_repeat_ngram: 2,
+                seed: 0,
+            };
+            for t in g.generate(&prefix, &o).unwrap().tokens {
+                let mut seen = std::collections::HashSet::new();
+                for w in t.windows(2) {
+                    assert!(seen.insert((w[0], w[1])), "repeated bigram {w:?} in {t:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn bad_decoding_options_are_errors() {
+        let g = generator();
+        let prefix = batch(&g, &[trajectory(1, vec![], 0.0)]);
+        let too_long = DecodeOptions::greedy(1000);
+        let e = g.generate(&prefix, &too_long).unwrap_err().to_string();
+        assert!(e.contains("n_positions"), "{e}");
+        let hot = DecodeOptions {
+            strategy: Strategy::Sample {
+                temperature: 0.0,
+                top_k: 0,
+                top_p: 1.0,
+            },
+            ..DecodeOptions::greedy(3)
+        };
+        assert!(g
+            .generate(&prefix, &hot)
+            .unwrap_err()
+            .to_string()
+            .contains("temperature"));
+    }
+}
+
+mod bad_input {
+    use super::*;
+    use aigen_model::batch::{PrefixBatch, StepGeometry, TrajectoryInput};
+    use aigen_model::prefix::PrefixConfig;
+    use aigen_model::weights;
+
+    fn rewrite(edit: impl Fn(&mut Vec<(String, Tensor)>)) -> tempfile::TempDir {
+        let tmp = tempfile::tempdir().unwrap();
+        let src = fixture("gpt2_tiny");
+        std::fs::copy(src.join("config.json"), tmp.path().join("config.json")).unwrap();
+        let mut t: Vec<_> = read_all(&src.join("model.safetensors"), Device::Cpu)
+            .unwrap()
+            .into_iter()
+            .collect();
+        edit(&mut t);
+        weights::save(&tmp.path().join("model.safetensors"), &t).unwrap();
+        tmp
+    }
+
+    fn load_err(dir: &Path) -> String {
+        match Gpt2Lm::from_hf_dir(dir, Device::Cpu) {
+            Ok(_) => panic!("loaded a broken checkpoint"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn checkpoint_errors_name_the_tensor() {
+        let missing = rewrite(|t| t.retain(|(n, _)| n != "transformer.h.1.mlp.c_fc.bias"));
+        let e = load_err(missing.path());
+        assert!(
+            e.contains("lacks tensor `transformer.h.1.mlp.c_fc.bias`"),
+            "{e}"
+        );
+        let extra = rewrite(|t| {
+            t.push((
+                "transformer.h.9.ln_1.weight".into(),
+                Tensor::zeros([32], (Kind::Float, Device::Cpu)),
+            ))
+        });
+        let e = load_err(extra.path());
+        assert!(
+            e.contains("unexpected tensor `transformer.h.9.ln_1.weight`"),
+            "{e}"
+        );
+        let shaped = rewrite(|t| {
+            for (n, x) in t.iter_mut() {
+                if n == "transformer.h.0.attn.c_attn.weight" {
+                    *x = x.tr().contiguous(); // Linear layout instead of Conv1D
+                }
+            }
+        });
+        let e = load_err(shaped.path());
+        assert!(
+            e.contains("`transformer.h.0.attn.c_attn.weight` has shape [96, 32]"),
+            "{e}"
+        );
+        let dir = rewrite(|_| {});
+        std::fs::write(
+            dir.path().join("config.json"),
+            r#"{"vocab_size": 97, "n_positions": 32, "n_embd": 30, "n_layer": 2, "n_head": 4}"#,
+        )
+        .unwrap();
+        let e = load_err(dir.path());
+        assert!(e.contains("n_embd"), "{e}");
+    }
+
+    #[test]
+    fn prefix_batch_rejects_wrong_widths_and_ids() {
+        let cfg = PrefixConfig {
+            visual_width: 4,
+            use_visual: true,
+            use_objects: true,
+            use_geometry: true,
+        };
+        let step = StepGeometry {
+            turn_rad: 0.0,
+            elevation_change_rad: 0.0,
+            distance_m: 1.0,
+            level: 0.0,
+        };
+        let bad_width = TrajectoryInput {
+            visual: vec![0.0; 6],
+            geometry: vec![step; 2],
+            object_tokens: vec![],
+        };
+        let e = PrefixBatch::new(&[bad_width], &cfg, 10)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("trajectories[0].visual"), "{e}");
+        let good = TrajectoryInput {
+            visual: vec![0.0; 4],
+            geometry: vec![step],
+            object_tokens: vec![3],
+        };
+        let bad_id = TrajectoryInput {
+            visual: vec![0.0; 4],
+            geometry: vec![step],
+            object_tokens: vec![10],
+        };
+        let e = PrefixBatch::new(&[good, bad_id], &cfg, 10)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("trajectories[1].object_tokens"), "{e}");
+    }
+
+    #[test]
+    fn prefix_flattening_order_and_ablations() {
+        let step = StepGeometry {
+            turn_rad: 0.0,
+            elevation_change_rad: 0.0,
+            distance_m: 1.0,
+            level: 0.0,
+        };
+        let long = TrajectoryInput {
+            visual: vec![0.0; 8],
+            geometry: vec![step; 2],
+            object_tokens: vec![5, 6],
+        };
+        let short = TrajectoryInput {
+            visual: vec![0.0; 4],
+            geometry: vec![step],
+            object_tokens: vec![],
+        };
+        let all = PrefixConfig {
+            visual_width: 4,
+            use_visual: true,
+            use_objects: true,
+            use_geometry: true,
+        };
+        let b = PrefixBatch::new(&[long.clone(), short.clone()], &all, 10).unwrap();
+        assert_eq!(b.len, 7);
+        // V G V G O O BOS  |  left padding, then V G BOS.
+        assert_eq!(&b.segment[..7], &[0, 2, 0, 2, 1, 1, 3]);
+        assert_eq!(&b.mask[7..], &[0, 0, 0, 0, 1, 1, 1]);
+        assert_eq!(&b.segment[11..], &[0, 2, 3]);
+        let no_objects = PrefixConfig {
+            use_objects: false,
+            use_geometry: false,
+            ..all
+        };
+        let b = PrefixBatch::new(&[long, short], &no_objects, 10).unwrap();
+        assert_eq!(&b.segment[..3], &[0, 0, 3]);
+        assert_eq!(b.object_tokens.len(), 0);
+    }
+}
