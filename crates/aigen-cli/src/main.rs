@@ -31,6 +31,8 @@ enum Command {
     Data(cmd::data::DataCommand),
     /// Write the synthetic demo world (graphs, objects, annotations) to a directory.
     Demo(cmd::demo::Args),
+    /// Export generated instructions as R2R/REVERIE JSON or DUET `_enc.json` / `_enc.jsonl`.
+    Export(cmd::export::Args),
     /// Caption metrics (coco-caption numbers, natively) and diversity of generated instructions.
     Eval(cmd::eval::Args),
     /// Sample HM3D-AutoVLN-style trajectories (target object, end where visible, shortest path).
@@ -57,6 +59,7 @@ fn main() -> ExitCode {
         Command::Quickstart(args) => cmd::quickstart::run(args),
         Command::Data(c) => cmd::data::run(c),
         Command::Demo(args) => cmd::demo::run(args),
+        Command::Export(args) => cmd::export::run(args),
         Command::Eval(args) => cmd::eval::run(args),
         Command::SamplePaths(args) => cmd::sample_paths::run(args),
     };

@@ -167,3 +167,126 @@ fn sample_paths_on_the_demo_world_is_seeded() {
     assert_ne!(a, run("c.jsonl", "2"));
     assert_eq!(a.lines().count(), 30);
 }
+
+fn env_dir(var: &str) -> Option<std::path::PathBuf> {
+    let v = std::env::var_os(var).map(std::path::PathBuf::from);
+    if v.is_none() {
+        eprintln!("SKIPPED: {var} not set; real-data test not run");
+    }
+    v
+}
+
+/// One generated-instruction line per text, on a dummy two-viewpoint path.
+fn generated_lines(texts: &[(String, String)]) -> String {
+    texts
+        .iter()
+        .map(|(id, t)| {
+            serde_json::json!({"id": id, "scan": "s", "path": ["a", "b"], "heading": 0.5, "objid": "3",
+                "pos_vps": ["b"], "instruction": t})
+            .to_string()
+                + "\n"
+        })
+        .collect()
+}
+
+#[test]
+fn duet_export_matches_hugging_face_bert_ids() {
+    let Some(models) = env_dir("AIGEN_MODELS") else {
+        return;
+    };
+    let tokenizer = models.join("all-MiniLM-L6-v2/tokenizer.json");
+    let fixture: serde_json::Value =
+        serde_json::from_str(include_str!("fixtures/bert_ids.json")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let export = |texts: &[(String, String)]| -> Vec<serde_json::Value> {
+        let input = dir.path().join("gen.jsonl");
+        let out = dir.path().join("out.jsonl");
+        std::fs::write(&input, generated_lines(texts)).unwrap();
+        let o = aigen(&[
+            "export",
+            "--input",
+            input.to_str().unwrap(),
+            "--format",
+            "duet-enc-jsonl",
+            "--tokenizer",
+            tokenizer.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        std::fs::read_to_string(out)
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
+    };
+    let tricky: Vec<(String, String)> = fixture["tricky"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .enumerate()
+        .map(|(i, t)| (format!("t{i}"), t["text"].as_str().unwrap().to_owned()))
+        .collect();
+    for (line, expected) in export(&tricky)
+        .iter()
+        .zip(fixture["tricky"].as_array().unwrap())
+    {
+        assert_eq!(
+            line["instr_encoding"], expected["ids"],
+            "{}",
+            expected["text"]
+        );
+        assert_eq!(
+            line["instr_id"].as_str().unwrap().split('_').nth(1),
+            Some("3")
+        );
+    }
+
+    let Some(data) = env_dir("AIGEN_DATA") else {
+        return;
+    };
+    let mut texts = Vec::new();
+    for file in ["R2R/R2R_val_unseen.json", "REVERIE/REVERIE_val_unseen.json"] {
+        let records: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(data.join(file)).unwrap()).unwrap();
+        for r in records.as_array().unwrap() {
+            let key = if file.starts_with("R2R") {
+                r["path_id"].to_string()
+            } else {
+                r["id"].as_str().unwrap().to_owned()
+            };
+            for (k, t) in r["instructions"].as_array().unwrap().iter().enumerate() {
+                texts.push((format!("{file}\t{key}_{k}"), t.as_str().unwrap().to_owned()));
+            }
+        }
+    }
+    let lines = export(&texts);
+    assert_eq!(lines.len() as u64, fixture["all_count"].as_u64().unwrap());
+    use sha2::Digest;
+    let mut digest = sha2::Sha256::new();
+    let mut by_id = std::collections::HashMap::new();
+    for (line, (id, _)) in lines.iter().zip(&texts) {
+        let ids: Vec<String> = line["instr_encoding"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.to_string())
+            .collect();
+        digest.update(format!("{id}\t{}\n", ids.join(" ")).as_bytes());
+        by_id.insert(id.clone(), line["instr_encoding"].clone());
+    }
+    for s in fixture["sample"].as_array().unwrap() {
+        let id = format!(
+            "{}\t{}",
+            s["file"].as_str().unwrap(),
+            s["instr_id"].as_str().unwrap()
+        );
+        assert_eq!(by_id[&id], s["ids"], "{id}");
+    }
+    let hex: String = digest
+        .finalize()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    assert_eq!(hex, fixture["all_sha256"].as_str().unwrap());
+}

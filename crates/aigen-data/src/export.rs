@@ -192,6 +192,22 @@ pub fn duet_enc_jsonl(
     Ok(out)
 }
 
+/// Reads `aigen generate` output: one [`GeneratedInstruction`] a line.
+pub fn load_generated_jsonl(path: &std::path::Path) -> Result<Vec<GeneratedInstruction>> {
+    let text = crate::json::read_text(path)?;
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let item: GeneratedInstruction = serde_json::from_str(line).map_err(|e| {
+            DataError::field(path, format!("line {}", i + 1), "<record>", e.to_string())
+        })?;
+        out.push(item);
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

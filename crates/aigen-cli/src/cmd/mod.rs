@@ -4,5 +4,6 @@
 pub mod data;
 pub mod demo;
 pub mod eval;
+pub mod export;
 pub mod quickstart;
 pub mod sample_paths;
