@@ -33,6 +33,9 @@ enum Command {
     Demo(cmd::demo::Args),
     /// Export generated instructions as R2R/REVERIE JSON or DUET `_enc.json` / `_enc.jsonl`.
     Export(cmd::export::Args),
+    /// Inspect and check precomputed panorama feature files (TSV, HDF5, safetensors).
+    #[command(subcommand)]
+    Features(cmd::features::FeaturesCommand),
     /// Caption metrics (coco-caption numbers, natively) and diversity of generated instructions.
     Eval(cmd::eval::Args),
     /// Sample HM3D-AutoVLN-style trajectories (target object, end where visible, shortest path).
@@ -60,6 +63,7 @@ fn main() -> ExitCode {
         Command::Data(c) => cmd::data::run(c),
         Command::Demo(args) => cmd::demo::run(args),
         Command::Export(args) => cmd::export::run(args),
+        Command::Features(c) => cmd::features::run(c),
         Command::Eval(args) => cmd::eval::run(args),
         Command::SamplePaths(args) => cmd::sample_paths::run(args),
     };

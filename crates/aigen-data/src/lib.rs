@@ -7,6 +7,7 @@ pub mod annotations;
 pub mod demo;
 pub mod error;
 pub mod export;
+pub mod features;
 pub mod graph;
 pub mod ids;
 pub mod json;

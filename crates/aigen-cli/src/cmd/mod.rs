@@ -5,5 +5,6 @@ pub mod data;
 pub mod demo;
 pub mod eval;
 pub mod export;
+pub mod features;
 pub mod quickstart;
 pub mod sample_paths;
