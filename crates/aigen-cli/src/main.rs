@@ -38,6 +38,8 @@ enum Command {
     Features(cmd::features::FeaturesCommand),
     /// Caption metrics (coco-caption numbers, natively) and diversity of generated instructions.
     Eval(cmd::eval::Args),
+    /// Score agent trajectories on an R2R or REVERIE split (SR, SPL, nDTW, RGS, ...).
+    NavEval(cmd::nav_eval::Args),
     /// Sample HM3D-AutoVLN-style trajectories (target object, end where visible, shortest path).
     SamplePaths(cmd::sample_paths::Args),
 }
@@ -65,6 +67,7 @@ fn main() -> ExitCode {
         Command::Export(args) => cmd::export::run(args),
         Command::Features(c) => cmd::features::run(c),
         Command::Eval(args) => cmd::eval::run(args),
+        Command::NavEval(args) => cmd::nav_eval::run(args),
         Command::SamplePaths(args) => cmd::sample_paths::run(args),
     };
     match result {

@@ -6,5 +6,6 @@ pub mod demo;
 pub mod eval;
 pub mod export;
 pub mod features;
+pub mod nav_eval;
 pub mod quickstart;
 pub mod sample_paths;

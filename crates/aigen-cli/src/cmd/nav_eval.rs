@@ -1,0 +1,178 @@
+//! `aigen nav-eval`: score an agent's trajectories on an R2R or REVERIE split (TL, NE, SR, OSR,
+//! SPL, nDTW, SDTW on R2R; TL, SR, OSR, SPL, RGS, RGSPL on REVERIE).
+
+use crate::Outcome;
+use aigen_data::annotations::load_episodes;
+use aigen_data::objects::ObjectTable;
+use aigen_data::{Dataset, GraphSet};
+use aigen_metrics::nav::{load_predictions, NavEvaluator, NavItem, NavReport, NavSummary, Unit};
+use anyhow::{bail, Context};
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// The agent's results: R2R format `[{instr_id, trajectory: [[viewpoint, heading,
+    /// elevation], ...]}]` or DUET's `[{instr_id, trajectory: [[viewpoints], ...], pred_objid}]`.
+    pub predictions: PathBuf,
+    /// The annotation file the agent ran on (R2R or REVERIE, with ground-truth paths).
+    #[arg(long)]
+    pub split: PathBuf,
+    /// Directory of `<scan>_connectivity.json` files [default: <data-root>/Matterport3D/connectivity].
+    #[arg(long)]
+    pub connectivity: Option<PathBuf>,
+    /// REVERIE object boxes (merged `BBoxes.json`, or a directory of per-viewpoint files), which
+    /// say where each target is visible [default: <data-root>/REVERIE/BBoxes.json].
+    #[arg(long)]
+    pub bboxes: Option<PathBuf>,
+    /// Root of a data directory laid out like `../shared/data` (or the demo world).
+    #[arg(long, env = "AIGEN_DATA")]
+    pub data_root: Option<PathBuf>,
+    /// Also write the scores as JSON to this file.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Print (and write to the JSON) the scores of every instruction.
+    #[arg(long)]
+    pub per_item: bool,
+}
+
+/// What `--json` writes, fields in this order.
+#[derive(serde::Serialize)]
+struct JsonReport<'a> {
+    split: String,
+    predictions: String,
+    summary: &'a NavSummary,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    per_item: Option<&'a [NavItem]>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<Outcome> {
+    let started = Instant::now();
+    let graphs_dir = match (&args.connectivity, &args.data_root) {
+        (Some(d), _) => d.clone(),
+        (None, Some(root)) => root.join("Matterport3D/connectivity"),
+        (None, None) => bail!(
+            "no connectivity graphs: give --connectivity <dir> or --data-root <dir> (or set AIGEN_DATA)"
+        ),
+    };
+    if !graphs_dir.is_dir() {
+        bail!(
+            "connectivity directory {} does not exist",
+            graphs_dir.display()
+        );
+    }
+    let episodes = load_episodes(&args.split)?;
+    let dataset = episodes.first().map(|e| e.dataset);
+    let objects = if dataset == Some(Dataset::Reverie) {
+        let path = match (&args.bboxes, &args.data_root) {
+            (Some(p), _) => p.clone(),
+            (None, Some(root)) => root.join("REVERIE/BBoxes.json"),
+            (None, None) => bail!(
+                "{} is a REVERIE split: give --bboxes <BBoxes.json> (where targets are visible)",
+                args.split.display()
+            ),
+        };
+        let table = if path.is_dir() {
+            ObjectTable::load_reverie_dir(&path)
+        } else {
+            ObjectTable::load_reverie_merged(&path)
+        }
+        .with_context(|| format!("reading object boxes {}", path.display()))?;
+        Some(table.object_viewpoints())
+    } else {
+        None
+    };
+    let evaluator = NavEvaluator::new(&args.split, &episodes, objects.as_ref())?;
+    let predictions = load_predictions(&args.predictions)?;
+    let mut graphs = GraphSet::new(graphs_dir);
+    let report = evaluator.evaluate(&args.predictions, &predictions, &mut graphs)?;
+    tracing::info!(
+        "scored {} trajectories in {:.0?}",
+        report.per_item.len(),
+        started.elapsed()
+    );
+    print_table(&args, &report);
+    let s = &report.summary;
+    if let Some(n) = s.rgs_without_success.filter(|&n| n > 0) {
+        tracing::warn!(
+            "{n} item(s) name the right object but stop where it is not visible: RGS counts them \
+             0 (DUET's evaluator would count them 1)"
+        );
+    }
+    if let Some(n) = s.without_pred_objid.filter(|&n| n > 0) {
+        tracing::warn!("{n} of {} item(s) have no `pred_objid` (RGS 0)", s.items);
+    }
+    if let Some(out) = &args.json {
+        let value = JsonReport {
+            split: args.split.display().to_string(),
+            predictions: args.predictions.display().to_string(),
+            summary: &report.summary,
+            per_item: args.per_item.then_some(report.per_item.as_slice()),
+        };
+        aigen_data::json::write_atomic(out, serde_json::to_string_pretty(&value)?.as_bytes())?;
+        tracing::info!("wrote {}", out.display());
+    }
+    Ok(Outcome::Ok)
+}
+
+fn print_table(args: &Args, report: &NavReport) {
+    let s = &report.summary;
+    println!(
+        "{} {}: {} instructions ({})",
+        s.dataset.name(),
+        args.split.display(),
+        s.items,
+        args.predictions.display()
+    );
+    let metrics = s.metrics();
+    if args.per_item {
+        let header: Vec<String> = metrics.iter().map(|m| label(m.0, m.2)).collect();
+        println!("{:<24} {}", "instr_id", columns(&header));
+        for item in &report.per_item {
+            println!(
+                "{:<24} {}",
+                item.instr_id,
+                columns(&values(&item.metrics()))
+            );
+        }
+        println!("{:<24} {}", "mean", columns(&values(&metrics)));
+    } else {
+        for (name, value, unit) in &metrics {
+            println!(
+                "{:<10} {:>8}",
+                label(name, *unit),
+                format_value(*value, *unit)
+            );
+        }
+    }
+}
+
+fn label(name: &str, unit: Unit) -> String {
+    match unit {
+        Unit::Metres => format!("{name} (m)"),
+        Unit::Rate => format!("{name} (%)"),
+    }
+}
+
+/// Metres with 2 decimals; rates ×100 with 2 decimals, as papers print them.
+fn format_value(value: f64, unit: Unit) -> String {
+    match unit {
+        Unit::Metres => format!("{value:.2}"),
+        Unit::Rate => format!("{:.2}", 100.0 * value),
+    }
+}
+
+fn values(metrics: &[(&str, f64, Unit)]) -> Vec<String> {
+    metrics
+        .iter()
+        .map(|&(_, v, u)| format_value(v, u))
+        .collect()
+}
+
+fn columns(cells: &[String]) -> String {
+    cells
+        .iter()
+        .map(|c| format!("{c:>9}"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
