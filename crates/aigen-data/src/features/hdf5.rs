@@ -19,9 +19,7 @@ pub use disabled::Hdf5Store;
 
 #[cfg(feature = "hdf5")]
 mod enabled {
-    use super::super::{
-        display_path, feature_error, missing_key, DimCheck, FeatureFormat, VIEWS_PER_PANORAMA,
-    };
+    use super::super::{display_path, feature_error, missing_key, DimCheck, FeatureFormat};
     use super::*;
     use crate::error::DataError;
     use crate::features::StoredDtype;
@@ -140,7 +138,6 @@ mod enabled {
                     .collect(),
                 _ => ds.read_f32().map_err(read_error)?,
             };
-            debug_assert_eq!(data.len(), VIEWS_PER_PANORAMA * self.dim);
             ViewFeatures::new(self.dim, data).map_err(|m| feature_error(&self.source, &key, m))
         }
 
