@@ -45,12 +45,60 @@ pub(crate) fn read_text(path: &Path) -> Result<String> {
 
 pub(crate) fn read_json(path: &Path) -> Result<Value> {
     let text = read_text(path)?;
-    serde_json::from_str(&text).map_err(|e| MetricsError::Json {
+    serde_json::from_str(&text).map_err(|e| json_err(path, e))
+}
+
+fn json_err(path: &Path, e: serde_json::Error) -> MetricsError {
+    MetricsError::Json {
         path: path.to_path_buf(),
         line: e.line(),
         column: e.column(),
         message: e.to_string(),
-    })
+    }
+}
+
+/// A top-level JSON object's entries in file order. The order matters: it is the order the
+/// toolkit sees (Python dicts keep insertion order), and the last caption of a tokenizer call
+/// is lexed differently.
+struct OrderedObject(Vec<(String, Value)>);
+
+impl<'de> serde::Deserialize<'de> for OrderedObject {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = OrderedObject;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a JSON object")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                mut map: A,
+            ) -> std::result::Result<OrderedObject, A::Error> {
+                let mut out = Vec::new();
+                while let Some((k, v)) = map.next_entry::<String, Value>()? {
+                    out.push((k, v));
+                }
+                Ok(OrderedObject(out))
+            }
+        }
+        d.deserialize_map(V)
+    }
+}
+
+/// The entries of a top-level object in file order (duplicate keys are an error).
+fn ordered_entries(path: &Path) -> Result<Vec<(String, Value)>> {
+    let text = read_text(path)?;
+    let OrderedObject(entries) = serde_json::from_str(&text).map_err(|e| json_err(path, e))?;
+    let mut seen = std::collections::HashSet::new();
+    for (k, _) in &entries {
+        if !seen.insert(k.as_str()) {
+            return Err(MetricsError::DuplicateId {
+                path: path.to_path_buf(),
+                id: k.clone(),
+            });
+        }
+    }
+    Ok(entries)
 }
 
 fn format_err(path: &Path, record: impl Into<String>, message: impl Into<String>) -> MetricsError {
@@ -89,10 +137,10 @@ pub fn load_references(path: &Path, grouping: Option<Grouping>) -> Result<Refere
             }
             Ok(References { keys, texts })
         }
-        Value::Object(map) => {
+        Value::Object(_) => {
             let mut keys = Vec::new();
             let mut texts = Vec::new();
-            for (k, v) in map {
+            for (k, v) in &ordered_entries(path)? {
                 let list = v.as_array().ok_or_else(|| {
                     format_err(
                         path,
@@ -185,8 +233,8 @@ pub fn load_candidates(path: &Path, refs: &References) -> Result<Candidates> {
                 raw.push((id, text.to_string()));
             }
         }
-        Value::Object(map) => {
-            for (id, v) in map {
+        Value::Object(_) => {
+            for (id, v) in &ordered_entries(path)? {
                 let text = v
                     .as_str()
                     .ok_or_else(|| format_err(path, format!("id `{id}`"), "expected a string"))?;

@@ -718,6 +718,17 @@ impl Lexer<'_> {
                 break;
             }
         }
+        // Observed on R2R (`about 05.-1 meter` stays one token in 3.4.1).
+        if j > start
+            && self.at(j) == Some('.')
+            && self.at(j + 1) == Some('-')
+            && self.at(j + 2).is_some_and(|c| c.is_ascii_digit())
+        {
+            j += 2;
+            while self.at(j).is_some_and(|c| c.is_ascii_digit()) {
+                j += 1;
+            }
+        }
         if j == start {
             i
         } else {
