@@ -42,6 +42,8 @@ enum Command {
     NavEval(cmd::nav_eval::Args),
     /// Sample HM3D-AutoVLN-style trajectories (target object, end where visible, shortest path).
     SamplePaths(cmd::sample_paths::Args),
+    /// A self-contained static HTML site: metrics, items on the map, instructions, curves.
+    Report(cmd::report::Args),
 }
 
 /// What a command reports when it ran to the end.
@@ -69,6 +71,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => cmd::eval::run(args),
         Command::NavEval(args) => cmd::nav_eval::run(args),
         Command::SamplePaths(args) => cmd::sample_paths::run(args),
+        Command::Report(args) => cmd::report::run(args),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,

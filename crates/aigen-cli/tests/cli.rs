@@ -290,3 +290,56 @@ fn duet_export_matches_hugging_face_bert_ids() {
         .collect();
     assert_eq!(hex, fixture["all_sha256"].as_str().unwrap());
 }
+
+#[test]
+fn report_writes_a_checked_site() {
+    let dir = tempfile::tempdir().unwrap();
+    demo(&dir.path().join("data"));
+    let split = dir.path().join("data/REVERIE/REVERIE_val_seen.json");
+    let records: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(&split).unwrap()).unwrap();
+    let preds: Vec<serde_json::Value> = records
+        .iter()
+        .map(|r| serde_json::json!({"id": r["id"], "instruction": r["instructions"][0], "score": 0.25}))
+        .collect();
+    let preds_path = dir.path().join("preds.json");
+    std::fs::write(&preds_path, serde_json::Value::Array(preds).to_string()).unwrap();
+    let site = dir.path().join("site");
+    let (data, site_arg) = (dir.path().join("data"), site.to_str().unwrap());
+    let args = [
+        "report",
+        "--split",
+        split.to_str().unwrap(),
+        "--preds",
+        preds_path.to_str().unwrap(),
+        "--data-root",
+        data.to_str().unwrap(),
+        "--out",
+        site_arg,
+        "--check",
+    ];
+    let out = aigen(&args);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains(": 0 problems"),
+        "{}",
+        text(&out.stderr)
+    );
+    assert_eq!(
+        text(&out.stdout).trim(),
+        site.join("index.html").display().to_string()
+    );
+    let items = std::fs::read_dir(site.join("items")).unwrap().count();
+    assert_eq!(items, records.len());
+    // A directory with other files is refused (exit 2, message names it).
+    std::fs::write(dir.path().join("data/notes.txt"), "x").unwrap();
+    let mut foreign = args;
+    foreign[8] = data.to_str().unwrap();
+    let out = aigen(&foreign);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("refusing"),
+        "{}",
+        text(&out.stderr)
+    );
+}

@@ -8,4 +8,5 @@ pub mod export;
 pub mod features;
 pub mod nav_eval;
 pub mod quickstart;
+pub mod report;
 pub mod sample_paths;
