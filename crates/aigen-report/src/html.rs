@@ -99,7 +99,7 @@ h3 { font-size: 1.05rem; margin: 1rem 0 .4rem; }
 table { border-collapse: collapse; margin: .5rem 0; }
 th, td { border: 1px solid var(--line); padding: .3rem .55rem; text-align: left; vertical-align: top; }
 thead th { background: var(--band); }
-td.n, th.n { text-align: right; font-variant-numeric: tabular-nums; }
+td.n, th.n { text-align: right; font-variant-numeric: tabular-nums; white-space: nowrap; }
 caption { text-align: left; font-weight: 600; padding: .25rem 0; }
 .scroll { overflow-x: auto; max-width: 100%; }
 .facts { display: grid; grid-template-columns: repeat(auto-fill, minmax(11rem, 1fr)); gap: .5rem 1rem; margin: .5rem 0; padding: 0; }
@@ -123,7 +123,7 @@ ul.legend { list-style: none; padding: 0; display: flex; flex-wrap: wrap; gap: .
 .steps img { display: block; width: 16rem; max-width: 40vw; height: auto; }
 #items { width: 100%; }
 #items thead th { position: sticky; top: 0; z-index: 1; }
-#items th button { font: inherit; font-weight: 600; background: none; border: 0; padding: 0; color: var(--link); cursor: pointer; text-decoration: underline; }
+#items th button { white-space: nowrap; font: inherit; font-weight: 600; background: none; border: 0; padding: 0; color: var(--link); cursor: pointer; text-decoration: underline; }
 #items th[aria-sort="ascending"] button::after { content: " \25B2"; }
 #items th[aria-sort="descending"] button::after { content: " \25BC"; }
 #items td.text { max-width: 34rem; }

@@ -69,7 +69,7 @@ pub struct Summary {
 }
 
 /// Margin of the close-up map drawn when a path covers a small part of its level.
-const CLOSE_UP_MARGIN_M: f64 = 3.0;
+const CLOSE_UP_MARGIN_M: f64 = 2.0;
 /// Per-item metric columns of the index, in this order when available (toolkit names).
 const INDEX_METRICS: &[&str] = &["CIDEr", "Bleu_4", "METEOR", "ROUGE_L", "SPICE"];
 /// Every metric in display order.
