@@ -15,6 +15,7 @@ pub mod hf;
 mod layers;
 pub mod model_dir;
 pub mod prefix;
+pub mod resnet;
 pub mod weights;
 
 pub use error::{ModelError, Result};

@@ -26,6 +26,7 @@ pub mod hdf5;
 pub mod safetensors;
 pub mod synthetic;
 pub mod tsv;
+pub mod write;
 
 use crate::error::{DataError, Result};
 use crate::ids::{ScanId, ViewpointId};

@@ -1,0 +1,873 @@
+//! Bottleneck ResNets (ResNet-50/101/152, He et al. 2016, torchvision's v1.5 layout with the
+//! stride on the 3x3 convolution) as image encoders: the global-average-pooled `pool5` feature
+//! (2048-d for the standard widths), BatchNorm in eval mode (running statistics).
+//!
+//! Parameters carry torchvision's names (`conv1.weight`, `bn1.running_mean`,
+//! `layer3.12.conv2.weight`, `layer1.0.downsample.0.weight`, ...), which timm's plain `resnet50`
+//! / `resnet152` checkpoints (`model.safetensors`) share, so both load unchanged. The
+//! classifier `fc.*` and BatchNorm's `num_batches_tracked` counters are known and skipped; any
+//! other extra, missing or mis-shaped tensor is an error naming it. Variants with another stem
+//! (timm's `resnet152d` `conv1.0.weight`, ...) therefore fail loudly instead of loading badly.
+//!
+//! Preprocessing ([`Preprocess`]) reproduces torchvision's PIL path bit for bit on decoded
+//! pixels: Pillow's separable fixed-point resampling (`Image.resize`, bilinear or bicubic with
+//! antialiasing, 8-bit intermediate), `CenterCrop`'s rounding, then `ToTensor` + `Normalize`.
+//! Default is the ImageNet eval transform (shorter side 256, centre crop 224); the full-view
+//! policy resizes the whole view to a fixed size (640x480 = no resampling, as
+//! Matterport3DSimulator's Caffe extractor fed it). JPEG decoding is the `image` crate's
+//! (zune-jpeg), not libjpeg-turbo, so JPEG inputs can differ from PIL by a few levels; PNG
+//! and already-decoded pixels are exact. The tests measure both.
+
+use crate::error::{ModelError, Result, TorchContext};
+use crate::weights::{self, KeyUse, LoadReport};
+use std::path::Path;
+use tch::nn::{Init, VarStore};
+use tch::{Device, Kind, Tensor};
+
+pub use image::RgbImage;
+
+const BN_EPS: f64 = 1e-5;
+const EXPANSION: i64 = 4;
+/// ImageNet channel statistics used by torchvision and timm.
+pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
+
+/// The standard depths.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Arch {
+    Resnet50,
+    Resnet101,
+    Resnet152,
+}
+
+impl std::str::FromStr for Arch {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s.to_ascii_lowercase().replace('-', "").as_str() {
+            "resnet50" => Ok(Arch::Resnet50),
+            "resnet101" => Ok(Arch::Resnet101),
+            "resnet152" => Ok(Arch::Resnet152),
+            _ => Err(format!(
+                "unknown architecture `{s}`: expected resnet50, resnet101 or resnet152"
+            )),
+        }
+    }
+}
+
+/// Widths and depths of a bottleneck ResNet. Block `i` of stage `s` has inner width
+/// `planes[s]` and output width `4 * planes[s]`; stages 2..4 halve the resolution.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ResNetConfig {
+    pub stem_width: i64,
+    pub planes: [i64; 4],
+    pub blocks: [usize; 4],
+}
+
+impl ResNetConfig {
+    pub fn standard(arch: Arch) -> Self {
+        let blocks = match arch {
+            Arch::Resnet50 => [3, 4, 6, 3],
+            Arch::Resnet101 => [3, 4, 23, 3],
+            Arch::Resnet152 => [3, 8, 36, 3],
+        };
+        ResNetConfig {
+            stem_width: 64,
+            planes: [64, 128, 256, 512],
+            blocks,
+        }
+    }
+
+    /// Width of the pooled feature.
+    pub fn feature_dim(&self) -> i64 {
+        self.planes[3] * EXPANSION
+    }
+
+    fn validate(&self) -> Result<()> {
+        if self.stem_width <= 0 || self.planes.iter().any(|&p| p <= 0) {
+            return Err(ModelError::config(
+                "resnet.planes",
+                "widths must be positive",
+            ));
+        }
+        if self.blocks.contains(&0) {
+            return Err(ModelError::config(
+                "resnet.blocks",
+                "every stage needs at least one block",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Eval-mode BatchNorm2d: `y = (x - running_mean) / sqrt(running_var + eps) * weight + bias`.
+#[derive(Debug)]
+struct BatchNorm {
+    weight: Tensor,
+    bias: Tensor,
+    running_mean: Tensor,
+    running_var: Tensor,
+}
+
+impl BatchNorm {
+    fn new(p: tch::nn::Path, c: i64) -> Self {
+        BatchNorm {
+            weight: p.var("weight", &[c], Init::Const(1.0)),
+            bias: p.var("bias", &[c], Init::Const(0.0)),
+            running_mean: p.zeros_no_train("running_mean", &[c]),
+            running_var: p.ones_no_train("running_var", &[c]),
+        }
+    }
+
+    fn forward(&self, x: &Tensor) -> Tensor {
+        x.batch_norm(
+            Some(&self.weight),
+            Some(&self.bias),
+            Some(&self.running_mean),
+            Some(&self.running_var),
+            false,
+            0.1,
+            BN_EPS,
+            true,
+        )
+    }
+}
+
+/// A bias-free convolution followed by its BatchNorm.
+#[derive(Debug)]
+struct ConvBn {
+    weight: Tensor,
+    bn: BatchNorm,
+    stride: i64,
+    padding: i64,
+}
+
+/// He-normal with fan-out, as torchvision initialises convolutions (only matters for random
+/// weights; loaded ones overwrite it).
+fn conv_weight(p: &tch::nn::Path, name: &str, shape: [i64; 4]) -> Tensor {
+    let fan_out = (shape[0] * shape[2] * shape[3]) as f64;
+    p.var(
+        name,
+        &shape,
+        Init::Randn {
+            mean: 0.0,
+            stdev: (2.0 / fan_out).sqrt(),
+        },
+    )
+}
+
+impl ConvBn {
+    /// `conv`/`bn` name the two modules under `p` (`conv1`/`bn1`, or `0`/`1` in `downsample`).
+    fn new(p: &tch::nn::Path, names: (&str, &str), io: (i64, i64), k: i64, stride: i64) -> Self {
+        ConvBn {
+            weight: conv_weight(&(p / names.0), "weight", [io.1, io.0, k, k]),
+            bn: BatchNorm::new(p / names.1, io.1),
+            stride,
+            padding: k / 2,
+        }
+    }
+
+    fn forward(&self, x: &Tensor) -> Tensor {
+        let y = x.conv2d(
+            &self.weight,
+            None::<&Tensor>,
+            [self.stride, self.stride],
+            [self.padding, self.padding],
+            [1, 1],
+            1,
+        );
+        self.bn.forward(&y)
+    }
+}
+
+#[derive(Debug)]
+struct Bottleneck {
+    c1: ConvBn,
+    c2: ConvBn,
+    c3: ConvBn,
+    downsample: Option<ConvBn>,
+}
+
+impl Bottleneck {
+    fn new(p: tch::nn::Path, input: i64, planes: i64, stride: i64) -> Self {
+        let out = planes * EXPANSION;
+        let downsample = (stride != 1 || input != out)
+            .then(|| ConvBn::new(&(&p / "downsample"), ("0", "1"), (input, out), 1, stride));
+        Bottleneck {
+            c1: ConvBn::new(&p, ("conv1", "bn1"), (input, planes), 1, 1),
+            c2: ConvBn::new(&p, ("conv2", "bn2"), (planes, planes), 3, stride),
+            c3: ConvBn::new(&p, ("conv3", "bn3"), (planes, out), 1, 1),
+            downsample,
+        }
+    }
+
+    fn forward(&self, x: &Tensor) -> Tensor {
+        let y = self.c1.forward(x).relu();
+        let y = self.c2.forward(&y).relu();
+        let y = self.c3.forward(&y);
+        let identity = match &self.downsample {
+            Some(d) => d.forward(x),
+            None => x.shallow_clone(),
+        };
+        (y + identity).relu()
+    }
+}
+
+/// The network without its classifier.
+#[derive(Debug)]
+pub struct ResNet {
+    pub config: ResNetConfig,
+    stem: ConvBn,
+    stages: Vec<Vec<Bottleneck>>,
+}
+
+impl ResNet {
+    /// Builds the variables under `p` (randomly initialised).
+    pub fn new(p: &tch::nn::Path, config: &ResNetConfig) -> Result<Self> {
+        config.validate()?;
+        let stem = ConvBn::new(p, ("conv1", "bn1"), (3, config.stem_width), 7, 2);
+        let mut input = config.stem_width;
+        let mut stages = Vec::with_capacity(4);
+        for (s, (&planes, &n)) in config.planes.iter().zip(&config.blocks).enumerate() {
+            let layer = p / format!("layer{}", s + 1);
+            let mut blocks = Vec::with_capacity(n);
+            for b in 0..n {
+                let stride = if s > 0 && b == 0 { 2 } else { 1 };
+                blocks.push(Bottleneck::new(&layer / b, input, planes, stride));
+                input = planes * EXPANSION;
+            }
+            stages.push(blocks);
+        }
+        Ok(ResNet {
+            config: config.clone(),
+            stem,
+            stages,
+        })
+    }
+
+    /// `(B, 3, H, W)` normalised float images -> `(B, D)` pooled features.
+    pub fn features(&self, x: &Tensor) -> Result<Tensor> {
+        let size = x.size();
+        if size.len() != 4 || size[1] != 3 || size[2] < 1 || size[3] < 1 {
+            return Err(ModelError::input(
+                "images",
+                format!("expected a (B, 3, H, W) tensor, got shape {size:?}"),
+            ));
+        }
+        let _guard = tch::no_grad_guard();
+        let mut y = self
+            .stem
+            .forward(x)
+            .relu()
+            .f_max_pool2d([3, 3], [2, 2], [1, 1], [1, 1], false)
+            .ctx("resnet stem max-pool")?;
+        for stage in &self.stages {
+            for block in stage {
+                y = block.forward(&y);
+            }
+        }
+        y.f_adaptive_avg_pool2d([1, 1])
+            .and_then(|t| t.f_flatten(1, -1))
+            .ctx("resnet global average pool")
+    }
+}
+
+/// Whether a checkpoint key is a known tensor the encoder does not use.
+fn skipped_key(key: &str) -> bool {
+    key == "fc.weight" || key == "fc.bias" || key.ends_with(".num_batches_tracked")
+}
+
+/// A ResNet with its own variables, on one device, plus the preprocessing it expects.
+pub struct ImageEncoder {
+    pub vs: VarStore,
+    pub net: ResNet,
+    pub preprocess: Preprocess,
+}
+
+impl std::fmt::Debug for ImageEncoder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ImageEncoder")
+            .field("config", &self.net.config)
+            .field("device", &self.vs.device())
+            .field("preprocess", &self.preprocess)
+            .finish()
+    }
+}
+
+impl ImageEncoder {
+    /// Random weights (torchvision's initialisation, identity BatchNorm), seeded.
+    pub fn random(config: &ResNetConfig, device: Device, seed: i64) -> Result<Self> {
+        tch::manual_seed(seed);
+        let vs = VarStore::new(device);
+        let net = ResNet::new(&vs.root(), config)?;
+        Ok(ImageEncoder {
+            vs,
+            net,
+            preprocess: Preprocess::imagenet(),
+        })
+    }
+
+    /// Loads torchvision/timm-named weights strictly (see the module doc for what is skipped).
+    pub fn load(path: &Path, config: &ResNetConfig, device: Device) -> Result<(Self, LoadReport)> {
+        let enc = Self::random(config, device, 0)?;
+        let report = weights::load(
+            &enc.vs,
+            path,
+            |k| {
+                if skipped_key(k) {
+                    KeyUse::Unused
+                } else {
+                    KeyUse::Var(k.to_string())
+                }
+            },
+            |_| false,
+        )?;
+        Ok((enc, report))
+    }
+
+    pub fn feature_dim(&self) -> i64 {
+        self.net.config.feature_dim()
+    }
+
+    pub fn device(&self) -> Device {
+        self.vs.device()
+    }
+
+    /// Preprocesses decoded images and returns their features as a `(B, D)` CPU tensor.
+    pub fn encode(&self, images: &[RgbImage]) -> Result<Tensor> {
+        let pixels: Vec<RgbImage> = images.iter().map(|i| self.preprocess.pixels(i)).collect();
+        let x = self.preprocess.to_tensor(&pixels)?.to_device(self.device());
+        Ok(self.net.features(&x)?.to_device(Device::Cpu))
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Preprocessing.
+
+/// Pillow's resampling filters as torchvision passes them (`InterpolationMode`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Interpolation {
+    Bilinear,
+    Bicubic,
+}
+
+impl Interpolation {
+    fn support(self) -> f64 {
+        match self {
+            Interpolation::Bilinear => 1.0,
+            Interpolation::Bicubic => 2.0,
+        }
+    }
+
+    /// Pillow's filter kernels (bicubic with a = -0.5).
+    fn weight(self, x: f64) -> f64 {
+        let x = x.abs();
+        match self {
+            Interpolation::Bilinear => {
+                if x < 1.0 {
+                    1.0 - x
+                } else {
+                    0.0
+                }
+            }
+            Interpolation::Bicubic => {
+                const A: f64 = -0.5;
+                if x < 1.0 {
+                    ((A + 2.0) * x - (A + 3.0)) * x * x + 1.0
+                } else if x < 2.0 {
+                    (((x - 5.0) * x + 8.0) * x - 4.0) * A
+                } else {
+                    0.0
+                }
+            }
+        }
+    }
+}
+
+/// How a view becomes the network's input size.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Geometry {
+    /// torchvision `Resize(shorter)` (the other side `int(shorter * long / short)`) then
+    /// `CenterCrop(crop)`.
+    ShorterSideCrop { shorter: u32, crop: u32 },
+    /// The whole view resized to exactly `width x height` (no crop; equal size = untouched).
+    Full { width: u32, height: u32 },
+}
+
+/// The transform from decoded RGB pixels to a normalised `(3, H, W)` float tensor.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Preprocess {
+    pub geometry: Geometry,
+    pub interpolation: Interpolation,
+    pub mean: [f32; 3],
+    pub std: [f32; 3],
+}
+
+impl Preprocess {
+    /// torchvision's ImageNet eval transform: `Resize(256)` bilinear, `CenterCrop(224)`,
+    /// `ToTensor`, `Normalize(IMAGENET_MEAN, IMAGENET_STD)`.
+    pub fn imagenet() -> Self {
+        Preprocess {
+            geometry: Geometry::ShorterSideCrop {
+                shorter: 256,
+                crop: 224,
+            },
+            interpolation: Interpolation::Bilinear,
+            mean: IMAGENET_MEAN,
+            std: IMAGENET_STD,
+        }
+    }
+
+    /// The whole view at `width x height`, bilinear, ImageNet normalisation.
+    pub fn full_view(width: u32, height: u32) -> Self {
+        Preprocess {
+            geometry: Geometry::Full { width, height },
+            ..Self::imagenet()
+        }
+    }
+
+    /// Resized and cropped 8-bit pixels, equal to what torchvision's PIL transforms produce.
+    pub fn pixels(&self, img: &RgbImage) -> RgbImage {
+        let (w, h) = img.dimensions();
+        match self.geometry {
+            Geometry::Full { width, height } => resize(img, width, height, self.interpolation),
+            Geometry::ShorterSideCrop { shorter, crop } => {
+                let (nw, nh) = if w <= h {
+                    (shorter, (shorter as u64 * h as u64 / w as u64) as u32)
+                } else {
+                    ((shorter as u64 * w as u64 / h as u64) as u32, shorter)
+                };
+                let r = resize(img, nw, nh, self.interpolation);
+                center_crop(&r, crop, crop)
+            }
+        }
+    }
+
+    /// `(B, 3, H, W)` float: `(pixel / 255 - mean) / std`, with torchvision's operation order.
+    pub fn to_tensor(&self, pixels: &[RgbImage]) -> Result<Tensor> {
+        let Some(first) = pixels.first() else {
+            return Err(ModelError::input("images", "no images"));
+        };
+        let (w, h) = first.dimensions();
+        if let Some(i) = pixels.iter().position(|p| p.dimensions() != (w, h)) {
+            return Err(ModelError::input(
+                "images",
+                format!(
+                    "image {i} is {:?} after preprocessing, image 0 is {:?}",
+                    pixels[i].dimensions(),
+                    (w, h)
+                ),
+            ));
+        }
+        let mut data = Vec::with_capacity(pixels.len() * 3 * (w * h) as usize);
+        for p in pixels {
+            data.extend_from_slice(p.as_raw());
+        }
+        let b = pixels.len() as i64;
+        let x = Tensor::from_slice(&data)
+            .view([b, h as i64, w as i64, 3])
+            .permute([0, 3, 1, 2])
+            .to_kind(Kind::Float)
+            / 255.0;
+        let mean = Tensor::from_slice(&self.mean).view([1, 3, 1, 1]);
+        let std = Tensor::from_slice(&self.std).view([1, 3, 1, 1]);
+        Ok(((x - mean) / std).contiguous())
+    }
+}
+
+/// Pillow's `precompute_coeffs` + `normalize_coeffs_8bpc`: per output index the first input
+/// index and the fixed-point weights (22 fractional bits).
+fn coefficients(in_size: u32, out_size: u32, filter: Interpolation) -> Vec<(usize, Vec<i32>)> {
+    const PRECISION_BITS: u32 = 32 - 8 - 2;
+    let scale = in_size as f64 / out_size as f64;
+    let filterscale = scale.max(1.0);
+    let support = filter.support() * filterscale;
+    let ss = 1.0 / filterscale;
+    (0..out_size)
+        .map(|xx| {
+            let center = (xx as f64 + 0.5) * scale;
+            // C's `(int)` truncates toward zero.
+            let xmin = ((center - support + 0.5) as i64).max(0);
+            let xmax = ((center + support + 0.5) as i64).min(in_size as i64) - xmin;
+            let mut k: Vec<f64> = (0..xmax.max(0))
+                .map(|x| filter.weight(((x + xmin) as f64 - center + 0.5) * ss))
+                .collect();
+            let ww: f64 = k.iter().sum();
+            if ww != 0.0 {
+                for v in &mut k {
+                    *v /= ww;
+                }
+            }
+            let one = (1u32 << PRECISION_BITS) as f64;
+            let fixed = k
+                .iter()
+                .map(|&v| {
+                    if v < 0.0 {
+                        (-0.5 + v * one) as i32
+                    } else {
+                        (0.5 + v * one) as i32
+                    }
+                })
+                .collect();
+            (xmin as usize, fixed)
+        })
+        .collect()
+}
+
+fn clip8(acc: i64) -> u8 {
+    (acc >> 22).clamp(0, 255) as u8
+}
+
+/// Pillow's `Image.resize` of an RGB image (two separable passes, horizontal first, each
+/// rounded to 8 bits; a pass is skipped when its size is unchanged).
+pub fn resize(img: &RgbImage, width: u32, height: u32, filter: Interpolation) -> RgbImage {
+    let (w, h) = img.dimensions();
+    let half = 1i64 << 21;
+    let mut cur = img.clone();
+    if width != w {
+        let coeffs = coefficients(w, width, filter);
+        let src = cur.as_raw();
+        let mut out = vec![0u8; (width * h * 3) as usize];
+        for y in 0..h as usize {
+            let row = &src[y * w as usize * 3..(y + 1) * w as usize * 3];
+            for (xx, (xmin, k)) in coeffs.iter().enumerate() {
+                let mut acc = [half; 3];
+                for (i, &kv) in k.iter().enumerate() {
+                    let px = &row[(xmin + i) * 3..(xmin + i) * 3 + 3];
+                    for c in 0..3 {
+                        acc[c] += px[c] as i64 * kv as i64;
+                    }
+                }
+                let o = (y * width as usize + xx) * 3;
+                for c in 0..3 {
+                    out[o + c] = clip8(acc[c]);
+                }
+            }
+        }
+        cur = RgbImage::from_raw(width, h, out).expect("buffer sized for the image");
+    }
+    if height != h {
+        let coeffs = coefficients(h, height, filter);
+        let src = cur.as_raw();
+        let stride = width as usize * 3;
+        let mut out = vec![0u8; (width * height * 3) as usize];
+        for (yy, (ymin, k)) in coeffs.iter().enumerate() {
+            let mut acc = vec![half; stride];
+            for (i, &kv) in k.iter().enumerate() {
+                let row = &src[(ymin + i) * stride..(ymin + i + 1) * stride];
+                for (a, &p) in acc.iter_mut().zip(row) {
+                    *a += p as i64 * kv as i64;
+                }
+            }
+            for (o, a) in out[yy * stride..(yy + 1) * stride].iter_mut().zip(&acc) {
+                *o = clip8(*a);
+            }
+        }
+        cur = RgbImage::from_raw(width, height, out).expect("buffer sized for the image");
+    }
+    cur
+}
+
+/// torchvision `CenterCrop`: offsets `int(round((size - crop) / 2))` with Python's
+/// round-half-to-even. Crops larger than the image are not supported (torchvision pads).
+pub fn center_crop(img: &RgbImage, width: u32, height: u32) -> RgbImage {
+    let (w, h) = img.dimensions();
+    let left = ((w.saturating_sub(width)) as f64 / 2.0).round_ties_even() as u32;
+    let top = ((h.saturating_sub(height)) as f64 / 2.0).round_ties_even() as u32;
+    image::imageops::crop_imm(img, left, top, width.min(w), height.min(h)).to_image()
+}
+
+/// Decodes a JPEG or PNG file to RGB (alpha dropped, palette expanded, 16-bit scaled to 8 as
+/// PIL's `convert("RGB")` does for the common cases).
+pub fn load_image(path: &Path) -> Result<RgbImage> {
+    let bytes = std::fs::read(path).map_err(|e| ModelError::io(path, e))?;
+    let img = image::load_from_memory(&bytes).map_err(|e| ModelError::Image {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    Ok(img.to_rgb8())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::BTreeMap;
+    use std::path::PathBuf;
+
+    const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/resnet");
+    const VIEWS: &str =
+        "Matterport3D/view_images_sample/17DRP5sb8fy/10c252c90fa24ef3b698c6f54d984c5c";
+
+    fn fixture(name: &str) -> PathBuf {
+        Path::new(FIXTURES).join(name)
+    }
+
+    fn tiny_config() -> ResNetConfig {
+        ResNetConfig {
+            stem_width: 16,
+            planes: [8, 16, 32, 64],
+            blocks: [1, 2, 1, 1],
+        }
+    }
+
+    fn tiny() -> ImageEncoder {
+        let (enc, report) =
+            ImageEncoder::load(&fixture("tiny.safetensors"), &tiny_config(), Device::Cpu).unwrap();
+        // fc.weight, fc.bias and one counter per BatchNorm (1 stem + 3 per block + 2 downsample...).
+        assert!(report.unused.iter().any(|k| k == "fc.weight"));
+        assert!(report
+            .unused
+            .iter()
+            .all(|k| skipped_key(k) && !k.ends_with("running_mean")));
+        enc
+    }
+
+    fn expected() -> BTreeMap<String, Tensor> {
+        weights::read_all(&fixture("expected.safetensors"), Device::Cpu).unwrap()
+    }
+
+    /// `max |a - b| / max |b|` over the whole tensor.
+    fn rel_err(a: &Tensor, b: &Tensor) -> f64 {
+        assert_eq!(a.size(), b.size());
+        let diff = (a - b).abs().max().double_value(&[]);
+        diff / b.abs().max().double_value(&[])
+    }
+
+    fn u8_image(t: &Tensor) -> RgbImage {
+        let s = t.size();
+        let mut data = vec![0u8; t.numel()];
+        t.contiguous().copy_data_u8(&mut data, t.numel());
+        RgbImage::from_raw(s[1] as u32, s[0] as u32, data).unwrap()
+    }
+
+    /// The integer pattern of `resnet_fixtures.py::synthetic`.
+    fn synthetic(w: u32, h: u32) -> RgbImage {
+        let (w2, h2) = ((w / 2) as i64, (h / 2) as i64);
+        RgbImage::from_fn(w, h, |x, y| {
+            let (x, y) = (x as i64, y as i64);
+            let r = (x + 2 * y) % 256;
+            let g = ((x * y) / 7 + 3 * x) % 256;
+            let b = (((x - w2).pow(2) + (y - h2).pow(2)) / 97) % 256;
+            image::Rgb([r as u8, g as u8, b as u8])
+        })
+    }
+
+    fn data_dir() -> Option<PathBuf> {
+        match std::env::var_os("AIGEN_DATA") {
+            Some(d) => Some(PathBuf::from(d)),
+            None => {
+                eprintln!("SKIPPED: AIGEN_DATA not set");
+                None
+            }
+        }
+    }
+
+    #[test]
+    fn standard_depths_have_torchvision_names_and_shapes() {
+        let text = std::fs::read_to_string(fixture("torchvision_names.json")).unwrap();
+        let names: BTreeMap<String, Vec<(String, Vec<i64>)>> = serde_json::from_str(&text).unwrap();
+        for (arch, key) in [(Arch::Resnet50, "resnet50"), (Arch::Resnet152, "resnet152")] {
+            let vs = VarStore::new(Device::Cpu);
+            ResNet::new(&vs.root(), &ResNetConfig::standard(arch)).unwrap();
+            let ours: BTreeMap<String, Vec<i64>> = vs
+                .variables()
+                .into_iter()
+                .map(|(n, t)| (n, t.size()))
+                .collect();
+            let theirs: BTreeMap<String, Vec<i64>> = names[key]
+                .iter()
+                .filter(|(n, _)| !skipped_key(n))
+                .cloned()
+                .collect();
+            assert_eq!(ours, theirs, "{key}");
+            assert_eq!(ResNetConfig::standard(arch).feature_dim(), 2048);
+        }
+        assert_eq!("ResNet-152".parse::<Arch>().unwrap(), Arch::Resnet152);
+        assert!("resnet18".parse::<Arch>().is_err());
+    }
+
+    #[test]
+    fn network_matches_pytorch_on_identical_input() {
+        let enc = tiny();
+        let exp = expected();
+        let f = enc.net.features(&exp["rgb_small.input"]).unwrap();
+        let err = rel_err(&f, &exp["rgb_small.features"]);
+        eprintln!("identical input: relative error {err:.3e}");
+        assert!(err < 1e-4, "{err}");
+    }
+
+    #[test]
+    fn synthetic_images_preprocess_exactly_and_match_pytorch() {
+        let enc = tiny();
+        let exp = expected();
+        let cases = [
+            ("synthetic_640x480_crop", (640, 480), Preprocess::imagenet()),
+            (
+                "synthetic_333x500_bicubic",
+                (333, 500),
+                Preprocess {
+                    geometry: Geometry::ShorterSideCrop {
+                        shorter: 64,
+                        crop: 56,
+                    },
+                    interpolation: Interpolation::Bicubic,
+                    ..Preprocess::imagenet()
+                },
+            ),
+            (
+                "synthetic_640x480_full160",
+                (640, 480),
+                Preprocess::full_view(160, 120),
+            ),
+        ];
+        for (name, (w, h), pre) in cases {
+            let pixels = pre.pixels(&synthetic(w, h));
+            let want = u8_image(&exp[&format!("{name}.pixels")]);
+            assert_eq!(pixels.dimensions(), want.dimensions(), "{name}");
+            let differing = pixels
+                .as_raw()
+                .iter()
+                .zip(want.as_raw())
+                .filter(|(a, b)| a != b)
+                .count();
+            assert_eq!(differing, 0, "{name}: pixels differ from PIL");
+            let f = enc
+                .net
+                .features(&pre.to_tensor(&[pixels]).unwrap())
+                .unwrap();
+            let err = rel_err(&f, &exp[&format!("{name}.features")]);
+            assert!(err < 1e-4, "{name}: {err}");
+        }
+        // Full view at the view's own size leaves it untouched.
+        let img = synthetic(64, 48);
+        assert_eq!(Preprocess::full_view(64, 48).pixels(&img), img);
+    }
+
+    #[test]
+    fn real_views_match_pytorch() {
+        let Some(data) = data_dir() else { return };
+        let enc = tiny();
+        let exp = expected();
+        let dir = data.join(VIEWS);
+        let rgb_dir = PathBuf::from(format!("{}_rgb", dir.display()));
+        // PNG: lossless decoding, so the whole pipeline must agree.
+        let png: Vec<RgbImage> = (0..36)
+            .map(|i| load_image(&dir.join(format!("{i}.png"))).unwrap())
+            .collect();
+        let err = rel_err(&enc.encode(&png).unwrap(), &exp["semantic.features"]);
+        eprintln!("36 semantic PNG views, whole pipeline: relative error {err:.3e}");
+        assert!(err < 1e-4, "{err}");
+        // JPEG: zune-jpeg vs libjpeg-turbo. Measured: see the report line; bound stated here.
+        let jpg: Vec<RgbImage> = (0..36)
+            .map(|i| load_image(&rgb_dir.join(format!("{i}.jpg"))).unwrap())
+            .collect();
+        let err = rel_err(&enc.encode(&jpg).unwrap(), &exp["rgb.features"]);
+        eprintln!("36 RGB JPEG views, whole pipeline: relative error {err:.3e}");
+        let small = Preprocess {
+            geometry: Geometry::ShorterSideCrop {
+                shorter: 64,
+                crop: 56,
+            },
+            ..Preprocess::imagenet()
+        };
+        let want = &exp["rgb_small.pixels"];
+        let mut max_diff = 0i32;
+        for (i, img) in jpg.iter().take(2).enumerate() {
+            let ours = small.pixels(img);
+            let theirs = u8_image(&want.get(i as i64));
+            for (a, b) in ours.as_raw().iter().zip(theirs.as_raw()) {
+                max_diff = max_diff.max((*a as i32 - *b as i32).abs());
+            }
+        }
+        eprintln!("JPEG views 0-1 at 56x56: max pixel difference to PIL {max_diff} levels");
+        assert!(max_diff <= 2, "{max_diff}");
+        assert!(err < 1e-2, "{err}");
+    }
+
+    fn rewrite(
+        dir: &Path,
+        edit: impl FnOnce(&mut BTreeMap<String, Tensor>),
+    ) -> (PathBuf, ModelError) {
+        let mut t = weights::read_all(&fixture("tiny.safetensors"), Device::Cpu).unwrap();
+        edit(&mut t);
+        let path = dir.join("bad.safetensors");
+        let list: Vec<(String, Tensor)> = t.into_iter().collect();
+        weights::save(&path, &list).unwrap();
+        let err = ImageEncoder::load(&path, &tiny_config(), Device::Cpu).unwrap_err();
+        (path, err)
+    }
+
+    #[test]
+    fn weights_that_do_not_fit_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let (_, e) = rewrite(dir.path(), |t| {
+            t.remove("layer2.1.bn3.running_var");
+        });
+        assert!(
+            matches!(&e, ModelError::MissingTensor { tensor, .. } if tensor == "layer2.1.bn3.running_var"),
+            "{e}"
+        );
+        let (_, e) = rewrite(dir.path(), |t| {
+            t.insert(
+                "layer5.0.conv1.weight".into(),
+                Tensor::zeros([1], tch::kind::FLOAT_CPU),
+            );
+        });
+        assert!(e.to_string().contains("`layer5.0.conv1.weight`"), "{e}");
+        let (path, e) = rewrite(dir.path(), |t| {
+            t.insert(
+                "layer1.0.conv2.weight".into(),
+                Tensor::zeros([8, 8, 1, 1], tch::kind::FLOAT_CPU),
+            );
+        });
+        let msg = e.to_string();
+        assert!(msg.contains(&path.display().to_string()), "{msg}");
+        assert!(
+            msg.contains("`layer1.0.conv2.weight`") && msg.contains("[8, 8, 3, 3]"),
+            "{msg}"
+        );
+        // A standard ResNet-50 does not take the tiny checkpoint.
+        let e = ImageEncoder::load(
+            &fixture("tiny.safetensors"),
+            &ResNetConfig::standard(Arch::Resnet50),
+            Device::Cpu,
+        )
+        .unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("`bn1.bias` has shape [16], the model expects [64]"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn unreadable_images_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let missing = dir.path().join("3.jpg");
+        let e = load_image(&missing).unwrap_err().to_string();
+        assert!(e.contains("3.jpg"), "{e}");
+        let bad = dir.path().join("4.jpg");
+        std::fs::write(&bad, b"\xff\xd8\xff\xe0 not really a jpeg").unwrap();
+        let e = load_image(&bad).unwrap_err().to_string();
+        assert!(e.contains("4.jpg") && e.contains("cannot decode"), "{e}");
+        let enc = tiny();
+        let e = enc
+            .net
+            .features(&Tensor::zeros([1, 4, 8, 8], tch::kind::FLOAT_CPU))
+            .unwrap_err();
+        assert!(e.to_string().contains("(B, 3, H, W)"), "{e}");
+    }
+
+    #[test]
+    fn resize_matches_pil_rules_on_small_cases() {
+        // Upscaling 2 -> 4 bilinear: PIL gives [a, 3a/4 + b/4, a/4 + 3b/4, b] rounded.
+        let img = RgbImage::from_raw(2, 1, vec![0, 0, 0, 200, 100, 40]).unwrap();
+        let r = resize(&img, 4, 1, Interpolation::Bilinear);
+        assert_eq!(
+            r.as_raw(),
+            &[0, 0, 0, 50, 25, 10, 150, 75, 30, 200, 100, 40]
+        );
+        // Centre-crop offsets round half to even: (341 - 224) / 2 = 58.5 -> 58.
+        let wide = RgbImage::from_fn(341, 2, |x, _| image::Rgb([x as u8, 0, 0]));
+        assert_eq!(center_crop(&wide, 224, 2).get_pixel(0, 0)[0], 58);
+    }
+}
