@@ -42,6 +42,10 @@ enum Command {
     NavEval(cmd::nav_eval::Args),
     /// Sample HM3D-AutoVLN-style trajectories (target object, end where visible, shortest path).
     SamplePaths(cmd::sample_paths::Args),
+    /// Benchmarks of the models (decoding speed), side by side with scripts/bench/*.py.
+    #[cfg(feature = "model")]
+    #[command(subcommand)]
+    Bench(cmd::bench::BenchCommand),
     /// A self-contained static HTML site: metrics, items on the map, instructions, curves.
     Report(cmd::report::Args),
 }
@@ -71,6 +75,8 @@ fn main() -> ExitCode {
         Command::Eval(args) => cmd::eval::run(args),
         Command::NavEval(args) => cmd::nav_eval::run(args),
         Command::SamplePaths(args) => cmd::sample_paths::run(args),
+        #[cfg(feature = "model")]
+        Command::Bench(c) => cmd::bench::run(c),
         Command::Report(args) => cmd::report::run(args),
     };
     match result {

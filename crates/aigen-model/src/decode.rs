@@ -440,6 +440,37 @@ fn beam(
     Ok(Decoded { tokens, scores })
 }
 
+/// Decodes a plain LM from prompt ids `(B, P)` (no padding): the path `aigen bench decode` and
+/// any bare GPT-2 use. `eos = None` never stops early.
+pub fn decode_ids(
+    lm: &Gpt2Model,
+    prompt: &Tensor,
+    eos: Option<i64>,
+    opts: &DecodeOptions,
+) -> Result<Decoded> {
+    let (b, p) = prompt.size2().map_err(|_| {
+        ModelError::input(
+            "prompt",
+            format!("expected (B, P) ids, got {:?}", prompt.size()),
+        )
+    })?;
+    let start = {
+        let _guard = tch::no_grad_guard();
+        DecodeStart {
+            embeds: lm.embed_ids(prompt),
+            mask: prompt.ones_like(),
+            positions: crate::gpt2::arange_positions(b, p, 0, prompt.device()),
+        }
+    };
+    decode(
+        lm,
+        &start,
+        &|ids: &Tensor| lm.embed_ids(ids),
+        eos.unwrap_or(-1),
+        opts,
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::banned_tokens;

@@ -16,6 +16,7 @@ mod layers;
 pub mod model_dir;
 pub mod prefix;
 pub mod resnet;
+pub mod tokenize;
 pub mod weights;
 
 pub use error::{ModelError, Result};

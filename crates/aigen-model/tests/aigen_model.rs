@@ -738,3 +738,56 @@ mod bad_input {
         assert_eq!(b.object_tokens.len(), 0);
     }
 }
+
+/// Real data: GPT-2 BPE from the shared vocab.json/merges.txt and MiniLM's WordPiece give the
+/// ids transformers gives (`model_hf_parity.py::tokenizer_ids`); MiniLM's ids also match the
+/// ones its hidden-state fixture was computed on.
+#[test]
+fn tokenizers_match_transformers_ids() {
+    use aigen_model::tokenize::TextTokenizer;
+    let Some(models) = std::env::var_os("AIGEN_MODELS") else {
+        eprintln!("SKIPPED: AIGEN_MODELS not set (tokenizer parity)");
+        return;
+    };
+    let models = Path::new(&models);
+    let text = std::fs::read_to_string(fixture("tokenizer_expected.json")).unwrap();
+    let exp: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let d = models.join("gpt2-tokenizer");
+    let gpt2 =
+        TextTokenizer::gpt2_from_files(&d.join("vocab.json"), &d.join("merges.txt")).unwrap();
+    assert_eq!(gpt2.vocab_size(), 50257);
+    assert_eq!(gpt2.token_id("<|endoftext|>"), Some(50256));
+    for case in exp["gpt2"].as_array().unwrap() {
+        let t = case["text"].as_str().unwrap();
+        let want: Vec<i64> = serde_json::from_value(case["ids"].clone()).unwrap();
+        assert_eq!(gpt2.encode(t).unwrap(), want, "GPT-2 BPE on {t:?}");
+    }
+    assert_eq!(
+        gpt2.decode(&gpt2.encode("Walk past the sofa.").unwrap())
+            .unwrap(),
+        "Walk past the sofa."
+    );
+    let bert =
+        TextTokenizer::from_json(&models.join("all-MiniLM-L6-v2").join("tokenizer.json")).unwrap();
+    for case in exp["wordpiece"].as_array().unwrap() {
+        let t = case["text"].as_str().unwrap();
+        let want: Vec<i64> = serde_json::from_value(case["ids"].clone()).unwrap();
+        assert_eq!(
+            bert.encode_with_specials(t).unwrap(),
+            want,
+            "WordPiece on {t:?}"
+        );
+    }
+    let minilm = read_all(&fixture("minilm_expected.safetensors"), Device::Cpu).unwrap();
+    let first: Vec<i64> = Vec::try_from(minilm["input_ids"].get(0)).unwrap();
+    let n = minilm["attention_mask"]
+        .get(0)
+        .sum(Kind::Int64)
+        .int64_value(&[]) as usize;
+    assert_eq!(
+        bert.encode_with_specials("Walk past the dining table and turn left into the kitchen.")
+            .unwrap(),
+        first[..n]
+    );
+    assert!(bert.check_fits(1000, "bert.vocab_size").is_err());
+}

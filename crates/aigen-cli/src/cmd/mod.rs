@@ -1,6 +1,8 @@
 //! One module per subcommand: each has an `Args` struct (clap) and a `run` that turns it into
 //! library calls. Libraries never see clap types.
 
+#[cfg(feature = "model")]
+pub mod bench;
 pub mod data;
 pub mod demo;
 pub mod eval;

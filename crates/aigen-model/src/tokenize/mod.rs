@@ -1,0 +1,206 @@
+//! Text tokenizers, pure Rust (no tensors): GPT-2's byte-level BPE from `vocab.json` +
+//! `merges.txt`, any HF `tokenizer.json` (BERT WordPiece for the DUET export, a trained domain
+//! BPE), and training a byte-level BPE on an instruction corpus. Built on the HF `tokenizers`
+//! crate, so ids match Python's fast tokenizers exactly.
+
+use crate::error::{ModelError, Result};
+use std::path::{Path, PathBuf};
+use tokenizers::decoders::byte_level::ByteLevel as ByteLevelDecoder;
+use tokenizers::models::bpe::{BpeTrainer, BPE};
+use tokenizers::models::TrainerWrapper;
+use tokenizers::pre_tokenizers::byte_level::ByteLevel;
+use tokenizers::{AddedToken, Tokenizer};
+
+/// GPT-2's end-of-text token, its BOS and EOS.
+pub const GPT2_END_OF_TEXT: &str = "<|endoftext|>";
+
+/// A tokenizer plus where it came from (for error messages).
+pub struct TextTokenizer {
+    inner: Tokenizer,
+    source: PathBuf,
+}
+
+impl TextTokenizer {
+    /// GPT-2 byte-level BPE from `vocab.json` (encoder.json upstream) and `merges.txt`
+    /// (vocab.bpe upstream), with `<|endoftext|>` as a special token.
+    pub fn gpt2_from_files(vocab: &Path, merges: &Path) -> Result<Self> {
+        let (v, m) = (path_str(vocab)?, path_str(merges)?);
+        let bpe = BPE::from_file(v, m)
+            .build()
+            .map_err(|e| tok_err(vocab, e))?;
+        let mut inner = Tokenizer::new(bpe);
+        inner.with_pre_tokenizer(Some(ByteLevel::default().add_prefix_space(false)));
+        inner.with_decoder(Some(ByteLevelDecoder::default()));
+        inner.add_special_tokens(&[AddedToken::from(GPT2_END_OF_TEXT, true)]);
+        let t = TextTokenizer {
+            inner,
+            source: vocab.to_path_buf(),
+        };
+        if t.token_id(GPT2_END_OF_TEXT).is_none() {
+            return Err(tok_err(
+                vocab,
+                format!("vocabulary has no `{GPT2_END_OF_TEXT}`"),
+            ));
+        }
+        Ok(t)
+    }
+
+    /// A HF `tokenizer.json` (e.g. MiniLM's bert-base-uncased WordPiece). Its padding and
+    /// truncation settings are dropped: one text gives its full ids, and length limits are the
+    /// caller's explicit decision, never a silent cut.
+    pub fn from_json(path: &Path) -> Result<Self> {
+        let mut inner = Tokenizer::from_file(path).map_err(|e| tok_err(path, e))?;
+        inner.with_padding(None);
+        inner.with_truncation(None).map_err(|e| tok_err(path, e))?;
+        Ok(TextTokenizer {
+            inner,
+            source: path.to_path_buf(),
+        })
+    }
+
+    /// Trains a byte-level BPE of `vocab_size` entries (`<|endoftext|>` included, id 0) on
+    /// `lines`, keeping merges seen at least `min_frequency` times.
+    pub fn train_bpe<I, S>(lines: I, vocab_size: usize, min_frequency: u64) -> Result<Self>
+    where
+        I: Iterator<Item = S> + Send,
+        S: AsRef<str> + Send,
+    {
+        let source = PathBuf::from("<trained BPE>");
+        let alphabet = ByteLevel::alphabet().into_iter().collect();
+        if vocab_size <= 257 {
+            return Err(tok_err(
+                &source,
+                format!("vocab_size {vocab_size} must exceed the 256-byte alphabet + 1"),
+            ));
+        }
+        let mut trainer: TrainerWrapper = BpeTrainer::builder()
+            .vocab_size(vocab_size)
+            .min_frequency(min_frequency)
+            .show_progress(false)
+            .special_tokens(vec![AddedToken::from(GPT2_END_OF_TEXT, true)])
+            .initial_alphabet(alphabet)
+            .build()
+            .into();
+        let mut inner = Tokenizer::new(BPE::default());
+        inner.with_pre_tokenizer(Some(ByteLevel::default().add_prefix_space(false)));
+        inner.with_decoder(Some(ByteLevelDecoder::default()));
+        inner
+            .train(&mut trainer, lines)
+            .map_err(|e| tok_err(&source, e))?;
+        Ok(TextTokenizer { inner, source })
+    }
+
+    /// Ids of `text` without special tokens.
+    pub fn encode(&self, text: &str) -> Result<Vec<i64>> {
+        self.encode_impl(text, false)
+    }
+
+    /// Ids with the tokenizer's own specials (BERT: `[CLS] … [SEP]`, DUET's `instr_encoding`).
+    pub fn encode_with_specials(&self, text: &str) -> Result<Vec<i64>> {
+        self.encode_impl(text, true)
+    }
+
+    fn encode_impl(&self, text: &str, specials: bool) -> Result<Vec<i64>> {
+        let enc = self
+            .inner
+            .encode(text, specials)
+            .map_err(|e| tok_err(&self.source, e))?;
+        Ok(enc.get_ids().iter().map(|&i| i as i64).collect())
+    }
+
+    /// Text of `ids`, special tokens skipped.
+    pub fn decode(&self, ids: &[i64]) -> Result<String> {
+        let ids: Vec<u32> = ids
+            .iter()
+            .map(|&i| {
+                u32::try_from(i)
+                    .map_err(|_| tok_err(&self.source, format!("negative token id {i}")))
+            })
+            .collect::<Result<_>>()?;
+        self.inner
+            .decode(&ids, true)
+            .map_err(|e| tok_err(&self.source, e))
+    }
+
+    /// Object names as prompt tokens: `" sofa, table, lamp"` (leading space so each name is a
+    /// word-initial BPE token, comma-separated so multi-word names stay apart).
+    pub fn object_tokens(&self, names: &[&str]) -> Result<Vec<i64>> {
+        if names.is_empty() {
+            return Ok(Vec::new());
+        }
+        self.encode(&format!(" {}", names.join(", ")))
+    }
+
+    /// Entries including added (special) tokens.
+    pub fn vocab_size(&self) -> usize {
+        self.inner.get_vocab_size(true)
+    }
+
+    pub fn token_id(&self, token: &str) -> Option<i64> {
+        self.inner.token_to_id(token).map(i64::from)
+    }
+
+    /// Errors unless every id this tokenizer can produce is below `model_vocab` (the model's
+    /// embedding rows), naming the model field.
+    pub fn check_fits(&self, model_vocab: i64, field: &str) -> Result<()> {
+        let n = self.vocab_size() as i64;
+        if n > model_vocab {
+            return Err(ModelError::config(
+                field,
+                format!(
+                    "{}: tokenizer has {n} tokens, the model's vocabulary only {model_vocab}",
+                    self.source.display()
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Writes `tokenizer.json` (HF format; Python `tokenizers.Tokenizer.from_file` reads it).
+    pub fn save(&self, path: &Path) -> Result<()> {
+        self.inner.save(path, true).map_err(|e| tok_err(path, e))
+    }
+}
+
+fn path_str(p: &Path) -> Result<&str> {
+    p.to_str().ok_or_else(|| tok_err(p, "path is not UTF-8"))
+}
+
+fn tok_err(path: &Path, e: impl std::fmt::Display) -> ModelError {
+    ModelError::Tokenizer {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn trained_bpe_round_trips_and_saves() {
+        let corpus = [
+            "walk past the sofa and turn left",
+            "turn left at the kitchen and stop",
+            "walk up the stairs and turn right",
+        ];
+        let t = TextTokenizer::train_bpe(corpus.iter().cycle().take(60), 300, 2).unwrap();
+        assert_eq!(t.token_id(GPT2_END_OF_TEXT), Some(0));
+        let ids = t.encode("turn left and walk").unwrap();
+        assert!(
+            ids.len() < "turn left and walk".len(),
+            "no merges learned: {ids:?}"
+        );
+        assert_eq!(t.decode(&ids).unwrap(), "turn left and walk");
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("tokenizer.json");
+        t.save(&p).unwrap();
+        let back = TextTokenizer::from_json(&p).unwrap();
+        assert_eq!(back.encode("turn left and walk").unwrap(), ids);
+        assert!(t
+            .check_fits(10, "gpt2.vocab_size")
+            .unwrap_err()
+            .to_string()
+            .contains("gpt2.vocab_size"));
+    }
+}
