@@ -24,7 +24,7 @@ use std::path::Path;
 use tch::nn::{Init, VarStore};
 use tch::{Device, Kind, Tensor};
 
-pub use image::RgbImage;
+pub use image::{Rgb, RgbImage};
 
 const BN_EPS: f64 = 1e-5;
 const EXPANSION: i64 = 4;

@@ -12,6 +12,10 @@ pub enum FeaturesCommand {
     /// checked on open; `--check` also decodes every entry. Exit 0 clean, 1 entries that fail
     /// to decode or hold non-finite values, 2 unusable file.
     Inspect(InspectArgs),
+    /// ResNet features of `<scan>/<viewpoint>_rgb/<ix>.jpg` views into a feature file
+    /// (resumable; see `features_extract.rs`).
+    #[cfg(feature = "model")]
+    Extract(super::features_extract::ExtractArgs),
 }
 
 #[derive(clap::Args)]
@@ -37,6 +41,8 @@ pub struct InspectArgs {
 pub fn run(c: FeaturesCommand) -> anyhow::Result<Outcome> {
     match c {
         FeaturesCommand::Inspect(args) => inspect(args),
+        #[cfg(feature = "model")]
+        FeaturesCommand::Extract(args) => super::features_extract::run(args),
     }
 }
 

@@ -8,6 +8,8 @@ pub mod demo;
 pub mod eval;
 pub mod export;
 pub mod features;
+#[cfg(feature = "model")]
+pub mod features_extract;
 pub mod nav_eval;
 pub mod quickstart;
 pub mod report;
