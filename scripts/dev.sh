@@ -33,7 +33,7 @@ ensure_torch() {
 
 export_env() {
   local lib
-  lib=$("$venv/bin/python" -c 'import os, torch; print(os.path.join(os.path.dirname(torch.__file__), "lib"))')
+  lib=$("$venv/bin/python" -c 'import os, torch; print(os.path.join(os.path.dirname(torch.__file__), "lib"))' 2>/dev/null)
   export LIBTORCH_USE_PYTORCH=1
   export PATH="$venv/bin:$PATH"
   export LD_LIBRARY_PATH="$lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"

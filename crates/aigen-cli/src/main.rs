@@ -31,6 +31,15 @@ enum Command {
     Data(cmd::data::DataCommand),
     /// Write the synthetic demo world (graphs, objects, annotations) to a directory.
     Demo(cmd::demo::Args),
+    /// Train AIGeN: MLE pretraining, then adversarial fine-tuning (resumable).
+    #[cfg(feature = "model")]
+    Train(cmd::train::Args),
+    /// Generate instructions for trajectories with a trained model (resumable, shardable).
+    #[cfg(feature = "model")]
+    Generate(cmd::generate::Args),
+    /// Join the shards of `aigen generate --shard K/N` runs (checks completeness).
+    #[cfg(feature = "model")]
+    Merge(cmd::generate::MergeArgs),
     /// Export generated instructions as R2R/REVERIE JSON or DUET `_enc.json` / `_enc.jsonl`.
     Export(cmd::export::Args),
     /// Inspect and check precomputed panorama feature files (TSV, HDF5, safetensors).
@@ -42,12 +51,12 @@ enum Command {
     NavEval(cmd::nav_eval::Args),
     /// Sample HM3D-AutoVLN-style trajectories (target object, end where visible, shortest path).
     SamplePaths(cmd::sample_paths::Args),
+    /// A self-contained static HTML site: metrics, items on the map, instructions, curves.
+    Report(cmd::report::Args),
     /// Benchmarks of the models (decoding speed), side by side with scripts/bench/*.py.
     #[cfg(feature = "model")]
     #[command(subcommand)]
     Bench(cmd::bench::BenchCommand),
-    /// A self-contained static HTML site: metrics, items on the map, instructions, curves.
-    Report(cmd::report::Args),
 }
 
 /// What a command reports when it ran to the end.
@@ -70,14 +79,20 @@ fn main() -> ExitCode {
         Command::Quickstart(args) => cmd::quickstart::run(args),
         Command::Data(c) => cmd::data::run(c),
         Command::Demo(args) => cmd::demo::run(args),
+        #[cfg(feature = "model")]
+        Command::Train(args) => cmd::train::run(args),
+        #[cfg(feature = "model")]
+        Command::Generate(args) => cmd::generate::run(args),
+        #[cfg(feature = "model")]
+        Command::Merge(args) => cmd::generate::merge(args),
         Command::Export(args) => cmd::export::run(args),
         Command::Features(c) => cmd::features::run(c),
         Command::Eval(args) => cmd::eval::run(args),
         Command::NavEval(args) => cmd::nav_eval::run(args),
         Command::SamplePaths(args) => cmd::sample_paths::run(args),
+        Command::Report(args) => cmd::report::run(args),
         #[cfg(feature = "model")]
         Command::Bench(c) => cmd::bench::run(c),
-        Command::Report(args) => cmd::report::run(args),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,

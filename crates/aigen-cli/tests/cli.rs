@@ -343,3 +343,133 @@ fn report_writes_a_checked_site() {
         text(&out.stderr)
     );
 }
+
+/// Trains a tiny demo model once per test binary run (in `dir`), returning its `best/`.
+#[cfg(feature = "model")]
+fn tiny_model(dir: &Path) -> std::path::PathBuf {
+    let run = dir.join("run");
+    let o = aigen(&[
+        "train",
+        "--preset",
+        "demo",
+        "--out",
+        run.to_str().unwrap(),
+        "--mle-steps",
+        "30",
+        "--adversarial-steps",
+        "4",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    run.join("best")
+}
+
+#[cfg(feature = "model")]
+#[test]
+fn generate_resumes_after_kill_9_and_shards_merge_to_the_same_bytes() {
+    let dir = tempfile::tempdir().unwrap();
+    demo(dir.path());
+    let model = tiny_model(dir.path());
+    let input = dir.path().join("REVERIE/REVERIE_train.json");
+    let root = dir.path().to_str().unwrap().to_owned();
+    let gen_args = |out: &Path| -> Vec<String> {
+        [
+            "generate",
+            "--model",
+            model.to_str().unwrap(),
+            "--input",
+            input.to_str().unwrap(),
+            "--data-root",
+            &root,
+            "--out",
+            out.to_str().unwrap(),
+            "--chunk-size",
+            "2",
+            "--score",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
+    };
+    let straight = dir.path().join("straight.jsonl");
+    let o = aigen(
+        &gen_args(&straight)
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let expected = std::fs::read(&straight).unwrap();
+    assert_eq!(String::from_utf8_lossy(&expected).lines().count(), 12);
+
+    // kill -9 once some chunks exist, then rerun with the same arguments.
+    let killed = dir.path().join("killed.jsonl");
+    let shards = dir.path().join("killed.jsonl.shards");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_aigen"))
+        .args(gen_args(&killed))
+        .spawn()
+        .unwrap();
+    let started = std::time::Instant::now();
+    while std::fs::read_dir(&shards)
+        .map(|d| {
+            d.filter_map(|e| e.ok())
+                .filter(|e| e.file_name().to_string_lossy().starts_with("chunk-"))
+                .count()
+        })
+        .unwrap_or(0)
+        < 1
+        && started.elapsed().as_secs() < 60
+    {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let o = aigen(
+        &gen_args(&killed)
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(
+        std::fs::read(&killed).unwrap() == expected,
+        "resumed output differs"
+    );
+
+    // Two array jobs, then merge.
+    let sharded = dir.path().join("sharded.jsonl");
+    for k in ["0/2", "1/2"] {
+        let mut a = gen_args(&sharded);
+        a.extend(["--shard".into(), k.into()]);
+        let o = aigen(&a.iter().map(String::as_str).collect::<Vec<_>>());
+        assert!(o.status.success(), "{}", text(&o.stderr));
+    }
+    let shard_dir = dir.path().join("sharded.jsonl.shards");
+    let o = aigen(&[
+        "merge",
+        "--shards",
+        shard_dir.to_str().unwrap(),
+        "--out",
+        sharded.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(
+        std::fs::read(&sharded).unwrap() == expected,
+        "sharded output differs"
+    );
+    let prov: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("sharded.jsonl.provenance.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(prov["model_weights_sha256"].as_str().unwrap().len(), 64);
+
+    // A rerun with other settings into the same output is refused.
+    let mut a = gen_args(&straight);
+    a.extend(["--seed".into(), "5".into()]);
+    let o = aigen(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        text(&o.stderr).contains("other arguments"),
+        "{}",
+        text(&o.stderr)
+    );
+}

@@ -1,6 +1,9 @@
 //! Integration tests of aigen-data: the demo world end to end, bad input, and (through
 //! `AIGEN_DATA`) every real R2R/REVERIE split and all 90 Matterport3D graphs.
 
+#[path = "data/features.rs"]
+mod features;
+
 use aigen_data::annotations::{load_episodes, Dataset};
 use aigen_data::demo::{DemoConfig, DemoWorld};
 use aigen_data::objects::{ObjectSource, ObjectTable};

@@ -10,7 +10,11 @@ pub mod export;
 pub mod features;
 #[cfg(feature = "model")]
 pub mod features_extract;
+#[cfg(feature = "model")]
+pub mod generate;
 pub mod nav_eval;
 pub mod quickstart;
 pub mod report;
 pub mod sample_paths;
+#[cfg(feature = "model")]
+pub mod train;

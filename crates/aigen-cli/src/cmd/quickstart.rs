@@ -30,7 +30,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         .write(&data)
         .with_context(|| format!("writing the demo world to {}", data.display()))?;
     eprintln!(
-        "[1/2] wrote the SYNTHETIC demo world (seed {}, {} buildings) to {}",
+        "[1/4] wrote the SYNTHETIC demo world (seed {}, {} buildings) to {}",
         args.world.seed,
         world.connectivity.len(),
         data.display()
@@ -74,6 +74,117 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     if problems > 0 {
         bail!("the demo world failed its own validation with {problems} finding(s): this is a bug in aigen");
     }
-    eprintln!("[2/2] validated the demo world: every path connected, every target visible");
+    eprintln!("[2/4] validated the demo world: every path connected, every target visible");
+    #[cfg(feature = "model")]
+    train_generate_score(&args, &data)?;
     Ok(Outcome::Ok)
+}
+
+/// Trains the `demo` preset (MLE, then a short adversarial stage), generates instructions for
+/// the held-out val_unseen buildings and scores them against the templated references.
+#[cfg(feature = "model")]
+fn train_generate_score(args: &Args, data: &std::path::Path) -> anyhow::Result<()> {
+    use aigen_data::sample::Trajectory;
+    use aigen_metrics::evaluate::{evaluate, Metric, Options, Outcome as MetricOutcome};
+    use aigen_metrics::protocol::MatchedSet;
+    use aigen_model::decode::DecodeOptions;
+    use aigen_train::dataset::Conditioning;
+    use aigen_train::generate::{GenerateOptions, Model};
+    use aigen_train::{Limits, TrainConfig, Trainer};
+
+    let mut config = TrainConfig::preset("demo").expect("the demo preset exists");
+    config.data.demo_seed = args.world.seed;
+    let run_dir = args.out.join("run");
+    let resume = run_dir.join("checkpoints/latest.json").exists();
+    let mut trainer = Trainer::new(config, &run_dir, resume)?;
+    let mut progress = crate::cmd::train::Progress::new();
+    trainer.run(&mut progress, Limits::default())?;
+    drop(progress);
+    eprintln!(
+        "[3/4] trained in {} (best validation CIDEr-D {:.3})",
+        run_dir.display(),
+        trainer.state.best_cider
+    );
+
+    let model = Model::load(&run_dir.join("best"), tch::Device::Cpu, true)?;
+    let val = data.join("REVERIE/REVERIE_val_unseen.json");
+    let episodes = load_episodes(&val)?;
+    let items: Vec<Trajectory> = episodes
+        .iter()
+        .map(|e| Trajectory {
+            id: e.item_id.clone(),
+            scan: e.scan.clone(),
+            path: e.path.clone(),
+            heading: e.heading_rad,
+            objid: e.obj_id.map(|o| o.to_string()),
+            obj_name: None,
+            pos_vps: vec![e.goal().clone()],
+        })
+        .collect();
+    let mut conditioning = Conditioning {
+        graphs: GraphSet::new(data.join("Matterport3D/connectivity")),
+        objects: Some(objects_of(data)?),
+        features: None,
+        options: model.train_config.prefix.clone(),
+    };
+    let options = GenerateOptions {
+        decode: DecodeOptions::greedy(40),
+        batch_size: 32,
+        score: true,
+        candidates: 1,
+    };
+    let generated = model.generate(
+        &mut conditioning,
+        &items,
+        0,
+        &options,
+        "REVERIE_val_unseen.json",
+    )?;
+    let set = MatchedSet {
+        keys: episodes.iter().map(|e| e.item_id.clone()).collect(),
+        candidates: generated.iter().map(|g| g.instruction.clone()).collect(),
+        references: episodes.iter().map(|e| e.instructions.clone()).collect(),
+    };
+    let report = evaluate(
+        &set,
+        &Options {
+            metrics: vec![Metric::Bleu, Metric::RougeL, Metric::CiderD],
+            ..Default::default()
+        },
+    );
+    let score = |name: &str| match report.metrics.get(name) {
+        Some(MetricOutcome::Available { corpus, .. }) => format!("{corpus:.3}"),
+        _ => "-".into(),
+    };
+    eprintln!(
+        "[4/4] generated {} instructions for unseen demo buildings",
+        generated.len()
+    );
+    println!();
+    println!(
+        "held-out (val_unseen) scores: BLEU-1 {}  BLEU-4 {}  ROUGE-L {}  CIDEr-D {}  Div-2 {:.3}",
+        score("Bleu_1"),
+        score("Bleu_4"),
+        score("ROUGE_L"),
+        score("CIDEr"),
+        report.diversity.div2
+    );
+    for (g, e) in generated.iter().zip(&episodes).take(3) {
+        println!(
+            "- {} ({} steps, D={:.2}): {}",
+            g.id,
+            e.path.len(),
+            g.score.unwrap_or(f64::NAN),
+            g.instruction
+        );
+        println!("    human: {}", e.instructions[0]);
+    }
+    Ok(())
+}
+
+#[cfg(feature = "model")]
+fn objects_of(data: &std::path::Path) -> anyhow::Result<ObjectTable> {
+    Ok(ObjectTable::load_reverie_merged(
+        &data.join("REVERIE/BBoxes.json"),
+    )?)
 }

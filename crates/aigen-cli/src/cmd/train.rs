@@ -1,0 +1,211 @@
+//! `aigen train`: MLE pretraining then adversarial fine-tuning, resumable.
+
+use crate::Outcome;
+use aigen_train::config::DatasetKind;
+use aigen_train::trainer::{Event, Observer, Stage};
+use aigen_train::{Limits, TrainConfig, Trainer};
+use anyhow::{bail, Context};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Run directory (config, tokenizer, log.jsonl, checkpoints, best/ and final/ models).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// TOML configuration (may start with `preset = "..."` and override keys).
+    #[arg(long, conflicts_with = "preset")]
+    pub config: Option<PathBuf>,
+    /// A named preset instead of a file: paper, cpu, demo.
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// Continue from the run directory's newest checkpoint (same configuration required).
+    #[arg(long)]
+    pub resume: bool,
+    /// Override the dataset: demo, r2r, reverie.
+    #[arg(long)]
+    pub dataset: Option<String>,
+    /// Data root laid out like `../shared/data` (default `AIGEN_DATA`).
+    #[arg(long)]
+    pub data_root: Option<PathBuf>,
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// `cpu` or `cuda:N`.
+    #[arg(long)]
+    pub device: Option<String>,
+    #[arg(long)]
+    pub mle_steps: Option<u64>,
+    #[arg(long)]
+    pub adversarial_steps: Option<u64>,
+    /// Ablation: no object names in the prompt.
+    #[arg(long)]
+    pub no_objects: bool,
+    /// Ablation: no visual features.
+    #[arg(long)]
+    pub no_visual: bool,
+    /// Ablation: no per-step geometry.
+    #[arg(long)]
+    pub no_geometry: bool,
+    /// Ablation: skip the adversarial stage.
+    #[arg(long)]
+    pub no_adversarial: bool,
+    /// Stop (with a checkpoint) after this many steps in total, to be resumed later.
+    #[arg(long)]
+    pub stop_after: Option<u64>,
+}
+
+impl Args {
+    pub fn resolve(&self) -> anyhow::Result<TrainConfig> {
+        let mut c = match (&self.config, &self.preset) {
+            (Some(path), _) => TrainConfig::from_toml_file(path)?,
+            (None, Some(name)) => TrainConfig::preset(name).with_context(|| {
+                format!(
+                    "unknown preset `{name}` (one of {})",
+                    TrainConfig::PRESETS.join(", ")
+                )
+            })?,
+            (None, None) => bail!("give --config <file.toml> or --preset <paper|cpu|demo>"),
+        };
+        if let Some(d) = &self.dataset {
+            c.data.dataset = match d.as_str() {
+                "demo" => DatasetKind::Demo,
+                "r2r" => DatasetKind::R2r,
+                "reverie" => DatasetKind::Reverie,
+                other => bail!("unknown dataset `{other}` (demo, r2r, reverie)"),
+            };
+        }
+        if self.data_root.is_some() {
+            c.data.root = self.data_root.clone();
+        }
+        if let Some(s) = self.seed {
+            c.seed = s;
+        }
+        if let Some(d) = &self.device {
+            c.device = d.clone();
+        }
+        if let Some(s) = self.mle_steps {
+            c.mle.steps = s;
+        }
+        if let Some(s) = self.adversarial_steps {
+            c.adversarial.steps = s;
+        }
+        c.prefix.use_objects &= !self.no_objects;
+        c.prefix.use_visual &= !self.no_visual;
+        c.prefix.use_geometry &= !self.no_geometry;
+        c.adversarial.enabled &= !self.no_adversarial;
+        let origin = self
+            .config
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("<command line>"));
+        c.validate(&origin)?;
+        Ok(c)
+    }
+}
+
+/// Draws one progress bar per stage (loss, steps/s, ETA) on a terminal; logs evaluations.
+pub struct Progress {
+    bar: Option<ProgressBar>,
+}
+
+impl Progress {
+    pub fn new() -> Progress {
+        Progress { bar: None }
+    }
+}
+
+impl Observer for Progress {
+    fn event(&mut self, event: Event) {
+        match event {
+            Event::StageStart { stage, total, done } => {
+                if let Some(b) = self.bar.take() {
+                    b.finish_and_clear();
+                }
+                let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
+                bar.set_style(
+                    ProgressStyle::with_template(
+                        "{prefix:>11} {bar:30} {pos}/{len} {msg} [{elapsed} < {eta}, {per_sec}]",
+                    )
+                    .expect("valid template"),
+                );
+                bar.set_prefix(format!("{stage:?}").to_lowercase());
+                bar.set_position(done);
+                self.bar = Some(bar);
+            }
+            Event::Step {
+                stage,
+                step,
+                record,
+            } => {
+                if let Some(b) = &self.bar {
+                    b.set_position(step);
+                    let msg = match stage {
+                        Stage::Mle => {
+                            format!("loss {:.3}", record["loss"].as_f64().unwrap_or(f64::NAN))
+                        }
+                        _ => format!(
+                            "D(real) {:.2} D(fake) {:.2}",
+                            record["d_real"].as_f64().unwrap_or(f64::NAN),
+                            record["d_fake"].as_f64().unwrap_or(f64::NAN)
+                        ),
+                    };
+                    b.set_message(msg);
+                }
+            }
+            Event::Eval {
+                stage,
+                step,
+                record,
+            } => {
+                let line = format!(
+                    "eval {stage:?} step {step}: CIDEr {:.3}  BLEU-4 {:.3}  Div-2 {:.3}  e.g. \"{}\"",
+                    record["val_CIDEr"].as_f64().unwrap_or(f64::NAN),
+                    record["val_Bleu_4"].as_f64().unwrap_or(f64::NAN),
+                    record["val_div2"].as_f64().unwrap_or(f64::NAN),
+                    record["samples"][0].as_str().unwrap_or("")
+                );
+                match &self.bar {
+                    Some(b) => b.println(line),
+                    None => eprintln!("{line}"),
+                }
+            }
+            Event::Message(m) => eprintln!("{m}"),
+        }
+    }
+}
+
+impl Drop for Progress {
+    fn drop(&mut self) {
+        if let Some(b) = self.bar.take() {
+            b.finish_and_clear();
+        }
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<Outcome> {
+    let config = args.resolve()?;
+    let mut trainer = Trainer::new(config, &args.out, args.resume)?;
+    eprintln!(
+        "training on {} ({} examples), validating on {} ({} items); run directory {}",
+        trainer.data.train_file,
+        trainer.data.train.len(),
+        trainer.data.val_file,
+        trainer.data.val.len(),
+        args.out.display()
+    );
+    let mut progress = Progress::new();
+    trainer.run(
+        &mut progress,
+        Limits {
+            stop_at_global_step: args.stop_after,
+        },
+    )?;
+    drop(progress);
+    eprintln!(
+        "best validation CIDEr {:.4} at step {}; models in {}/best and {}/final",
+        trainer.state.best_cider,
+        trainer.state.best_global_step,
+        args.out.display(),
+        args.out.display()
+    );
+    Ok(Outcome::Ok)
+}

@@ -1,0 +1,391 @@
+//! From annotation records to model inputs: per-step geometry from the navigation graph, object
+//! names from the object source, optional visual features, and tokenized instructions.
+//!
+//! The same [`Conditioning`] turns any trajectory (an annotated episode, a sampled path) into a
+//! [`TrajectoryInput`], so training and `aigen generate` see identical prompts.
+
+use crate::config::{DatasetKind, ObjectMode, PrefixOptions, TokenizerConfig, TrainConfig};
+use crate::error::{Result, TrainError};
+use aigen_data::annotations::{episodes_from_value, load_episodes, Episode};
+use aigen_data::demo::{DemoConfig, DemoWorld};
+use aigen_data::features::{open_store, FeatureStore, OpenOptions};
+use aigen_data::objects::{display_name, ObjectSource, ObjectTable};
+use aigen_data::trajectory::trajectory_views;
+use aigen_data::{GraphSet, ScanId, ViewpointId};
+use aigen_metrics::protocol::clean_line_breaks;
+use aigen_model::batch::{StepGeometry, TrajectoryInput};
+use aigen_model::tokenize::TextTokenizer;
+use std::path::{Path, PathBuf};
+
+/// One teacher-forcing example: a trajectory and one of its instructions.
+#[derive(Clone, Debug)]
+pub struct Example {
+    pub instr_id: String,
+    pub input: TrajectoryInput,
+    /// Instruction token ids, without EOS.
+    pub target: Vec<i64>,
+}
+
+/// One validation item: a trajectory and all its reference instructions.
+#[derive(Clone, Debug)]
+pub struct EvalItem {
+    pub key: String,
+    pub input: TrajectoryInput,
+    pub references: Vec<String>,
+}
+
+/// Everything needed to build a prompt for a trajectory.
+pub struct Conditioning {
+    pub graphs: GraphSet,
+    pub objects: Option<ObjectTable>,
+    pub features: Option<Box<dyn FeatureStore>>,
+    pub options: PrefixOptions,
+}
+
+/// A trajectory in plain terms.
+pub struct TrajectoryRef<'a> {
+    pub context: &'a str,
+    pub scan: &'a ScanId,
+    pub path: &'a [ViewpointId],
+    pub heading: f64,
+    /// Target object id, when known.
+    pub objid: Option<String>,
+    /// Target name, when known without the object source (sampler output).
+    pub obj_name: Option<String>,
+}
+
+impl Conditioning {
+    /// Visual width of the feature store (0 without one).
+    pub fn visual_width(&self) -> usize {
+        self.features.as_ref().map(|f| f.dim()).unwrap_or(0)
+    }
+
+    /// The object names of a trajectory's prompt, in prompt order (see `PrefixOptions`).
+    pub fn object_names(
+        &mut self,
+        t: &TrajectoryRef,
+        steps: &[(ViewpointId, usize)],
+    ) -> Vec<String> {
+        let Some(objects) = &self.objects else {
+            return Vec::new();
+        };
+        let mut names: Vec<String> = Vec::new();
+        let push = |n: String, names: &mut Vec<String>| {
+            if !names.contains(&n) {
+                names.push(n);
+            }
+        };
+        if self.options.target_first {
+            let goal = &t.path[t.path.len() - 1];
+            let target = t.obj_name.clone().or_else(|| {
+                t.objid
+                    .as_deref()
+                    .and_then(|o| objects.object_name(t.scan, goal, o))
+                    .map(display_name)
+            });
+            if let Some(name) = target {
+                push(name, &mut names);
+            }
+        }
+        if matches!(self.options.objects, ObjectMode::PerStep | ObjectMode::Both) {
+            for (vp, view) in steps {
+                for o in objects.view_objects(t.scan, vp, *view) {
+                    push(o.display_name(), &mut names);
+                }
+            }
+        }
+        if matches!(self.options.objects, ObjectMode::Final | ObjectMode::Both) {
+            let goal = &t.path[t.path.len() - 1];
+            for o in objects.panorama_objects(t.scan, goal) {
+                push(o.display_name(), &mut names);
+            }
+        }
+        names.truncate(self.options.max_objects);
+        names
+    }
+
+    /// The model input for a trajectory.
+    pub fn input(
+        &mut self,
+        t: &TrajectoryRef,
+        tokenizer: &TextTokenizer,
+    ) -> Result<TrajectoryInput> {
+        let graph = self.graphs.get(t.scan, t.context)?;
+        let views = trajectory_views(graph, t.path, t.heading, t.context)?;
+        let geometry: Vec<StepGeometry> = views
+            .steps
+            .iter()
+            .map(|s| StepGeometry {
+                turn_rad: s.turn_rad as f32,
+                elevation_change_rad: s.elevation_rad as f32,
+                distance_m: s.step_length_m as f32,
+                level: s.level as f32,
+            })
+            .collect();
+        let steps: Vec<(ViewpointId, usize)> = views
+            .steps
+            .iter()
+            .map(|s| (s.viewpoint.clone(), s.view_index))
+            .collect();
+        let mut visual = Vec::new();
+        if self.options.use_visual {
+            let store = self.features.as_ref().ok_or_else(|| {
+                TrainError::Dataset("prefix.use_visual needs data.features".into())
+            })?;
+            for (vp, view) in &steps {
+                let f = store.get(t.scan, vp)?;
+                visual.extend_from_slice(f.view(*view).ok_or_else(|| {
+                    TrainError::Dataset(format!(
+                        "{}: features of {vp} have no view {view}",
+                        t.context
+                    ))
+                })?);
+            }
+        }
+        let object_tokens = if self.options.use_objects {
+            let names = self.object_names(t, &steps);
+            let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+            tokenizer.object_tokens(&refs)?
+        } else {
+            Vec::new()
+        };
+        Ok(TrajectoryInput {
+            visual,
+            geometry,
+            object_tokens,
+        })
+    }
+}
+
+/// The loaded training and validation data.
+pub struct TrainingData {
+    pub conditioning: Conditioning,
+    pub tokenizer: TextTokenizer,
+    pub train: Vec<Example>,
+    pub val: Vec<EvalItem>,
+    /// Raw training instructions (for %novel and the BPE).
+    pub train_sentences: Vec<String>,
+    pub train_file: String,
+    pub val_file: String,
+}
+
+/// Text as the model sees it: line breaks as spaces, outer whitespace trimmed.
+pub fn clean_instruction(text: &str) -> String {
+    clean_line_breaks(text).trim().to_owned()
+}
+
+fn data_root(config: &TrainConfig) -> Result<PathBuf> {
+    config
+        .data
+        .root
+        .clone()
+        .or_else(|| std::env::var_os("AIGEN_DATA").map(PathBuf::from))
+        .ok_or_else(|| TrainError::Dataset("data.root is not set and AIGEN_DATA is not set".into()))
+}
+
+/// Loads episodes, graphs, objects and features as `config.data` says, and builds (or reads)
+/// the tokenizer: a BPE is trained on the training instructions plus object names.
+pub fn load(
+    config: &TrainConfig,
+    tokenizer_override: Option<TextTokenizer>,
+) -> Result<TrainingData> {
+    let (train_eps, val_eps, graphs, objects, train_file, val_file) = match config.data.dataset {
+        DatasetKind::Demo => {
+            let world = DemoWorld::generate(DemoConfig {
+                seed: config.data.demo_seed,
+                ..DemoConfig::default()
+            });
+            let split = |name: &str| -> Result<Vec<Episode>> {
+                let v = world.reverie.get(name).ok_or_else(|| {
+                    TrainError::Dataset(format!("the demo world has no split `{name}`"))
+                })?;
+                Ok(episodes_from_value(
+                    Path::new(&format!("<demo>/REVERIE_{name}.json")),
+                    v,
+                )?)
+            };
+            let train_name = config.data.train.clone().unwrap_or_else(|| "train".into());
+            let val_name = config.data.val.clone().unwrap_or_else(|| "val_seen".into());
+            (
+                split(&train_name)?,
+                split(&val_name)?,
+                GraphSet::from_graphs("<demo>", world.graphs()),
+                Some(world.objects.clone()),
+                format!("demo:{train_name}"),
+                format!("demo:{val_name}"),
+            )
+        }
+        kind => {
+            let root = data_root(config)?;
+            let (dt, dv) = match kind {
+                DatasetKind::Reverie => (
+                    "REVERIE/data_v2/REVERIE_train.json",
+                    "REVERIE/data_v2/REVERIE_val_seen.json",
+                ),
+                _ => ("R2R/R2R_train.json", "R2R/R2R_val_seen.json"),
+            };
+            let train_file = config.data.train.clone().unwrap_or_else(|| dt.into());
+            let val_file = config.data.val.clone().unwrap_or_else(|| dv.into());
+            let boxes = root.join("REVERIE/BBoxes.json");
+            let objects = if boxes.exists() {
+                Some(ObjectTable::load_reverie_merged(&boxes)?)
+            } else {
+                None
+            };
+            (
+                load_episodes(&root.join(&train_file))?,
+                load_episodes(&root.join(&val_file))?,
+                GraphSet::new(root.join("Matterport3D/connectivity")),
+                objects,
+                train_file,
+                val_file,
+            )
+        }
+    };
+    if config.prefix.use_objects && objects.is_none() {
+        return Err(TrainError::Dataset(
+            "prefix.use_objects needs REVERIE/BBoxes.json under the data root".into(),
+        ));
+    }
+    let features = match &config.data.features {
+        Some(p) => Some(open_store(p, &OpenOptions::default())?),
+        None => None,
+    };
+    let train_sentences: Vec<String> = train_eps
+        .iter()
+        .flat_map(|e| e.instructions.iter().map(|t| clean_instruction(t)))
+        .collect();
+    if train_sentences.is_empty() {
+        return Err(TrainError::Dataset(format!(
+            "{train_file}: no training instructions"
+        )));
+    }
+    let tokenizer = match tokenizer_override {
+        Some(t) => t,
+        None => build_tokenizer(&config.tokenizer, &train_sentences, objects.as_ref())?,
+    };
+    let mut conditioning = Conditioning {
+        graphs,
+        objects,
+        features,
+        options: config.prefix.clone(),
+    };
+    let max = config.mle.max_instruction_tokens;
+    let mut train = Vec::new();
+    let mut too_long = Vec::new();
+    for ep in &train_eps {
+        let context = format!("{train_file} record {}", ep.item_id);
+        let input = conditioning.input(&episode_ref(ep, &context), &tokenizer)?;
+        for (k, text) in ep.instructions.iter().enumerate() {
+            let target = tokenizer.encode(&clean_instruction(text))?;
+            if target.len() + 1 > max {
+                too_long.push(format!("{} ({} tokens)", ep.instr_ids[k], target.len()));
+                continue;
+            }
+            train.push(Example {
+                instr_id: ep.instr_ids[k].0.clone(),
+                input: input.clone(),
+                target,
+            });
+        }
+    }
+    if !too_long.is_empty() {
+        return Err(TrainError::Dataset(format!(
+            "{train_file}: {} instructions exceed mle.max_instruction_tokens = {max} with EOS (raise it): {}",
+            too_long.len(),
+            too_long.iter().take(5).cloned().collect::<Vec<_>>().join(", ")
+        )));
+    }
+    let mut val = Vec::new();
+    for ep in &val_eps {
+        if ep.instructions.is_empty() || ep.is_start_only() {
+            return Err(TrainError::Dataset(format!(
+                "{val_file} record {}: validation needs full paths and instructions",
+                ep.item_id
+            )));
+        }
+        let context = format!("{val_file} record {}", ep.item_id);
+        let input = conditioning.input(&episode_ref(ep, &context), &tokenizer)?;
+        val.push(EvalItem {
+            key: ep.reference_key(ep.dataset.default_grouping()),
+            input,
+            references: ep.instructions.clone(),
+        });
+    }
+    if config.data.val_limit > 0 {
+        val.truncate(config.data.val_limit);
+    }
+    if val.is_empty() {
+        return Err(TrainError::Dataset(format!(
+            "{val_file}: no validation items"
+        )));
+    }
+    Ok(TrainingData {
+        conditioning,
+        tokenizer,
+        train,
+        val,
+        train_sentences,
+        train_file,
+        val_file,
+    })
+}
+
+fn episode_ref<'a>(ep: &'a Episode, context: &'a str) -> TrajectoryRef<'a> {
+    TrajectoryRef {
+        context,
+        scan: &ep.scan,
+        path: &ep.path,
+        heading: ep.heading_rad,
+        objid: ep.obj_id.map(|o| o.to_string()),
+        obj_name: None,
+    }
+}
+
+/// Builds the tokenizer of `config`: GPT-2's BPE from files, or a BPE trained on the training
+/// instructions and object names (deterministic for the same sentences).
+pub fn build_tokenizer(
+    config: &TokenizerConfig,
+    sentences: &[String],
+    objects: Option<&ObjectTable>,
+) -> Result<TextTokenizer> {
+    match config {
+        TokenizerConfig::Gpt2 { dir } => {
+            let dir = dir
+                .clone()
+                .or_else(|| {
+                    std::env::var_os("AIGEN_MODELS")
+                        .map(|m| PathBuf::from(m).join("gpt2-tokenizer"))
+                })
+                .ok_or_else(|| {
+                    TrainError::Dataset(
+                        "tokenizer.dir is not set and AIGEN_MODELS is not set".into(),
+                    )
+                })?;
+            Ok(TextTokenizer::gpt2_from_files(
+                &dir.join("vocab.json"),
+                &dir.join("merges.txt"),
+            )?)
+        }
+        TokenizerConfig::Bpe {
+            vocab_size,
+            min_frequency,
+        } => {
+            let mut corpus: Vec<String> = sentences.to_vec();
+            if let Some(objects) = objects {
+                let mut names: Vec<String> = objects
+                    .iter()
+                    .flat_map(|(_, objs)| objs.iter().map(|o| format!(" {}", o.display_name())))
+                    .collect();
+                names.sort();
+                names.dedup();
+                corpus.extend(names);
+            }
+            Ok(TextTokenizer::train_bpe(
+                corpus.into_iter(),
+                *vocab_size,
+                *min_frequency,
+            )?)
+        }
+    }
+}

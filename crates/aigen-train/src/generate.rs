@@ -1,0 +1,237 @@
+//! Instructions for trajectories with a trained model directory (`<run>/best`): the same
+//! prompts as training (the directory's `train_config.toml`), any decoding strategy, and the
+//! discriminator as an optional critic (score, filter, rerank sampled candidates).
+//!
+//! Results never depend on how items are batched or sharded: deterministic strategies (greedy,
+//! beam) decode in batches grouped by prompt length within a fixed chunk; sampling decodes each
+//! item alone with its own seed, `mix(seed, item index, candidate)`.
+
+use crate::config::TrainConfig;
+use crate::dataset::{Conditioning, TrajectoryRef};
+use crate::error::{Result, TrainError};
+use crate::trainer::mix;
+use aigen_data::export::GeneratedInstruction;
+use aigen_data::sample::Trajectory;
+use aigen_model::batch::{PrefixBatch, TrajectoryInput};
+use aigen_model::decode::{DecodeOptions, Strategy};
+use aigen_model::discriminator::{Discriminator, Instruction};
+use aigen_model::generator::Generator;
+use aigen_model::model_dir;
+use aigen_model::tokenize::TextTokenizer;
+use std::path::Path;
+use tch::{Device, Tensor};
+
+/// A loaded model directory.
+pub struct Model {
+    pub generator: Generator,
+    pub discriminator: Option<Discriminator>,
+    pub tokenizer: TextTokenizer,
+    pub train_config: TrainConfig,
+    /// SHA-256 of the generator weights (provenance).
+    pub weights_sha256: String,
+    device: Device,
+}
+
+/// How to decode and what to do with the critic.
+#[derive(Clone, Debug)]
+pub struct GenerateOptions {
+    pub decode: DecodeOptions,
+    pub batch_size: usize,
+    /// Score each instruction with the discriminator (`score` field).
+    pub score: bool,
+    /// Sample this many candidates per item and keep the one the discriminator rates highest
+    /// (sampling only; 1 = no reranking).
+    pub candidates: usize,
+}
+
+fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+impl Model {
+    /// Loads `<dir>` as written by training (generator, `discriminator/`, tokenizer, config).
+    pub fn load(dir: &Path, device: Device, with_discriminator: bool) -> Result<Model> {
+        let generator = model_dir::load_generator(dir, device)?;
+        let tokenizer = TextTokenizer::from_json(&dir.join(model_dir::TOKENIZER))?;
+        let train_config = TrainConfig::from_toml_file(&dir.join("train_config.toml"))?;
+        let discriminator = if with_discriminator {
+            let d = dir.join("discriminator");
+            if !d.join(model_dir::WEIGHTS).exists() {
+                return Err(TrainError::Checkpoint {
+                    path: d,
+                    message: "no discriminator in this model directory".into(),
+                });
+            }
+            Some(model_dir::load_discriminator(&d, device)?)
+        } else {
+            None
+        };
+        let weights = dir.join(model_dir::WEIGHTS);
+        let bytes = std::fs::read(&weights).map_err(TrainError::io(&weights))?;
+        Ok(Model {
+            generator,
+            discriminator,
+            tokenizer,
+            train_config,
+            weights_sha256: sha256_hex(&bytes),
+            device,
+        })
+    }
+
+    /// The prompt of each trajectory.
+    pub fn inputs(
+        &self,
+        conditioning: &mut Conditioning,
+        items: &[Trajectory],
+        context: &str,
+    ) -> Result<Vec<TrajectoryInput>> {
+        items
+            .iter()
+            .map(|t| {
+                let ctx = format!("{context} trajectory {}", t.id);
+                conditioning.input(
+                    &TrajectoryRef {
+                        context: &ctx,
+                        scan: &t.scan,
+                        path: &t.path,
+                        heading: t.heading,
+                        objid: t.objid.clone(),
+                        obj_name: t.obj_name.clone(),
+                    },
+                    &self.tokenizer,
+                )
+            })
+            .collect()
+    }
+
+    fn decode(&self, inputs: &[TrajectoryInput], options: &DecodeOptions) -> Result<Vec<Vec<i64>>> {
+        let vocab = self.generator.config.gpt2.vocab_size;
+        let prefix =
+            PrefixBatch::new(inputs, &self.generator.config.prefix, vocab)?.to_device(self.device);
+        Ok(self.generator.generate(&prefix, options)?.tokens)
+    }
+
+    /// Discriminator probabilities that each instruction is real for its trajectory.
+    pub fn scores(&self, inputs: &[TrajectoryInput], tokens: &[Vec<i64>]) -> Result<Vec<f64>> {
+        let d = self
+            .discriminator
+            .as_ref()
+            .ok_or_else(|| TrainError::Dataset("scoring needs the model's discriminator".into()))?;
+        let _guard = tch::no_grad_guard();
+        let vocab = self.generator.config.gpt2.vocab_size;
+        let eos = self.generator.config.eos_token_id;
+        let prefix = PrefixBatch::new(inputs, &d.config.prefix, vocab)?.to_device(self.device);
+        let t = tokens.iter().map(|x| x.len() + 1).max().unwrap_or(1);
+        let (mut ids, mut mask) = (Vec::new(), Vec::new());
+        for x in tokens {
+            ids.extend_from_slice(x);
+            ids.push(eos);
+            mask.extend(std::iter::repeat_n(1i64, x.len() + 1));
+            for _ in x.len() + 1..t {
+                ids.push(eos);
+                mask.push(0);
+            }
+        }
+        let b = tokens.len() as i64;
+        let ids = Tensor::from_slice(&ids)
+            .view([b, t as i64])
+            .to_device(self.device);
+        let mask = Tensor::from_slice(&mask)
+            .view([b, t as i64])
+            .to_device(self.device);
+        let p = d.probability(
+            &prefix,
+            Instruction::Ids {
+                ids: &ids,
+                mask: &mask,
+            },
+            false,
+        )?;
+        Ok(Vec::<f64>::try_from(
+            p.to_kind(tch::Kind::Double)
+                .to_device(Device::Cpu)
+                .view([-1]),
+        )
+        .unwrap_or_default())
+    }
+
+    /// Generates one instruction per trajectory. `first_index` is the global index of
+    /// `items[0]` (it seeds sampling).
+    pub fn generate(
+        &self,
+        conditioning: &mut Conditioning,
+        items: &[Trajectory],
+        first_index: u64,
+        options: &GenerateOptions,
+        context: &str,
+    ) -> Result<Vec<GeneratedInstruction>> {
+        let inputs = self.inputs(conditioning, items, context)?;
+        let sampling = matches!(options.decode.strategy, Strategy::Sample { .. });
+        let mut tokens: Vec<Vec<i64>> = vec![Vec::new(); items.len()];
+        let mut scores: Vec<Option<f64>> = vec![None; items.len()];
+        if sampling {
+            for (i, input) in inputs.iter().enumerate() {
+                let mut best: Option<(f64, Vec<i64>)> = None;
+                for c in 0..options.candidates.max(1) {
+                    let o = DecodeOptions {
+                        seed: mix(options.decode.seed, &[first_index + i as u64, c as u64]),
+                        ..options.decode.clone()
+                    };
+                    let t = self.decode(std::slice::from_ref(input), &o)?.remove(0);
+                    let s = if options.candidates > 1 || options.score {
+                        self.scores(std::slice::from_ref(input), std::slice::from_ref(&t))?[0]
+                    } else {
+                        0.0
+                    };
+                    if best.as_ref().is_none_or(|b| s > b.0) {
+                        best = Some((s, t));
+                    }
+                }
+                let (s, t) = best.expect("at least one candidate");
+                tokens[i] = t;
+                if options.score || options.candidates > 1 {
+                    scores[i] = Some(s);
+                }
+            }
+        } else {
+            // Group by prompt size so batches pad little; the order inside a chunk is fixed.
+            let mut order: Vec<usize> = (0..items.len()).collect();
+            order.sort_by_key(|&i| (inputs[i].geometry.len() + inputs[i].object_tokens.len(), i));
+            for batch in order.chunks(options.batch_size.max(1)) {
+                let batch_inputs: Vec<TrajectoryInput> =
+                    batch.iter().map(|&i| inputs[i].clone()).collect();
+                let decoded = self.decode(&batch_inputs, &options.decode)?;
+                let batch_scores = if options.score {
+                    Some(self.scores(&batch_inputs, &decoded)?)
+                } else {
+                    None
+                };
+                for (k, &i) in batch.iter().enumerate() {
+                    tokens[i] = decoded[k].clone();
+                    scores[i] = batch_scores.as_ref().map(|s| s[k]);
+                }
+            }
+        }
+        items
+            .iter()
+            .zip(tokens)
+            .zip(scores)
+            .map(|((t, tok), score)| {
+                Ok(GeneratedInstruction {
+                    id: t.id.clone(),
+                    scan: t.scan.clone(),
+                    path: t.path.clone(),
+                    heading: t.heading,
+                    objid: t.objid.clone(),
+                    pos_vps: t.pos_vps.clone(),
+                    instruction: self.tokenizer.decode(&tok)?.trim().to_owned(),
+                    score,
+                })
+            })
+            .collect()
+    }
+}

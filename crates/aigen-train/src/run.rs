@@ -1,0 +1,132 @@
+//! The run directory: resolved config, tokenizer, `log.jsonl`, checkpoints and model dirs.
+//!
+//! ```text
+//! <run>/config.toml            the resolved configuration
+//! <run>/tokenizer.json         the tokenizer the run trains with
+//! <run>/log.jsonl              one JSON object per logged step and evaluation, always written
+//! <run>/checkpoints/latest.json  -> the newest complete checkpoint directory
+//! <run>/checkpoints/<stage>-<step>/  weights, optimizer moments, state.json
+//! <run>/best/, <run>/final/    model directories for `aigen generate` (generator, discriminator/)
+//! ```
+//! Every file is written to a temporary name and renamed, so a crash leaves either the old or
+//! the new version.
+
+use crate::error::{Result, TrainError};
+use aigen_data::json::write_atomic;
+use serde_json::Value;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+pub struct RunDir {
+    pub root: PathBuf,
+}
+
+impl RunDir {
+    pub fn new(root: &Path) -> Result<RunDir> {
+        std::fs::create_dir_all(root.join("checkpoints")).map_err(TrainError::io(root))?;
+        Ok(RunDir {
+            root: root.to_owned(),
+        })
+    }
+
+    pub fn checkpoints(&self) -> PathBuf {
+        self.root.join("checkpoints")
+    }
+
+    /// The newest complete checkpoint, if any.
+    pub fn latest_checkpoint(&self) -> Result<Option<PathBuf>> {
+        let pointer = self.checkpoints().join("latest.json");
+        if !pointer.exists() {
+            return Ok(None);
+        }
+        let v = aigen_data::json::read_json(&pointer)?;
+        let name = v["dir"].as_str().ok_or_else(|| TrainError::Checkpoint {
+            path: pointer.clone(),
+            message: "no `dir` field".into(),
+        })?;
+        let dir = self.checkpoints().join(name);
+        if !dir.is_dir() {
+            return Err(TrainError::Checkpoint {
+                path: pointer,
+                message: format!("points to missing {name}"),
+            });
+        }
+        Ok(Some(dir))
+    }
+
+    /// Makes `tmp` (fully written) the checkpoint `name`, points `latest.json` at it and keeps
+    /// only the newest `keep` checkpoints.
+    pub fn publish_checkpoint(&self, tmp: &Path, name: &str, keep: usize) -> Result<PathBuf> {
+        let dir = self.checkpoints().join(name);
+        if dir.exists() {
+            std::fs::remove_dir_all(&dir).map_err(TrainError::io(&dir))?;
+        }
+        std::fs::rename(tmp, &dir).map_err(TrainError::io(&dir))?;
+        write_atomic(
+            &self.checkpoints().join("latest.json"),
+            serde_json::json!({ "dir": name }).to_string().as_bytes(),
+        )?;
+        let mut all: Vec<(std::time::SystemTime, PathBuf)> = std::fs::read_dir(self.checkpoints())
+            .map_err(TrainError::io(self.checkpoints()))?
+            .filter_map(|e| e.ok())
+            .map(|e| e.path())
+            .filter(|p| p.is_dir() && p.extension().is_none_or(|x| x != "tmp"))
+            .filter_map(|p| p.metadata().and_then(|m| m.modified()).ok().map(|t| (t, p)))
+            .collect();
+        all.sort();
+        let excess = all.len().saturating_sub(keep);
+        for (_, old) in all.into_iter().take(excess) {
+            if old != dir {
+                let _ = std::fs::remove_dir_all(old);
+            }
+        }
+        Ok(dir)
+    }
+
+    /// Replaces the model directory `name` (`best`, `final`) with the fully written `tmp`.
+    pub fn publish_model(&self, tmp: &Path, name: &str) -> Result<PathBuf> {
+        let dir = self.root.join(name);
+        let old = self.root.join(format!("{name}.old"));
+        if dir.exists() {
+            let _ = std::fs::remove_dir_all(&old);
+            std::fs::rename(&dir, &old).map_err(TrainError::io(&dir))?;
+        }
+        std::fs::rename(tmp, &dir).map_err(TrainError::io(&dir))?;
+        let _ = std::fs::remove_dir_all(&old);
+        Ok(dir)
+    }
+
+    /// Appends one record to `log.jsonl` (flushed, so a killed run keeps every logged line).
+    pub fn log(&self, record: &Value) -> Result<()> {
+        let path = self.root.join("log.jsonl");
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .map_err(TrainError::io(&path))?;
+        writeln!(f, "{record}").map_err(TrainError::io(&path))?;
+        Ok(())
+    }
+
+    /// Drops log lines past `stage`/`step` (written after the checkpoint a resumed run starts
+    /// from), so the log of a resumed run reads like that of an uninterrupted one.
+    pub fn truncate_log_after(&self, order: u64) -> Result<()> {
+        let path = self.root.join("log.jsonl");
+        if !path.exists() {
+            return Ok(());
+        }
+        let text = std::fs::read_to_string(&path).map_err(TrainError::io(&path))?;
+        let kept: String = text
+            .lines()
+            .filter(|l| {
+                serde_json::from_str::<Value>(l)
+                    .ok()
+                    .and_then(|v| v["order"].as_u64())
+                    .is_some_and(|o| o <= order)
+            })
+            .map(|l| format!("{l}\n"))
+            .collect();
+        write_atomic(&path, kept.as_bytes())?;
+        Ok(())
+    }
+}
