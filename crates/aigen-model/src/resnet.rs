@@ -16,7 +16,10 @@
 //! policy resizes the whole view to a fixed size (640x480 = no resampling, as
 //! Matterport3DSimulator's Caffe extractor fed it). JPEG decoding is the `image` crate's
 //! (zune-jpeg), not libjpeg-turbo, so JPEG inputs can differ from PIL by a few levels; PNG
-//! and already-decoded pixels are exact. The tests measure both.
+//! and already-decoded pixels are exact. Measured on the 36 sample views (640x480, 4:2:0):
+//! decoded values differ from PIL's by at most 4 levels (6-17% of values differ), which after
+//! Resize(64)+CenterCrop(56) is at most 1 level and through the tiny test network a 1.5e-3
+//! relative feature difference; PNG views give 0.
 
 use crate::error::{ModelError, Result, TorchContext};
 use crate::weights::{self, KeyUse, LoadReport};
@@ -612,7 +615,7 @@ mod tests {
     fn tiny() -> ImageEncoder {
         let (enc, report) =
             ImageEncoder::load(&fixture("tiny.safetensors"), &tiny_config(), Device::Cpu).unwrap();
-        // fc.weight, fc.bias and one counter per BatchNorm (1 stem + 3 per block + 2 downsample...).
+        // Only the classifier and the BatchNorm counters are skipped.
         assert!(report.unused.iter().any(|k| k == "fc.weight"));
         assert!(report
             .unused
@@ -756,7 +759,8 @@ mod tests {
         let err = rel_err(&enc.encode(&png).unwrap(), &exp["semantic.features"]);
         eprintln!("36 semantic PNG views, whole pipeline: relative error {err:.3e}");
         assert!(err < 1e-4, "{err}");
-        // JPEG: zune-jpeg vs libjpeg-turbo. Measured: see the report line; bound stated here.
+        // JPEG: zune-jpeg vs libjpeg-turbo (measured 1.5e-3; the module doc says why), so the
+        // bound here is 1e-2 and pixels after the small transform within 2 levels.
         let jpg: Vec<RgbImage> = (0..36)
             .map(|i| load_image(&rgb_dir.join(format!("{i}.jpg"))).unwrap())
             .collect();
