@@ -34,6 +34,12 @@ enum Command {
     /// Train AIGeN: MLE pretraining, then adversarial fine-tuning (resumable).
     #[cfg(feature = "model")]
     Train(cmd::train::Args),
+    /// SVG curves of a training run's log.jsonl (losses, D outputs, validation metrics).
+    Plot(cmd::plot::Args),
+    /// Train a domain BPE tokenizer on an instruction corpus.
+    #[cfg(feature = "model")]
+    #[command(subcommand)]
+    Tokenizer(cmd::tokenizer::TokenizerCommand),
     /// Generate instructions for trajectories with a trained model (resumable, shardable).
     #[cfg(feature = "model")]
     Generate(cmd::generate::Args),
@@ -81,6 +87,9 @@ fn main() -> ExitCode {
         Command::Demo(args) => cmd::demo::run(args),
         #[cfg(feature = "model")]
         Command::Train(args) => cmd::train::run(args),
+        Command::Plot(args) => cmd::plot::run(args),
+        #[cfg(feature = "model")]
+        Command::Tokenizer(c) => cmd::tokenizer::run(c),
         #[cfg(feature = "model")]
         Command::Generate(args) => cmd::generate::run(args),
         #[cfg(feature = "model")]

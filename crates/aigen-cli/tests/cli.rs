@@ -473,3 +473,34 @@ fn generate_resumes_after_kill_9_and_shards_merge_to_the_same_bytes() {
         text(&o.stderr)
     );
 }
+
+#[cfg(feature = "model")]
+#[test]
+fn plot_and_tokenizer_train() {
+    let dir = tempfile::tempdir().unwrap();
+    demo(dir.path());
+    let tok = dir.path().join("tok.json");
+    let train = dir.path().join("REVERIE/REVERIE_train.json");
+    let o = aigen(&[
+        "tokenizer",
+        "train",
+        train.to_str().unwrap(),
+        "--vocab-size",
+        "300",
+        "--out",
+        tok.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let t: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&tok).unwrap()).unwrap();
+    assert!(t["model"]["vocab"].as_object().unwrap().len() <= 300);
+
+    let run = dir.path().join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(run.join("log.jsonl"), "{\"order\":1,\"stage\":\"mle\",\"step\":1,\"loss\":3.0}\n{\"order\":2,\"stage\":\"mle\",\"step\":2,\"loss\":2.5}\n{\"order\":3,\"stage\":\"adversarial\",\"step\":1,\"d_real\":0.6,\"d_fake\":0.4}\n").unwrap();
+    let o = aigen(&["plot", run.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let svg = std::fs::read_to_string(run.join("plots/loss.svg")).unwrap();
+    assert!(svg.contains("<svg") && svg.contains("<polyline"), "{svg}");
+    assert!(run.join("plots/d_fake.svg").exists());
+}

@@ -13,8 +13,11 @@ pub mod features_extract;
 #[cfg(feature = "model")]
 pub mod generate;
 pub mod nav_eval;
+pub mod plot;
 pub mod quickstart;
 pub mod report;
 pub mod sample_paths;
+#[cfg(feature = "model")]
+pub mod tokenizer;
 #[cfg(feature = "model")]
 pub mod train;
