@@ -193,3 +193,46 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     drop(f);
     std::fs::rename(&tmp, path).map_err(err)
 }
+
+/// The records of a JSON-lines file as `(line number, value)`, blank lines skipped; bad UTF-8
+/// and bad JSON are errors naming the line.
+pub fn jsonl_values(path: &Path) -> Result<impl Iterator<Item = Result<(usize, Value)>> + '_> {
+    use std::io::BufRead;
+    let file = std::fs::File::open(path).map_err(|source| DataError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    let lines = std::io::BufReader::new(file).lines().enumerate();
+    Ok(lines.filter_map(move |(i, line)| {
+        let line = match line {
+            Ok(l) => l,
+            Err(e) if e.kind() == std::io::ErrorKind::InvalidData => {
+                return Some(Err(DataError::field(
+                    path,
+                    format!("line {}", i + 1),
+                    "<line>",
+                    "not valid UTF-8",
+                )))
+            }
+            Err(source) => {
+                return Some(Err(DataError::Io {
+                    path: path.to_owned(),
+                    source,
+                }))
+            }
+        };
+        if line.trim().is_empty() {
+            return None;
+        }
+        Some(
+            serde_json::from_str(&line)
+                .map(|v| (i + 1, v))
+                .map_err(|e| DataError::Json {
+                    path: path.to_owned(),
+                    line: i + 1,
+                    column: e.column(),
+                    message: e.to_string(),
+                }),
+        )
+    }))
+}

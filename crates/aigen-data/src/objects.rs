@@ -11,7 +11,6 @@ use crate::ids::{scan_viewpoint_key, ScanId, ViewpointId};
 use crate::json::{self, Record};
 use serde_json::Value;
 use std::collections::{BTreeMap, HashMap};
-use std::io::BufRead;
 use std::path::Path;
 
 /// Number of discrete views of a panorama.
@@ -230,38 +229,16 @@ impl ObjectTable {
     /// lists of `{class|name, xyxy?, id?}` or a flat list whose boxes carry `view_id`. Each box
     /// becomes one object (id = its `id`, else `<view>_<k>`); names come from `name`, else `class`.
     pub fn load_detections_jsonl(path: &Path) -> Result<ObjectTable> {
-        let file = std::fs::File::open(path).map_err(|source| DataError::Io {
-            path: path.to_owned(),
-            source,
-        })?;
         let mut table = ObjectTable::default();
-        for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
-            let line = line.map_err(|e| {
-                if e.kind() == std::io::ErrorKind::InvalidData {
-                    DataError::field(path, format!("line {}", i + 1), "<line>", "not valid UTF-8")
-                } else {
-                    DataError::Io {
-                        path: path.to_owned(),
-                        source: e,
-                    }
-                }
-            })?;
-            if line.trim().is_empty() {
-                continue;
-            }
-            let value: Value = serde_json::from_str(&line).map_err(|e| DataError::Json {
-                path: path.to_owned(),
-                line: i + 1,
-                column: e.column(),
-                message: e.to_string(),
-            })?;
-            let rec = Record::new(path, format!("line {}", i + 1), &value)?;
+        for item in json::jsonl_values(path)? {
+            let (line_no, value) = item?;
+            let rec = Record::new(path, format!("line {line_no}"), &value)?;
             let key = rec.str("scanvp")?.to_owned();
             if split_key(&key).is_none() {
                 return Err(rec.err("scanvp", "expected `<scan>_<viewpoint>`"));
             }
             let rec = Record {
-                id: format!("{key} (line {})", i + 1),
+                id: format!("{key} (line {line_no})"),
                 ..rec
             };
             let boxes = rec.array("bboxes")?;
@@ -334,7 +311,7 @@ impl ObjectTable {
             table.insert(
                 key,
                 merged.into_values().collect(),
-                &format!("{} line {}", path.display(), i + 1),
+                &format!("{} line {line_no}", path.display()),
             )?;
         }
         Ok(table)

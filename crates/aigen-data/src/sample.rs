@@ -5,7 +5,7 @@
 //! scan's paths do not change when other scans are added, excluded or sampled elsewhere.
 //! Paths are deduplicated on (scan, path, object).
 
-use crate::error::{DataError, Result};
+use crate::error::Result;
 use crate::graph::NavGraph;
 use crate::ids::{ScanId, ViewpointId};
 use crate::json::{self, Record};
@@ -16,7 +16,6 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use serde_json::Value;
 use std::collections::BTreeSet;
-use std::io::BufRead;
 use std::path::Path;
 
 /// An unlabelled trajectory to write an instruction for.
@@ -152,39 +151,18 @@ pub fn sample_scan(
 /// augmentation format (`instr_id`, `scan`, `path`, `pos_vps`, `objid`; `heading` optional).
 /// Ids must be unique.
 pub fn load_trajectories_jsonl(path: &Path) -> Result<Vec<Trajectory>> {
-    let file = std::fs::File::open(path).map_err(|source| DataError::Io {
-        path: path.to_owned(),
-        source,
-    })?;
     let mut out = Vec::new();
     let mut ids = BTreeSet::new();
-    for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
-        let line = line.map_err(|e| match e.kind() {
-            std::io::ErrorKind::InvalidData => {
-                DataError::field(path, format!("line {}", i + 1), "<line>", "not valid UTF-8")
-            }
-            _ => DataError::Io {
-                path: path.to_owned(),
-                source: e,
-            },
-        })?;
-        if line.trim().is_empty() {
-            continue;
-        }
-        let value: Value = serde_json::from_str(&line).map_err(|e| DataError::Json {
-            path: path.to_owned(),
-            line: i + 1,
-            column: e.column(),
-            message: e.to_string(),
-        })?;
-        let rec = Record::new(path, format!("line {}", i + 1), &value)?;
+    for item in json::jsonl_values(path)? {
+        let (line_no, value) = item?;
+        let rec = Record::new(path, format!("line {line_no}"), &value)?;
         let id = match rec.opt("id").or_else(|| rec.opt("instr_id")) {
             Some(Value::String(s)) => s.clone(),
             Some(Value::Number(n)) => n.to_string(),
             _ => return Err(rec.err("id", "missing (`id` or `instr_id`)")),
         };
         let rec = Record {
-            id: format!("{id} (line {})", i + 1),
+            id: format!("{id} (line {line_no})"),
             ..rec
         };
         let vps = rec.str_array("path")?;
