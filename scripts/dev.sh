@@ -53,7 +53,7 @@ case "$cmd" in
     ensure_torch; export_env
     cd "$root"
     if [ -z "${AIGEN_DATA:-}" ]; then log "AIGEN_DATA is not set: real-data tests will be skipped (they say so)"; fi
-    exec cargo test --workspace --locked "$@"
+    exec cargo test --workspace --locked --no-fail-fast "$@"
     ;;
   env)
     ensure_torch; export_env

@@ -41,8 +41,9 @@ pub struct ExtractArgs {
     pub random_weights: bool,
     #[arg(long, default_value = "resnet152", value_parser = ["resnet50", "resnet101", "resnet152"])]
     pub arch: String,
-    /// Views per forward pass (across viewpoints).
-    #[arg(long, default_value_t = 36)]
+    /// Views decoded ahead of the network. Each forward pass is exactly one viewpoint's 36
+    /// views, so features never depend on where a (resumed) run started or on this value.
+    #[arg(long, default_value_t = 72)]
     pub batch: usize,
     /// `cpu`, `cuda` or `cuda:N`.
     #[arg(long, default_value = "cpu")]
@@ -283,7 +284,10 @@ pub(crate) fn extract(
                 received += 1;
                 continue;
             }
-            let n = job.batch.max(1).min(queue.len());
+            // One viewpoint per forward pass: libtorch's kernels may round differently for other
+            // batch shapes, and a resumed run must reproduce an uninterrupted one bit for bit.
+            let first = queue[0].0;
+            let n = queue.iter().take_while(|(t, _)| *t == first).count();
             let batch: Vec<(usize, RgbImage)> = queue.drain(..n).collect();
             let imgs: Vec<RgbImage> = batch.iter().map(|(_, p)| p.clone()).collect();
             let x = job
