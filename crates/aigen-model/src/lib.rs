@@ -20,3 +20,11 @@ pub mod tokenize;
 pub mod weights;
 
 pub use error::{ModelError, Result};
+
+/// libtorch's random generator is process-global: code that seeds it and then draws from it
+/// (weight initialisation, dropout) holds this lock, so that two users in one process (tests
+/// running in parallel, threads) cannot interleave their draws and break "same seed, same result".
+pub fn torch_rng_lock() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}

@@ -299,6 +299,7 @@ impl std::fmt::Debug for ImageEncoder {
 impl ImageEncoder {
     /// Random weights (torchvision's initialisation, identity BatchNorm), seeded.
     pub fn random(config: &ResNetConfig, device: Device, seed: i64) -> Result<Self> {
+        let _rng = crate::torch_rng_lock();
         tch::manual_seed(seed);
         let vs = VarStore::new(device);
         let net = ResNet::new(&vs.root(), config)?;

@@ -241,6 +241,7 @@ impl Trainer {
             })?;
         let device = config.tch_device();
         let vw = data.conditioning.visual_width() as i64;
+        let rng_guard = aigen_model::torch_rng_lock();
         tch::manual_seed(mix(config.seed, &[0xA11CE]) as i64);
         let generator = Generator::new(&generator_config(&config, vocab, vw, eos), device)?;
         let mut discriminator =
@@ -248,6 +249,7 @@ impl Trainer {
         if let Some(dir) = &config.discriminator.init_from {
             discriminator.init_from_bert(dir)?;
         }
+        drop(rng_guard);
         let (m, a) = (&config.mle, &config.adversarial);
         let opt_g = Adam::new(&generator.vs, m.beta1, m.beta2, m.eps, m.weight_decay);
         let opt_d = Adam::new(&discriminator.vs, m.beta1, m.beta2, m.eps, 0.0);
@@ -398,6 +400,7 @@ impl Trainer {
             let inputs: Vec<TrajectoryInput> = ex.iter().map(|e| e.input.clone()).collect();
             let prefix = self.prefix(&inputs, &self.generator.config.prefix.clone())?;
             let text = self.text_batch(&refs)?;
+            let _rng = aigen_model::torch_rng_lock();
             tch::manual_seed(mix(self.config.seed, &[Stage::Mle.tag(), step, 0xD0]) as i64);
             self.opt_g.zero_grad();
             let logits = self.generator.teacher_forced_logits(&prefix, &text, true)?;
@@ -570,6 +573,7 @@ impl Trainer {
                     + (cfg.gumbel_temperature_end - cfg.gumbel_temperature_start) * progress,
                 straight_through: cfg.straight_through,
             };
+            let _rng = aigen_model::torch_rng_lock();
             tch::manual_seed(mix(self.config.seed, &[Stage::Adversarial.tag(), step, 0xD0]) as i64);
             let mut rng = ChaCha8Rng::seed_from_u64(mix(
                 self.config.seed,
