@@ -250,10 +250,9 @@ impl Trainer {
             discriminator.init_from_bert(dir)?;
         }
         drop(rng_guard);
-        let (m, a) = (&config.mle, &config.adversarial);
+        let m = &config.mle;
         let opt_g = Adam::new(&generator.vs, m.beta1, m.beta2, m.eps, m.weight_decay);
         let opt_d = Adam::new(&discriminator.vs, m.beta1, m.beta2, m.eps, 0.0);
-        let _ = a;
         let train_tokens = aigen_metrics::tokenize::ptb::tokenize_call(&data.train_sentences);
         let state = TrainState {
             stage: Stage::Mle,

@@ -6,7 +6,7 @@ use aigen_data::objects::ObjectTable;
 use aigen_data::stats::{file_stats, FileStats};
 use aigen_data::validate::validate_episodes;
 use aigen_data::GraphSet;
-use anyhow::{bail, Context};
+
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Subcommand)]
@@ -47,33 +47,14 @@ pub struct StatsArgs {
 
 impl Sources {
     fn graphs(&self) -> anyhow::Result<GraphSet> {
-        let dir = match (&self.connectivity, &self.data_root) {
-            (Some(d), _) => d.clone(),
-            (None, Some(root)) => root.join("Matterport3D/connectivity"),
-            (None, None) => bail!("no connectivity graphs: give --connectivity <dir> or --data-root <dir> (or set AIGEN_DATA)"),
-        };
-        if !dir.is_dir() {
-            bail!("connectivity directory {} does not exist", dir.display());
-        }
+        let dir = super::connectivity_dir(self.connectivity.as_deref(), self.data_root.as_deref())?;
         Ok(GraphSet::new(dir))
     }
 
     fn objects(&self) -> anyhow::Result<Option<ObjectTable>> {
-        let path = match (&self.bboxes, &self.data_root) {
-            (Some(p), _) => p.clone(),
-            (None, Some(root)) if root.join("REVERIE/BBoxes.json").exists() => {
-                root.join("REVERIE/BBoxes.json")
-            }
-            _ => return Ok(None),
-        };
-        let table = if path.is_dir() {
-            ObjectTable::load_reverie_dir(&path)
-        } else {
-            ObjectTable::load_reverie_merged(&path)
-        };
-        Ok(Some(table.with_context(|| {
-            format!("reading object boxes {}", path.display())
-        })?))
+        super::bboxes_path(self.bboxes.as_deref(), self.data_root.as_deref())
+            .map(|p| super::load_objects(&p))
+            .transpose()
     }
 }
 

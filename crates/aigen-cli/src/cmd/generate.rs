@@ -158,23 +158,11 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         score || args.candidates > 1,
     )?;
     let prefix = model.train_config.prefix.clone();
-    let connectivity = match (&args.connectivity, &args.data_root) {
-        (Some(c), _) => c.clone(),
-        (None, Some(r)) => r.join("Matterport3D/connectivity"),
-        (None, None) => bail!("give --connectivity <dir> or --data-root <dir> (or set AIGEN_DATA)"),
-    };
-    let bboxes = args.bboxes.clone().or_else(|| {
-        args.data_root
-            .as_ref()
-            .map(|r| r.join("REVERIE/BBoxes.json"))
-            .filter(|p| p.exists())
-    });
-    let objects = match &bboxes {
-        Some(p) if p.is_dir() => Some(ObjectTable::load_reverie_dir(p)?),
-        Some(p) if p.extension().is_some_and(|e| e == "jsonl") => {
-            Some(ObjectTable::load_detections_jsonl(p)?)
-        }
-        Some(p) => Some(ObjectTable::load_reverie_merged(p)?),
+    let connectivity =
+        super::connectivity_dir(args.connectivity.as_deref(), args.data_root.as_deref())?;
+
+    let objects = match super::bboxes_path(args.bboxes.as_deref(), args.data_root.as_deref()) {
+        Some(p) => Some(super::load_objects(&p)?),
         None if prefix.use_objects => {
             bail!("this model reads object names: give --bboxes <file> (or --data-root)")
         }

@@ -21,3 +21,45 @@ pub mod sample_paths;
 pub mod tokenizer;
 #[cfg(feature = "model")]
 pub mod train;
+
+use aigen_data::objects::ObjectTable;
+use anyhow::{bail, Context};
+use std::path::{Path, PathBuf};
+
+/// The connectivity directory: `--connectivity`, else `<data-root>/Matterport3D/connectivity`.
+pub fn connectivity_dir(
+    explicit: Option<&Path>,
+    data_root: Option<&Path>,
+) -> anyhow::Result<PathBuf> {
+    let dir = match (explicit, data_root) {
+        (Some(d), _) => d.to_owned(),
+        (None, Some(root)) => root.join("Matterport3D/connectivity"),
+        (None, None) => bail!("no connectivity graphs: give --connectivity <dir> or --data-root <dir> (or set AIGEN_DATA)"),
+    };
+    if !dir.is_dir() {
+        bail!("connectivity directory {} does not exist", dir.display());
+    }
+    Ok(dir)
+}
+
+/// The object boxes: `--bboxes`, else `<data-root>/REVERIE/BBoxes.json` when it exists.
+pub fn bboxes_path(explicit: Option<&Path>, data_root: Option<&Path>) -> Option<PathBuf> {
+    explicit.map(Path::to_owned).or_else(|| {
+        data_root
+            .map(|r| r.join("REVERIE/BBoxes.json"))
+            .filter(|p| p.exists())
+    })
+}
+
+/// Reads an object source by its shape: a directory of per-viewpoint REVERIE files,
+/// Mask2Former-style detections (`.jsonl`), or REVERIE's merged `BBoxes.json`.
+pub fn load_objects(path: &Path) -> anyhow::Result<ObjectTable> {
+    let table = if path.is_dir() {
+        ObjectTable::load_reverie_dir(path)
+    } else if path.extension().is_some_and(|e| e == "jsonl") {
+        ObjectTable::load_detections_jsonl(path)
+    } else {
+        ObjectTable::load_reverie_merged(path)
+    };
+    table.with_context(|| format!("reading objects {}", path.display()))
+}

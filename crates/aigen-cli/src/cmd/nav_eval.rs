@@ -3,10 +3,9 @@
 
 use crate::Outcome;
 use aigen_data::annotations::load_episodes;
-use aigen_data::objects::ObjectTable;
 use aigen_data::{Dataset, GraphSet};
 use aigen_metrics::nav::{load_predictions, NavEvaluator, NavItem, NavReport, NavSummary, Unit};
-use anyhow::{bail, Context};
+use anyhow::bail;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -48,37 +47,19 @@ struct JsonReport<'a> {
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let started = Instant::now();
-    let graphs_dir = match (&args.connectivity, &args.data_root) {
-        (Some(d), _) => d.clone(),
-        (None, Some(root)) => root.join("Matterport3D/connectivity"),
-        (None, None) => bail!(
-            "no connectivity graphs: give --connectivity <dir> or --data-root <dir> (or set AIGEN_DATA)"
-        ),
-    };
-    if !graphs_dir.is_dir() {
-        bail!(
-            "connectivity directory {} does not exist",
-            graphs_dir.display()
-        );
-    }
+    let graphs_dir =
+        super::connectivity_dir(args.connectivity.as_deref(), args.data_root.as_deref())?;
     let episodes = load_episodes(&args.split)?;
     let dataset = episodes.first().map(|e| e.dataset);
     let objects = if dataset == Some(Dataset::Reverie) {
-        let path = match (&args.bboxes, &args.data_root) {
-            (Some(p), _) => p.clone(),
-            (None, Some(root)) => root.join("REVERIE/BBoxes.json"),
-            (None, None) => bail!(
+        let Some(path) = super::bboxes_path(args.bboxes.as_deref(), args.data_root.as_deref())
+        else {
+            bail!(
                 "{} is a REVERIE split: give --bboxes <BBoxes.json> (where targets are visible)",
                 args.split.display()
-            ),
+            );
         };
-        let table = if path.is_dir() {
-            ObjectTable::load_reverie_dir(&path)
-        } else {
-            ObjectTable::load_reverie_merged(&path)
-        }
-        .with_context(|| format!("reading object boxes {}", path.display()))?;
-        Some(table.object_viewpoints())
+        Some(super::load_objects(&path)?.object_viewpoints())
     } else {
         None
     };

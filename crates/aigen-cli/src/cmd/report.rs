@@ -4,10 +4,9 @@
 
 use crate::Outcome;
 use aigen_data::annotations::Grouping;
-use aigen_data::objects::ObjectTable;
 use aigen_metrics::evaluate::{Metric, Options};
 use aigen_report::{check_report, write_report, ReportConfig};
-use anyhow::{bail, Context};
+use anyhow::bail;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -63,35 +62,10 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let started = Instant::now();
-    let connectivity = match (&args.connectivity, &args.data_root) {
-        (Some(d), _) => d.clone(),
-        (None, Some(root)) => root.join("Matterport3D/connectivity"),
-        (None, None) => bail!(
-            "no connectivity graphs: give --connectivity <dir> or --data-root <dir> (or set AIGEN_DATA)"
-        ),
-    };
-    if !connectivity.is_dir() {
-        bail!(
-            "connectivity directory {} does not exist",
-            connectivity.display()
-        );
-    }
-    let bboxes = match (&args.bboxes, &args.data_root) {
-        (Some(p), _) => Some(p.clone()),
-        (None, Some(root)) if root.join("REVERIE/BBoxes.json").exists() => {
-            Some(root.join("REVERIE/BBoxes.json"))
-        }
-        _ => None,
-    };
-    let objects = match &bboxes {
-        Some(p) => Some(
-            if p.is_dir() {
-                ObjectTable::load_reverie_dir(p)
-            } else {
-                ObjectTable::load_reverie_merged(p)
-            }
-            .with_context(|| format!("reading object boxes {}", p.display()))?,
-        ),
+    let connectivity =
+        super::connectivity_dir(args.connectivity.as_deref(), args.data_root.as_deref())?;
+    let objects = match super::bboxes_path(args.bboxes.as_deref(), args.data_root.as_deref()) {
+        Some(p) => Some(super::load_objects(&p)?),
         None => None,
     };
     if let Some(dir) = &args.images {

@@ -1,7 +1,6 @@
 //! `aigen sample-paths`: HM3D-AutoVLN-style trajectories on connectivity graphs.
 
 use crate::Outcome;
-use aigen_data::objects::ObjectTable;
 use aigen_data::sample::{sample_scan, write_trajectories_jsonl, SampleConfig};
 use aigen_data::{GraphSet, ScanId};
 use anyhow::{bail, Context};
@@ -62,13 +61,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
                 .map(ScanId::from),
         );
     }
-    let objects = if args.objects.is_dir() {
-        ObjectTable::load_reverie_dir(&args.objects)?
-    } else if args.objects.extension().is_some_and(|e| e == "jsonl") {
-        ObjectTable::load_detections_jsonl(&args.objects)?
-    } else {
-        ObjectTable::load_reverie_merged(&args.objects)?
-    };
+    let objects = super::load_objects(&args.objects)?;
     let mut graphs = GraphSet::new(&args.connectivity);
     let scans: Vec<ScanId> = if args.scans.is_empty() {
         graphs.available_scans()?
