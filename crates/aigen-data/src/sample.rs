@@ -35,6 +35,31 @@ pub struct Trajectory {
     pub pos_vps: Vec<ViewpointId>,
 }
 
+impl Trajectory {
+    /// The trajectory of an annotated episode. `pos_vps` are the viewpoints from which the
+    /// target is visible (`obj2vps`, REVERIE) when it is listed there, else the goal viewpoint.
+    pub fn from_episode(
+        ep: &crate::annotations::Episode,
+        obj2vps: Option<&std::collections::BTreeMap<(String, String), Vec<ViewpointId>>>,
+    ) -> Trajectory {
+        let objid = ep.obj_id.map(|o| o.to_string());
+        let pos_vps = objid
+            .as_ref()
+            .zip(obj2vps)
+            .and_then(|(o, map)| map.get(&(ep.scan.0.clone(), o.clone())).cloned())
+            .unwrap_or_else(|| vec![ep.goal().clone()]);
+        Trajectory {
+            id: ep.item_id.clone(),
+            scan: ep.scan.clone(),
+            path: ep.path.clone(),
+            heading: ep.heading_rad,
+            objid,
+            obj_name: None,
+            pos_vps,
+        }
+    }
+}
+
 /// Settings of the sampler.
 #[derive(Clone, Debug)]
 pub struct SampleConfig {

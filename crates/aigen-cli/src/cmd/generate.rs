@@ -129,23 +129,7 @@ fn load_trajectories(
         if ep.is_start_only() {
             bail!("{}: record {}: field `path`: only the start viewpoint is given (a test split?): there is no trajectory to describe", path.display(), ep.item_id);
         }
-        let objid = ep.obj_id.map(|o| o.to_string());
-        let pos_vps = match (&objid, &obj2vps) {
-            (Some(o), Some(map)) => map
-                .get(&(ep.scan.0.clone(), o.clone()))
-                .cloned()
-                .unwrap_or_default(),
-            _ => vec![ep.goal().clone()],
-        };
-        out.push(Trajectory {
-            id: ep.item_id.clone(),
-            scan: ep.scan.clone(),
-            path: ep.path.clone(),
-            heading: ep.heading_rad,
-            objid,
-            obj_name: None,
-            pos_vps,
-        });
+        out.push(Trajectory::from_episode(&ep, obj2vps.as_ref()));
     }
     Ok(out)
 }

@@ -111,15 +111,7 @@ fn train_generate_score(args: &Args, data: &std::path::Path) -> anyhow::Result<(
     let episodes = load_episodes(&val)?;
     let items: Vec<Trajectory> = episodes
         .iter()
-        .map(|e| Trajectory {
-            id: e.item_id.clone(),
-            scan: e.scan.clone(),
-            path: e.path.clone(),
-            heading: e.heading_rad,
-            objid: e.obj_id.map(|o| o.to_string()),
-            obj_name: None,
-            pos_vps: vec![e.goal().clone()],
-        })
+        .map(|e| Trajectory::from_episode(e, None))
         .collect();
     let mut conditioning = Conditioning {
         graphs: GraphSet::new(data.join("Matterport3D/connectivity")),
