@@ -504,3 +504,58 @@ fn plot_and_tokenizer_train() {
     assert!(svg.contains("<svg") && svg.contains("<polyline"), "{svg}");
     assert!(run.join("plots/d_fake.svg").exists());
 }
+
+#[test]
+fn predictions_export_is_what_eval_reads() {
+    let dir = tempfile::tempdir().unwrap();
+    demo(dir.path());
+    let refs = dir.path().join("REVERIE/REVERIE_val_seen.json");
+    let items: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&refs).unwrap()).unwrap();
+    // Each item's first human instruction as the "generated" one: BLEU-1 must then be 1.
+    let texts: Vec<(String, String)> = items
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|it| {
+            (
+                it["id"].as_str().unwrap().to_owned(),
+                it["instructions"][0].as_str().unwrap().to_owned(),
+            )
+        })
+        .collect();
+    let input = dir.path().join("gen.jsonl");
+    std::fs::write(&input, generated_lines(&texts)).unwrap();
+    let preds = dir.path().join("preds.json");
+    let o = aigen(&[
+        "export",
+        "--input",
+        input.to_str().unwrap(),
+        "--format",
+        "predictions",
+        "--out",
+        preds.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let list: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(&preds).unwrap()).unwrap();
+    assert_eq!(list.len(), texts.len());
+    assert_eq!(list[0]["id"], texts[0].0.as_str());
+    let report = dir.path().join("eval.json");
+    let o = aigen(&[
+        "eval",
+        "--refs",
+        refs.to_str().unwrap(),
+        "--preds",
+        preds.to_str().unwrap(),
+        "--metrics",
+        "bleu",
+        "--json",
+        report.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let bleu1 = r["metrics"]["Bleu_1"]["corpus"].as_f64().unwrap();
+    assert!((bleu1 - 1.0).abs() < 1e-9, "BLEU-1 {bleu1}");
+}

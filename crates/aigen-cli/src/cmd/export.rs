@@ -18,6 +18,9 @@ pub enum Format {
     DuetEncJson,
     /// DUET pre-training / augmentation `*_enc.jsonl` (HM3D-AutoVLN's schema).
     DuetEncJsonl,
+    /// `aigen eval`'s prediction list `[{"id": ..., "instruction": ...}]` (what pycocoevalcap-style
+    /// scorers read; one record per line so diffs stay readable).
+    Predictions,
 }
 
 #[derive(clap::Args)]
@@ -73,6 +76,18 @@ impl InstructionEncoder for BertEncoder {
     }
 }
 
+/// `[{"id", "instruction"}]`, one record per line, in input order.
+fn predictions(items: &[aigen_data::export::GeneratedInstruction]) -> anyhow::Result<String> {
+    let mut out = String::from("[\n");
+    for (i, item) in items.iter().enumerate() {
+        let rec = serde_json::json!({"id": item.id, "instruction": item.instruction});
+        out.push_str(&serde_json::to_string(&rec)?);
+        out.push_str(if i + 1 < items.len() { ",\n" } else { "\n" });
+    }
+    out.push_str("]\n");
+    Ok(out)
+}
+
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let items = load_generated_jsonl(&args.input)?;
     let style = if args.style == "r2r" {
@@ -103,6 +118,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             &encoder()?,
         )?)?,
         Format::DuetEncJsonl => duet_enc_jsonl(&items, args.path_id_offset, &encoder()?)?,
+        Format::Predictions => predictions(&items)?,
     };
     write_atomic(&args.out, text.as_bytes())?;
     eprintln!(
