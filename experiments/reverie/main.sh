@@ -7,5 +7,5 @@ cd "$(dirname "$0")/../.."
 source experiments/lib.sh
 R=$AIGEN_DATA/REVERIE
 run_experiment reverie main experiments/reverie "$R/data_v2/REVERIE_train.json" \
-    --preset cpu --seed "${SEED:-0}" "$@" -- \
+    --config experiments/reverie/cpu.toml --seed "${SEED:-0}" "$@" -- \
     val_seen="$R/REVERIE_val_seen.json" val_unseen="$R/REVERIE_val_unseen.json"

@@ -559,3 +559,56 @@ fn predictions_export_is_what_eval_reads() {
     let bleu1 = r["metrics"]["Bleu_1"]["corpus"].as_f64().unwrap();
     assert!((bleu1 - 1.0).abs() < 1e-9, "BLEU-1 {bleu1}");
 }
+
+#[cfg(feature = "model")]
+#[test]
+fn beam_n_best_is_reranked_by_the_critic() {
+    let dir = tempfile::tempdir().unwrap();
+    demo(dir.path());
+    let model = tiny_model(dir.path());
+    let input = dir.path().join("REVERIE/REVERIE_train.json");
+    let run = |out: &str, extra: &[&str]| -> (Option<i32>, String, Vec<serde_json::Value>) {
+        let out = dir.path().join(out);
+        let mut args = vec![
+            "generate",
+            "--model",
+            model.to_str().unwrap(),
+            "--input",
+            input.to_str().unwrap(),
+            "--data-root",
+            dir.path().to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--strategy",
+            "beam",
+            "--beam-width",
+            "4",
+        ];
+        args.extend_from_slice(extra);
+        let o = aigen(&args);
+        let lines = std::fs::read_to_string(&out)
+            .unwrap_or_default()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        (o.status.code(), text(&o.stderr), lines)
+    };
+    let (code, err, top) = run("top.jsonl", &["--score"]);
+    assert_eq!(code, Some(0), "{err}");
+    let (code, err, reranked) = run("reranked.jsonl", &["--candidates", "4"]);
+    assert_eq!(code, Some(0), "{err}");
+    assert_eq!(top.len(), reranked.len());
+    // The beam's answer is one of the candidates, so the critic's pick scores at least as high.
+    for (a, b) in top.iter().zip(&reranked) {
+        assert_eq!(a["id"], b["id"]);
+        let (sa, sb) = (a["score"].as_f64().unwrap(), b["score"].as_f64().unwrap());
+        assert!(
+            sb >= sa - 1e-6,
+            "{}: reranked {sb} < beam top {sa}",
+            a["id"]
+        );
+    }
+    let (code, err, _) = run("bad.jsonl", &["--candidates", "5"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--beam-width 4"), "{err}");
+}

@@ -77,6 +77,11 @@ impl DecodeOptions {
 pub struct Decoded {
     pub tokens: Vec<Vec<i64>>,
     pub scores: Vec<f64>,
+    /// Per row, the n-best list `(score, tokens)`, best first: beam search keeps up to `width`
+    /// distinct hypotheses (finished ones, then the running ones if the row did not stop), so a
+    /// critic can rerank them; greedy and sampling give their one answer. `nbest[r][0]` is
+    /// always `(scores[r], tokens[r])`.
+    pub nbest: Vec<Vec<(f64, Vec<i64>)>>,
 }
 
 /// Where decoding starts: the embedded prompt, ending with the token that predicts the first
@@ -300,7 +305,16 @@ pub fn decode(
                 last = step_fn(&mut cache, &ids, &pos)?;
                 pos += 1;
             }
-            Ok(Decoded { tokens, scores })
+            let nbest = scores
+                .iter()
+                .zip(&tokens)
+                .map(|(&s, t)| vec![(s, t.clone())])
+                .collect();
+            Ok(Decoded {
+                tokens,
+                scores,
+                nbest,
+            })
         }
     }
 }
@@ -416,6 +430,7 @@ fn beam(
     }
     let mut tokens = Vec::with_capacity(bu);
     let mut scores = Vec::with_capacity(bu);
+    let mut nbest = Vec::with_capacity(bu);
     for bi in 0..bu {
         let mut hyps = std::mem::take(&mut finished[bi]);
         if !done[bi] {
@@ -430,14 +445,19 @@ fn beam(
             }
         }
         hyps.sort_by(|a, b| b.0.total_cmp(&a.0));
-        let (s, t) = hyps
-            .into_iter()
-            .next()
-            .unwrap_or((f64::NEG_INFINITY, Vec::new()));
-        tokens.push(t);
-        scores.push(s);
+        hyps.truncate(wu);
+        if hyps.is_empty() {
+            hyps.push((f64::NEG_INFINITY, Vec::new()));
+        }
+        tokens.push(hyps[0].1.clone());
+        scores.push(hyps[0].0);
+        nbest.push(hyps);
     }
-    Ok(Decoded { tokens, scores })
+    Ok(Decoded {
+        tokens,
+        scores,
+        nbest,
+    })
 }
 
 /// Decodes a plain LM from prompt ids `(B, P)` (no padding): the path `aigen bench decode` and

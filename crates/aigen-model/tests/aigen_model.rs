@@ -491,15 +491,23 @@ mod decoding {
         };
         let out = g.generate(&prefix, &beam).unwrap();
         for (i, x) in xs.iter().enumerate() {
-            let t = &out.tokens[i];
-            let ended = t.len() < 10;
-            let len = t.len() + usize::from(ended);
-            let want = sum_logprob(&g, x, t, ended) / (len as f64).powf(lp);
-            assert!(
-                (out.scores[i] - want).abs() < 1e-4,
-                "row {i}: beam score {} vs recomputed {want}",
-                out.scores[i]
-            );
+            // The n-best list: `width` distinct hypotheses, best first, headed by the answer,
+            // each scored by its own length-normalised log-probability.
+            let nbest = &out.nbest[i];
+            assert_eq!(nbest.len(), 4, "row {i}: {nbest:?}");
+            assert_eq!(nbest[0], (out.scores[i], out.tokens[i].clone()));
+            for w in nbest.windows(2) {
+                assert!(w[0].0 >= w[1].0 && w[0].1 != w[1].1, "row {i}: {nbest:?}");
+            }
+            for (score, t) in nbest {
+                let ended = t.len() < 10;
+                let len = t.len() + usize::from(ended);
+                let want = sum_logprob(&g, x, t, ended) / (len as f64).powf(lp);
+                assert!(
+                    (score - want).abs() < 1e-4,
+                    "row {i}: beam score {score} vs recomputed {want} for {t:?}"
+                );
+            }
         }
     }
 

@@ -1,6 +1,7 @@
 //! Instructions for trajectories with a trained model directory (`<run>/best`): the same
 //! prompts as training (the directory's `train_config.toml`), any decoding strategy, and the
-//! discriminator as an optional critic (score, filter, rerank sampled candidates).
+//! discriminator as an optional critic (score, filter, rerank sampled candidates or a beam's
+//! n-best list).
 //!
 //! Results never depend on how items are batched or sharded: deterministic strategies (greedy,
 //! beam) decode in batches grouped by prompt length within a fixed chunk; sampling decodes each
@@ -13,7 +14,7 @@ use crate::trainer::mix;
 use aigen_data::export::GeneratedInstruction;
 use aigen_data::sample::Trajectory;
 use aigen_model::batch::{PrefixBatch, TrajectoryInput};
-use aigen_model::decode::{DecodeOptions, Strategy};
+use aigen_model::decode::{DecodeOptions, Decoded, Strategy};
 use aigen_model::discriminator::{Discriminator, Instruction};
 use aigen_model::generator::Generator;
 use aigen_model::model_dir;
@@ -39,8 +40,9 @@ pub struct GenerateOptions {
     pub batch_size: usize,
     /// Score each instruction with the discriminator (`score` field).
     pub score: bool,
-    /// Sample this many candidates per item and keep the one the discriminator rates highest
-    /// (sampling only; 1 = no reranking).
+    /// Candidates per item, of which the one the discriminator rates highest is kept: this many
+    /// samples (sampling), or the best this many of the beam's n-best list (beam search, at most
+    /// the beam width). 1 = no reranking.
     pub candidates: usize,
 }
 
@@ -108,11 +110,11 @@ impl Model {
             .collect()
     }
 
-    fn decode(&self, inputs: &[TrajectoryInput], options: &DecodeOptions) -> Result<Vec<Vec<i64>>> {
+    fn decode(&self, inputs: &[TrajectoryInput], options: &DecodeOptions) -> Result<Decoded> {
         let vocab = self.generator.config.gpt2.vocab_size;
         let prefix =
             PrefixBatch::new(inputs, &self.generator.config.prefix, vocab)?.to_device(self.device);
-        Ok(self.generator.generate(&prefix, options)?.tokens)
+        Ok(self.generator.generate(&prefix, options)?)
     }
 
     /// Discriminator probabilities that each instruction is real for its trajectory.
@@ -181,7 +183,10 @@ impl Model {
                         seed: mix(options.decode.seed, &[first_index + i as u64, c as u64]),
                         ..options.decode.clone()
                     };
-                    let t = self.decode(std::slice::from_ref(input), &o)?.remove(0);
+                    let t = self
+                        .decode(std::slice::from_ref(input), &o)?
+                        .tokens
+                        .remove(0);
                     let s = if options.candidates > 1 || options.score {
                         self.scores(std::slice::from_ref(input), std::slice::from_ref(&t))?[0]
                     } else {
@@ -205,13 +210,38 @@ impl Model {
                 let batch_inputs: Vec<TrajectoryInput> =
                     batch.iter().map(|&i| inputs[i].clone()).collect();
                 let decoded = self.decode(&batch_inputs, &options.decode)?;
+                if options.candidates > 1 {
+                    // Rerank each row's n-best list (beam) by the critic; ties keep beam order.
+                    let (mut owners, mut cands, mut cand_inputs) =
+                        (Vec::new(), Vec::new(), Vec::new());
+                    for (k, list) in decoded.nbest.iter().enumerate() {
+                        for (_, t) in list.iter().take(options.candidates) {
+                            owners.push(k);
+                            cands.push(t.clone());
+                            cand_inputs.push(batch_inputs[k].clone());
+                        }
+                    }
+                    let s = self.scores(&cand_inputs, &cands)?;
+                    let mut best: Vec<Option<(f64, usize)>> = vec![None; batch.len()];
+                    for (c, &k) in owners.iter().enumerate() {
+                        if best[k].is_none_or(|b| s[c] > b.0) {
+                            best[k] = Some((s[c], c));
+                        }
+                    }
+                    for (k, &i) in batch.iter().enumerate() {
+                        let (score, c) = best[k].expect("every row has a hypothesis");
+                        tokens[i] = cands[c].clone();
+                        scores[i] = Some(score);
+                    }
+                    continue;
+                }
                 let batch_scores = if options.score {
-                    Some(self.scores(&batch_inputs, &decoded)?)
+                    Some(self.scores(&batch_inputs, &decoded.tokens)?)
                 } else {
                     None
                 };
                 for (k, &i) in batch.iter().enumerate() {
-                    tokens[i] = decoded[k].clone();
+                    tokens[i] = decoded.tokens[k].clone();
                     scores[i] = batch_scores.as_ref().map(|s| s[k]);
                 }
             }

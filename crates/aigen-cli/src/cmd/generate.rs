@@ -78,7 +78,9 @@ pub struct Args {
     /// Drop instructions the discriminator scores below this (implies --score); the count is reported.
     #[arg(long)]
     pub min_score: Option<f64>,
-    /// Sample this many candidates per trajectory and keep the discriminator's favourite.
+    /// Candidates per trajectory from which the discriminator's favourite is kept: this many
+    /// samples (`--strategy sample`) or the top of the beam's n-best list (`--strategy beam`,
+    /// at most `--beam-width`).
     #[arg(long, default_value_t = 1)]
     pub candidates: usize,
     /// `cpu` or `cuda:N`.
@@ -181,8 +183,16 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         },
         _ => Strategy::Greedy,
     };
-    if args.candidates > 1 && !matches!(strategy, Strategy::Sample { .. }) {
-        bail!("--candidates needs --strategy sample (greedy and beam give one answer)");
+    match strategy {
+        Strategy::Greedy if args.candidates > 1 => {
+            bail!("--candidates needs --strategy sample or beam (greedy gives one answer)")
+        }
+        Strategy::Beam { width, .. } if args.candidates > width => bail!(
+            "--candidates {} exceeds --beam-width {width}: the beam's n-best list has at most \
+             {width} hypotheses",
+            args.candidates
+        ),
+        _ => {}
     }
     let options = GenerateOptions {
         decode: DecodeOptions {
