@@ -12,6 +12,7 @@ pub mod generator;
 pub mod gpt2;
 pub mod gumbel;
 pub mod hf;
+pub mod jpeg;
 mod layers;
 pub mod model_dir;
 pub mod prefix;

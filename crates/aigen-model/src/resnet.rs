@@ -14,12 +14,11 @@
 //! antialiasing, 8-bit intermediate), `CenterCrop`'s rounding, then `ToTensor` + `Normalize`.
 //! Default is the ImageNet eval transform (shorter side 256, centre crop 224); the full-view
 //! policy resizes the whole view to a fixed size (640x480 = no resampling, as
-//! Matterport3DSimulator's Caffe extractor fed it). JPEG decoding is the `image` crate's
-//! (zune-jpeg), not libjpeg-turbo, so JPEG inputs can differ from PIL by a few levels; PNG
-//! and already-decoded pixels are exact. Measured on the 36 sample views (640x480, 4:2:0):
-//! decoded values differ from PIL's by at most 4 levels (6-17% of values differ), which after
-//! Resize(64)+CenterCrop(56) is at most 1 level and through the tiny test network a 1.5e-3
-//! relative feature difference; PNG views give 0.
+//! Matterport3DSimulator's Caffe extractor fed it). JPEG files are decoded by [`crate::jpeg`],
+//! which reproduces libjpeg-turbo (Pillow's decoder) byte for byte, so JPEG views are exact
+//! too: on the 36 sample views (640x480, 4:2:0) every decoded byte equals PIL's. (The `image`
+//! crate's zune-jpeg, used before, differed by up to 4 levels and moved the tiny test
+//! network's features by 1.5e-3 relative.)
 
 use crate::error::{ModelError, Result, TorchContext};
 use crate::weights::{self, KeyUse, LoadReport};
@@ -580,14 +579,21 @@ pub fn center_crop(img: &RgbImage, width: u32, height: u32) -> RgbImage {
     image::imageops::crop_imm(img, left, top, width.min(w), height.min(h)).to_image()
 }
 
-/// Decodes a JPEG or PNG file to RGB (alpha dropped, palette expanded, 16-bit scaled to 8 as
-/// PIL's `convert("RGB")` does for the common cases).
+/// Decodes a JPEG or PNG file to RGB as PIL's `Image.open(path).convert("RGB")` does: JPEG
+/// through [`crate::jpeg`] (libjpeg-turbo's output byte for byte; JPEG variants it does not
+/// reproduce are errors, not approximations), PNG through the `image` crate (lossless; alpha
+/// dropped, palette expanded, 16-bit scaled to 8).
 pub fn load_image(path: &Path) -> Result<RgbImage> {
     let bytes = std::fs::read(path).map_err(|e| ModelError::io(path, e))?;
-    let img = image::load_from_memory(&bytes).map_err(|e| ModelError::Image {
+    let image_error = |message: String| ModelError::Image {
         path: path.to_path_buf(),
-        message: e.to_string(),
-    })?;
+        message,
+    };
+    if bytes.starts_with(&[0xFF, 0xD8]) {
+        let px = crate::jpeg::decode_rgb(&bytes).map_err(|e| image_error(e.to_string()))?;
+        return Ok(RgbImage::from_raw(px.width, px.height, px.rgb).expect("sized by the decoder"));
+    }
+    let img = image::load_from_memory(&bytes).map_err(|e| image_error(e.to_string()))?;
     Ok(img.to_rgb8())
 }
 
@@ -760,13 +766,32 @@ mod tests {
         let err = rel_err(&enc.encode(&png).unwrap(), &exp["semantic.features"]);
         eprintln!("36 semantic PNG views, whole pipeline: relative error {err:.3e}");
         assert!(err < 1e-4, "{err}");
-        // JPEG: zune-jpeg vs libjpeg-turbo (measured 1.5e-3; the module doc says why), so the
-        // bound here is 1e-2 and pixels after the small transform within 2 levels.
+        // JPEG: our decoder must give PIL's bytes (hashes from scripts/fixtures/jpeg_fixtures.py)
+        // and so the whole pipeline PyTorch's features.
+        let hashes: BTreeMap<String, String> = serde_json::from_str(
+            &std::fs::read_to_string(Path::new(FIXTURES).join("../jpeg/views_fnv1a64.json"))
+                .unwrap(),
+        )
+        .unwrap();
         let jpg: Vec<RgbImage> = (0..36)
             .map(|i| load_image(&rgb_dir.join(format!("{i}.jpg"))).unwrap())
             .collect();
+        let differing: Vec<usize> = (0..36)
+            .filter(|&i| {
+                format!("{:016x}", fnv1a64(jpg[i].as_raw())) != hashes[&format!("{i}.jpg")]
+            })
+            .collect();
+        eprintln!(
+            "36 RGB JPEG views: {} decode differently from PIL",
+            differing.len()
+        );
+        assert!(
+            differing.is_empty(),
+            "views decoded unlike PIL: {differing:?}"
+        );
         let err = rel_err(&enc.encode(&jpg).unwrap(), &exp["rgb.features"]);
         eprintln!("36 RGB JPEG views, whole pipeline: relative error {err:.3e}");
+        assert!(err < 1e-4, "{err}");
         let small = Preprocess {
             geometry: Geometry::ShorterSideCrop {
                 shorter: 64,
@@ -775,17 +800,20 @@ mod tests {
             ..Preprocess::imagenet()
         };
         let want = &exp["rgb_small.pixels"];
-        let mut max_diff = 0i32;
         for (i, img) in jpg.iter().take(2).enumerate() {
-            let ours = small.pixels(img);
-            let theirs = u8_image(&want.get(i as i64));
-            for (a, b) in ours.as_raw().iter().zip(theirs.as_raw()) {
-                max_diff = max_diff.max((*a as i32 - *b as i32).abs());
-            }
+            assert_eq!(
+                small.pixels(img),
+                u8_image(&want.get(i as i64)),
+                "view {i} at 56x56"
+            );
         }
-        eprintln!("JPEG views 0-1 at 56x56: max pixel difference to PIL {max_diff} levels");
-        assert!(max_diff <= 2, "{max_diff}");
-        assert!(err < 1e-2, "{err}");
+    }
+
+    /// 64-bit FNV-1a, as `jpeg_fixtures.py` hashes PIL's decoded bytes.
+    fn fnv1a64(bytes: &[u8]) -> u64 {
+        bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+            (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+        })
     }
 
     fn rewrite(
