@@ -26,19 +26,29 @@ run_experiment() {
     mkdir -p "$outdir" "$RUNS"
     local t0 t1
     t0=$(now)
-    if [ -d "$run/final" ]; then
+    # STOP_AFTER=N ends training after N steps (ablations at a fixed budget); `trained` marks a
+    # run whose training command finished, so a rerun only redoes generation and scoring.
+    local stop=()
+    [ -n "${STOP_AFTER:-}" ] && stop=(--stop-after "$STOP_AFTER")
+    if [ -f "$run/trained" ]; then
         echo "== $run already trained; skipping training"
     elif [ -f "$run/config.toml" ]; then
         echo "== resuming $run"
-        "$AIGEN" train --out "$run" --resume
+        "$AIGEN" train --out "$run" --resume "${stop[@]}"
     else
-        echo "== training $run: ${train_args[*]}"
-        "$AIGEN" train --out "$run" --dataset "$dataset" --data-root "$AIGEN_DATA" "${train_args[@]}"
+        echo "== training $run: ${train_args[*]} ${stop[*]}"
+        "$AIGEN" train --out "$run" --dataset "$dataset" --data-root "$AIGEN_DATA" \
+            "${train_args[@]}" "${stop[@]}"
     fi
     t1=$(now)
-    local train_s
-    train_s=$(elapsed "$t0" "$t1")
-    [ -f "$run/train_seconds" ] || echo "$train_s" > "$run/train_seconds"
+    if [ ! -f "$run/trained" ]; then
+        # Wall-clock time of this invocation (a resumed run adds its earlier invocations).
+        local before=0
+        [ -f "$run/train_seconds.partial" ] && before=$(cat "$run/train_seconds.partial")
+        python3 -c "import sys; print(round(float(sys.argv[1]) + float(sys.argv[2]), 1))" \
+            "$before" "$(elapsed "$t0" "$t1")" > "$run/train_seconds"
+        touch "$run/trained"
+    fi
     local splits=()
     for spec in "$@"; do
         local split=${spec%%=*} file=${spec#*=}
