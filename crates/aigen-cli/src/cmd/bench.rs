@@ -1,5 +1,7 @@
 //! `aigen bench decode`: greedy decoding speed of a randomly initialised GPT-2 with the KV cache,
-//! the Rust side of `scripts/bench/model_decode_hf.py` (HF `generate`). Needs the `model` feature.
+//! the Rust side of `scripts/bench/model_decode_hf.py` (HF `generate`); `aigen bench train`: one
+//! MLE training step of the generator's language model, the Rust side of
+//! `scripts/bench/train_step_hf.py`. Needs the `model` feature.
 
 use crate::Outcome;
 use aigen_model::config::Gpt2Config;
@@ -14,6 +16,42 @@ use tch::{Device, Kind, Tensor};
 pub enum BenchCommand {
     /// Tokens/s of batched greedy decoding (random weights, EOS never stops a row).
     Decode(DecodeArgs),
+    /// Seconds per MLE training step (forward over prefix + instruction, cross-entropy on the
+    /// instruction, backward, clipping, Adam), random weights and inputs.
+    Train(TrainArgs),
+}
+
+#[derive(clap::Args)]
+pub struct TrainArgs {
+    #[arg(long, default_value_t = 12)]
+    layers: i64,
+    #[arg(long, default_value_t = 768)]
+    hidden: i64,
+    #[arg(long, default_value_t = 12)]
+    heads: i64,
+    #[arg(long, default_value_t = 50257)]
+    vocab: i64,
+    #[arg(long, default_value_t = 6)]
+    batch: i64,
+    /// Prompt (trajectory prefix) positions per row.
+    #[arg(long, default_value_t = 48)]
+    prefix: i64,
+    /// Instruction tokens per row (the positions the loss is on).
+    #[arg(long, default_value_t = 40)]
+    text: i64,
+    /// Timed steps after one warm-up step; the median is reported.
+    #[arg(long, default_value_t = 5)]
+    steps: usize,
+    #[arg(long, default_value_t = 0.1)]
+    dropout: f64,
+    /// libtorch intra-op threads (0 = libtorch's default).
+    #[arg(long, default_value_t = 0)]
+    threads: i32,
+    /// `cpu`, `cuda` or `cuda:N`.
+    #[arg(long, default_value = "cpu")]
+    device: String,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
 }
 
 #[derive(clap::Args)]
@@ -52,6 +90,7 @@ pub struct DecodeArgs {
 pub fn run(c: BenchCommand) -> anyhow::Result<Outcome> {
     match c {
         BenchCommand::Decode(a) => decode(a),
+        BenchCommand::Train(a) => train(a),
     }
 }
 
@@ -139,6 +178,77 @@ fn decode(a: DecodeArgs) -> anyhow::Result<Outcome> {
         "median_s": median,
         "tokens_per_s": tokens / median,
         "peak_rss_gb": peak,
+    });
+    println!("{result}");
+    Ok(Outcome::Ok)
+}
+
+/// The generator's MLE step on its language model: embeddings of prefix + instruction in, logits
+/// on the instruction positions only (as `Generator::teacher_forced_logits` does), masked
+/// cross-entropy, backward, global-norm clipping at 1, the trainer's Adam at lr 2e-4.
+fn train(a: TrainArgs) -> anyhow::Result<Outcome> {
+    use aigen_train::optim::Adam;
+    use aigen_train::trainer::masked_cross_entropy;
+    let device = parse_device(&a.device)?;
+    if a.threads > 0 {
+        tch::set_num_threads(a.threads);
+    }
+    if a.steps == 0 || a.text < 1 || a.prefix < 1 {
+        bail!("--steps, --prefix and --text must be at least 1");
+    }
+    tch::manual_seed(a.seed as i64);
+    let t = a.prefix + a.text;
+    let mut config = Gpt2Config::sized(a.vocab, t.max(1024), a.hidden, a.layers, a.heads);
+    config.resid_pdrop = a.dropout;
+    config.embd_pdrop = a.dropout;
+    config.attn_pdrop = a.dropout;
+    let lm = Gpt2Lm::new(&config, device).context("building the model")?;
+    let mut opt = Adam::new(&lm.vs, 0.9, 0.999, 1e-8, 0.0);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
+    let mut ids = |n: i64| -> Tensor {
+        let v: Vec<i64> = (0..a.batch * n).map(|_| rng.gen_range(0..a.vocab)).collect();
+        Tensor::from_slice(&v).view([a.batch, n]).to_device(device)
+    };
+    let (prompt, targets) = (ids(a.prefix), ids(a.text));
+    let mask = targets.ones_like();
+    let positions = aigen_model::gpt2::arange_positions(a.batch, t, 0, device);
+    let mut times = Vec::with_capacity(a.steps);
+    for step in 0..=a.steps {
+        let start = Instant::now();
+        opt.zero_grad();
+        let embeds = lm.model.embed_ids(&Tensor::cat(&[&prompt, &targets], 1));
+        let hidden = lm.model.forward(
+            &aigen_model::gpt2::Gpt2Input {
+                embeds: &embeds,
+                position_ids: &positions,
+                attention_mask: None,
+            },
+            None,
+            true,
+        )?;
+        let logits = lm.model.logits(&hidden.narrow(1, a.prefix - 1, a.text));
+        let loss = masked_cross_entropy(&logits, &targets, &mask);
+        loss.backward();
+        opt.clip_grad_norm(1.0);
+        opt.step(2e-4);
+        let _ = loss.double_value(&[]);
+        if let Device::Cuda(_) = device {
+            tch::Cuda::synchronize(0);
+        }
+        if step > 0 {
+            times.push(start.elapsed().as_secs_f64());
+        }
+    }
+    times.sort_by(f64::total_cmp);
+    let median = times[times.len() / 2];
+    let result = serde_json::json!({
+        "impl": "aigen (tch)",
+        "device": a.device,
+        "threads": tch::get_num_threads(),
+        "layers": a.layers, "hidden": a.hidden, "heads": a.heads, "vocab": a.vocab,
+        "batch": a.batch, "prefix": a.prefix, "text": a.text, "steps": a.steps,
+        "median_step_s": median,
+        "peak_rss_gb": peak_rss_bytes().map(|b| b as f64 / 1e9),
     });
     println!("{result}");
     Ok(Outcome::Ok)
