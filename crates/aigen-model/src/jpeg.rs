@@ -17,8 +17,8 @@
 //! decides otherwise, then component ids `R`,`G`,`B` mean RGB. Grayscale files give
 //! R = G = B. Anything else (arithmetic coding, lossless or hierarchical modes, 12-bit
 //! samples, CMYK/YCCK, fractional sampling ratios, DNL heights) is a [`JpegError::Unsupported`]
-//! error rather than pixels that might differ; so is entropy-coded data that ends early,
-//! which libjpeg would fill with zeros.
+//! error rather than pixels that might differ, and entropy-coded data that ends early (which
+//! libjpeg fills with zeros, with a warning) is a [`JpegError::Truncated`] error.
 
 /// Why a JPEG file could not be decoded.
 #[derive(Debug, thiserror::Error)]
