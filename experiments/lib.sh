@@ -55,7 +55,8 @@ run_experiment() {
         local g0 g1
         g0=$(now)
         "$AIGEN" generate --model "$run/best" --input "$file" --data-root "$AIGEN_DATA" \
-            --out "$run/$split.jsonl" --strategy greedy --seed 0
+            --out "$run/$split.jsonl" --strategy greedy --seed 0 \
+            --max-new-tokens "${MAX_NEW_TOKENS:-60}"
         g1=$(now)
         "$AIGEN" export --input "$run/$split.jsonl" --format predictions \
             --out "$outdir/${split}_predictions.json"
