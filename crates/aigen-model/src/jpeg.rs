@@ -186,6 +186,10 @@ impl Huffman {
             let n = counts[len as usize - 1] as usize;
             h.offset[len as usize] = k as i32 - code;
             for _ in 0..n {
+                // libjpeg rejects tables whose codes do not fit their lengths or are all ones.
+                if code + 1 >= (1 << len) {
+                    return Err(JpegError::Corrupt("bad Huffman table".into()));
+                }
                 if len <= LOOKUP_BITS {
                     let shift = LOOKUP_BITS - len;
                     let first = (code as usize) << shift;
@@ -197,10 +201,6 @@ impl Huffman {
             }
             if n > 0 {
                 h.max_code[len as usize] = code - 1;
-            }
-            // libjpeg rejects tables whose codes do not fit their lengths or are all ones.
-            if code >= (1 << len) {
-                return Err(JpegError::Corrupt("bad Huffman table".into()));
             }
             code <<= 1;
         }
@@ -1172,6 +1172,46 @@ mod tests {
             e.contains("expected restart marker RST0, found 0xFFD3"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn corrupted_files_give_errors_or_pixels_never_panics() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let mut errors = 0;
+        for entry in std::fs::read_dir(FIXTURES).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_none_or(|e| e != "jpg") {
+                continue;
+            }
+            let jpg = std::fs::read(&path).unwrap();
+            for _ in 0..300 {
+                let mut bad = jpg.clone();
+                for _ in 0..1 + next() % 4 {
+                    let at = (next() % bad.len() as u64) as usize;
+                    bad[at] = next() as u8;
+                }
+                errors += decode_rgb(&bad).is_err() as usize;
+            }
+        }
+        assert!(errors > 0);
+    }
+
+    #[test]
+    fn huffman_tables_that_overflow_their_lengths_are_rejected() {
+        let mut counts = [0u8; 16];
+        counts[0] = 2; // two 1-bit codes: the second is all ones
+        assert!(Huffman::new(&counts, vec![1, 2]).is_err());
+        counts[0] = 3;
+        assert!(Huffman::new(&counts, vec![1, 2, 3]).is_err());
+        counts[0] = 1;
+        counts[1] = 1;
+        assert!(Huffman::new(&counts, vec![1, 2]).is_ok());
     }
 
     #[test]
