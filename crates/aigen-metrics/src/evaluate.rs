@@ -67,6 +67,35 @@ impl Outcome {
     }
 }
 
+/// Which METEOR implementation scores (both read the same user-supplied data).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum MeteorEngine {
+    /// The native re-implementation (default): same numbers, no JVM.
+    #[default]
+    Native,
+    /// The official jar through java, for comparison.
+    Jar,
+}
+
+impl std::str::FromStr for MeteorEngine {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "native" => Ok(MeteorEngine::Native),
+            "jar" => Ok(MeteorEngine::Jar),
+            other => Err(format!("unknown METEOR engine `{other}` (native, jar)")),
+        }
+    }
+}
+
+/// METEOR settings beyond [`Options::meteor_jar`] (separate so existing callers keep compiling).
+#[derive(Clone, Debug, Default)]
+pub struct MeteorOptions {
+    /// `paraphrase-en.gz` (default: beside the jar in pycocoevalcap's `meteor/data/`).
+    pub paraphrase: Option<PathBuf>,
+    pub engine: MeteorEngine,
+}
+
 #[derive(Clone, Debug, Default)]
 pub struct Options {
     pub metrics: Vec<Metric>,
@@ -84,7 +113,42 @@ pub struct Report {
     pub diversity: diversity::Diversity,
 }
 
+fn meteor_outcome(
+    options: &Options,
+    meteor_options: &MeteorOptions,
+    items: &[crate::TokenizedItem],
+) -> Outcome {
+    let result = match meteor_options.engine {
+        MeteorEngine::Native => meteor::locate_data(
+            options.meteor_jar.as_deref(),
+            meteor_options.paraphrase.as_deref(),
+        )
+        .and_then(|paths| meteor::Meteor::load(&paths))
+        .map(|m| (m.score(items), "native (meteor-1.5 data)")),
+        MeteorEngine::Jar => meteor::locate_jar(options.meteor_jar.as_deref())
+            .and_then(|jar| meteor::meteor_with_jar(&jar, items))
+            .map(|s| (s, "meteor-1.5.jar via java")),
+    };
+    match result {
+        Ok((s, engine)) => Outcome::Available {
+            corpus: s.corpus,
+            per_item: s.per_item,
+            engine: engine.to_string(),
+        },
+        Err(reason) => Outcome::Unavailable { reason },
+    }
+}
+
 pub fn evaluate(set: &MatchedSet, options: &Options) -> Report {
+    evaluate_with(set, options, &MeteorOptions::default())
+}
+
+/// [`evaluate`] with explicit METEOR settings.
+pub fn evaluate_with(
+    set: &MatchedSet,
+    options: &Options,
+    meteor_options: &MeteorOptions,
+) -> Report {
     let items = tokenize_set(set);
     let mut metrics = BTreeMap::new();
     for m in &options.metrics {
@@ -101,15 +165,10 @@ pub fn evaluate(set: &MatchedSet, options: &Options) -> Report {
                 metrics.insert("CIDEr".into(), Outcome::native(cider_d::cider_d(&items)));
             }
             Metric::Meteor => {
-                let outcome = meteor::locate_jar(options.meteor_jar.as_deref())
-                    .and_then(|jar| meteor::meteor_with_jar(&jar, &items))
-                    .map(|s| Outcome::Available {
-                        corpus: s.corpus,
-                        per_item: s.per_item,
-                        engine: "meteor-1.5.jar via java".to_string(),
-                    })
-                    .unwrap_or_else(|reason| Outcome::Unavailable { reason });
-                metrics.insert("METEOR".into(), outcome);
+                metrics.insert(
+                    "METEOR".into(),
+                    meteor_outcome(options, meteor_options, &items),
+                );
             }
             Metric::Spice => {
                 let outcome = spice::locate_jar(options.spice_jar.as_deref())

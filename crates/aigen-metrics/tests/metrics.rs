@@ -290,3 +290,175 @@ fn human_leave_one_out_table() {
         }
     }
 }
+
+/// The METEOR data (jar + paraphrase table), or a loud skip.
+fn meteor_data() -> Option<aigen_metrics::meteor::DataPaths> {
+    match aigen_metrics::meteor::locate_data(None, None) {
+        Ok(p) => Some(p),
+        Err(reason) => {
+            eprintln!(
+                "SKIPPED: METEOR data not found ({reason}); set AIGEN_METEOR_JAR or AIGEN_PYTHON"
+            );
+            None
+        }
+    }
+}
+
+#[test]
+fn native_meteor_matches_the_jar_on_fixture_sets() {
+    let Some(paths) = meteor_data() else { return };
+    let meteor = aigen_metrics::meteor::Meteor::load(&paths).expect("METEOR data loads");
+    let sets = fixture("caption_scores.json");
+    let mut worst = 0.0f64;
+    for (name, set) in sets.as_object().unwrap() {
+        let keys: Vec<String> = set["keys"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|k| k.as_str().unwrap().to_string())
+            .collect();
+        let items: Vec<TokenizedItem> = keys
+            .iter()
+            .map(|k| {
+                let t = &set["tokenized"][k];
+                TokenizedItem::new(
+                    t["candidate"].as_str().unwrap(),
+                    t["references"]
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .map(|r| r.as_str().unwrap().to_string())
+                        .collect(),
+                )
+            })
+            .collect();
+        let s = meteor.score(&items);
+        for (i, k) in keys.iter().enumerate() {
+            let theirs = set["per_item"][k]["METEOR"].as_f64().unwrap();
+            let gap = (s.per_item[i] - theirs).abs();
+            if gap > 1e-9 {
+                eprintln!(
+                    "{name} {k}: native {} jar {theirs} ({:?})",
+                    s.per_item[i], items[i]
+                );
+            }
+            worst = worst.max(gap);
+        }
+        let theirs = set["corpus"]["METEOR"].as_f64().unwrap();
+        eprintln!("{name}: corpus native {} jar {theirs}", s.corpus);
+        assert_close(&format!("{name} METEOR corpus"), s.corpus, theirs, 1e-4);
+    }
+    eprintln!("worst per-item METEOR gap {worst:e}");
+    assert!(worst < 1e-3, "worst per-item gap {worst}");
+}
+
+/// A tiny synthetic synonym/paraphrase table (no jar needed): checks the matchers and the
+/// scorer against values derived by hand from METEOR 1.5's formulas.
+#[test]
+fn native_meteor_on_synthetic_tables_matches_hand_computed_scores() {
+    use aigen_metrics::meteor::data::{JarData, RawParaphrases, Synonyms};
+    use aigen_metrics::meteor::Meteor;
+    let function_words = ["the", "to", "and", "a", "of"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    let synonyms = Synonyms::parse("go\nwent goes\n", "couch\n1\nsofa\n1\ngo\n5\n");
+    let jar = JarData {
+        function_words,
+        prefixes: Default::default(),
+        synonyms,
+    };
+    let table = "0.5\nwalk up\nclimb\n0.4\nclimb\nwalk up\n";
+    let raw =
+        RawParaphrases::parse_reader(table.as_bytes(), std::path::Path::new("synthetic")).unwrap();
+    let meteor = Meteor::from_parts(jar, raw);
+    let (alpha, beta, gamma, delta) = (0.85f64, 0.2f64, 0.6f64, 0.75f64);
+    let fmean = |p: f64, r: f64| 1.0 / ((1.0 - alpha) / p + alpha / r);
+
+    // Identical: P = R = 1, one chunk covering everything -> no penalty.
+    let same = TokenizedItem::new("walk up the stairs", vec!["walk up the stairs"]);
+    // Synonyms (couch/sofa by synset, went -> base go by the exception list) and exact
+    // function words; everything one-to-one and in order -> one chunk, no penalty.
+    let syn = TokenizedItem::new("go to the sofa", vec!["went to the couch"]);
+    let syn_expected = {
+        let wlen = delta * 2.0 + (1.0 - delta) * 2.0;
+        let w = 2.0 * 0.8 * delta + 2.0 * 1.0 * (1.0 - delta);
+        fmean(w / wlen, w / wlen)
+    };
+    // Paraphrase "walk up" -> "climb" (2 reference words, 1 hypothesis word), exact the,
+    // stairs, and; "stop"/"wait" unmatched -> one chunk over 4 + 5 matched words.
+    let para = TokenizedItem::new(
+        "climb the stairs and stop",
+        vec!["a b c", "walk up the stairs and wait"],
+    );
+    let para_expected = {
+        let tlen = delta * 3.0 + (1.0 - delta) * 2.0;
+        let rlen = delta * 4.0 + (1.0 - delta) * 2.0;
+        let tw = (1.0 + 1.0 * 0.6) * delta + 2.0 * (1.0 - delta);
+        let rw = (1.0 + 2.0 * 0.6) * delta + 2.0 * (1.0 - delta);
+        fmean(tw / tlen, rw / rlen) * (1.0 - gamma * (1.0f64 / 4.5).powf(beta))
+    };
+    // Stem: turning/turn (Snowball), exact left; "now" unmatched in the reference.
+    let stem = TokenizedItem::new("turning left", vec!["turn left now"]);
+    let stem_expected = {
+        let tw = (1.0 + 0.6) * delta;
+        let rw = (1.0 + 0.6) * delta;
+        fmean(tw / (2.0 * delta), rw / (3.0 * delta)) * (1.0 - gamma * (1.0f64 / 2.0).powf(beta))
+    };
+    let empty = TokenizedItem::new("", vec!["walk"]);
+    let items = vec![same, syn, para, stem, empty];
+    let s = meteor.score(&items);
+    let expected = [1.0, syn_expected, para_expected, stem_expected, 0.0];
+    for (i, (ours, want)) in s.per_item.iter().zip(expected).enumerate() {
+        assert_close(&format!("synthetic item {i}"), *ours, want, 1e-12);
+    }
+    // Corpus: summed statistics (the perfect item adds no chunk), not the mean of items.
+    let corpus = {
+        // Lengths 15 / 18 words with 5 / 5 function words.
+        let tlen = delta * 10.0 + (1.0 - delta) * 5.0;
+        let rlen = delta * 13.0 + (1.0 - delta) * 5.0;
+        // Matched content words per module (exact 5, stem 1, synonym 2, paraphrase 1 / 2),
+        // and 5 exact function words on each side.
+        let tw = (5.0 + 0.6 + 2.0 * 0.8 + 0.6) * delta + 5.0 * (1.0 - delta);
+        let rw = (5.0 + 0.6 + 2.0 * 0.8 + 2.0 * 0.6) * delta + 5.0 * (1.0 - delta);
+        // Two chunks (the two perfect items add none) over 14 + 15 matched words.
+        let frag: f64 = 2.0 / ((14.0 + 15.0) / 2.0);
+        fmean(tw / tlen, rw / rlen) * (1.0 - gamma * frag.powf(beta))
+    };
+    assert_close("synthetic corpus", s.corpus, corpus, 1e-12);
+    let mean = s.per_item.iter().sum::<f64>() / s.per_item.len() as f64;
+    assert!(
+        (s.corpus - mean).abs() > 1e-3,
+        "corpus must not be the item mean"
+    );
+}
+
+#[test]
+fn snowball_english_stems_as_the_jar() {
+    use aigen_metrics::meteor::stem::stem;
+    for (w, s) in [
+        ("consolingly", "consol"),
+        ("consolatory", "consolatori"),
+        ("conspicuously", "conspicu"),
+        ("generously", "generous"),
+        ("skies", "sky"),
+        ("dying", "die"),
+        ("news", "news"),
+        ("running", "run"),
+        ("hoped", "hope"),
+        ("caresses", "caress"),
+        ("ponies", "poni"),
+        ("ties", "tie"),
+        ("agreed", "agre"),
+        ("happy", "happi"),
+        ("relational", "relat"),
+        ("stairs", "stair"),
+        ("hallway", "hallway"),
+        ("walking", "walk"),
+        ("turned", "turn"),
+        ("exceed", "exceed"),
+        ("'s", "'s"),
+    ] {
+        assert_eq!(stem(w), s, "stem({w})");
+    }
+}

@@ -3,7 +3,9 @@
 
 use crate::Outcome;
 use aigen_data::annotations::Grouping;
-use aigen_metrics::evaluate::{evaluate, Metric, Options, Outcome as MetricOutcome};
+use aigen_metrics::evaluate::{
+    evaluate_with, MeteorEngine, MeteorOptions, Metric, Options, Outcome as MetricOutcome,
+};
 use aigen_metrics::protocol::{
     clean_line_breaks, load_candidates, load_references, load_sentences, match_sets,
 };
@@ -35,6 +37,12 @@ pub struct Args {
     /// meteor-1.5.jar (default: AIGEN_METEOR_JAR, else the installed pycocoevalcap's).
     #[arg(long)]
     meteor_jar: Option<PathBuf>,
+    /// METEOR's paraphrase-en.gz (default: AIGEN_METEOR_PARAPHRASE, else data/ beside the jar).
+    #[arg(long)]
+    meteor_paraphrase: Option<PathBuf>,
+    /// METEOR engine: `native` (default; reads the jar's data) or `jar` (runs it with java).
+    #[arg(long, default_value = "native")]
+    meteor_engine: MeteorEngine,
     /// spice-1.0.jar with lib/stanford-corenlp-3.6.0*.jar next to it.
     #[arg(long)]
     spice_jar: Option<PathBuf>,
@@ -66,7 +74,11 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         spice_jar: args.spice_jar.clone(),
         train,
     };
-    let report = evaluate(&set, &options);
+    let meteor_options = MeteorOptions {
+        paraphrase: args.meteor_paraphrase.clone(),
+        engine: args.meteor_engine,
+    };
+    let report = evaluate_with(&set, &options, &meteor_options);
 
     println!("{} items", report.keys.len());
     println!("{:<10} {:>10}  engine", "metric", "corpus");

@@ -1,10 +1,5 @@
-//! METEOR 1.5 exactly as coco-caption runs it (`-l en -norm`, exact/stem/synonym/paraphrase),
-//! computed by the official `meteor-1.5.jar` over its `-stdio` protocol.
-//!
-//! The native re-implementation is not written yet; until then the jar is the only source of a
-//! METEOR number, and without it (or without Java) METEOR is reported unavailable with the
-//! reason, never estimated. The corpus score is the jar's EVAL over the aggregated statistics
-//! (not the mean of item scores), as in the toolkit.
+//! The official `meteor-1.5.jar` over its `-stdio` protocol, exactly as pycocoevalcap drives it:
+//! kept so the native engine can be compared with it (`--meteor-engine jar`).
 
 use crate::{MetricScore, TokenizedItem};
 use std::io::{BufRead, BufReader, Write};
