@@ -94,7 +94,7 @@ pub fn decode_rgb(data: &[u8]) -> Result<RgbPixels> {
         let seg = &data[pos + 2..pos + len];
         pos += len;
         match marker {
-            0xC0 | 0xC1 | 0xC2 => d.frame(seg, marker == 0xC2)?,
+            0xC0..=0xC2 => d.frame(seg, marker == 0xC2)?,
             0xC3 | 0xC5..=0xC7 | 0xC9..=0xCB | 0xCD..=0xCF => {
                 return Err(JpegError::Unsupported(format!(
                     "SOF{} ({})",
@@ -977,7 +977,7 @@ impl Upsample {
             (h, v) if 2 * h == h_max && v == v_max && c.width > 2 => Upsample::H2V1Fancy,
             (h, v) if h == h_max && 2 * v == v_max => Upsample::H1V2Fancy,
             (h, v) if 2 * h == h_max && 2 * v == v_max && c.width > 2 => Upsample::H2V2Fancy,
-            (h, v) if h_max % h == 0 && v_max % v == 0 => Upsample::Box {
+            (h, v) if h_max.is_multiple_of(h) && v_max.is_multiple_of(v) => Upsample::Box {
                 h: h_max / h,
                 v: v_max / v,
             },
@@ -1051,7 +1051,7 @@ impl Upsample {
 /// (above for even rows, below for odd, edge rows replicated) and libjpeg's rounding bias.
 fn vertical_pair(p: &Plane, y: usize) -> (&[u8], &[u8], i32) {
     let iy = y / 2;
-    if y % 2 == 0 {
+    if y.is_multiple_of(2) {
         (p.row(iy), p.row(iy.saturating_sub(1)), 1)
     } else {
         (p.row(iy), p.row((iy + 1).min(p.height - 1)), 2)
