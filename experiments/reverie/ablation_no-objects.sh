@@ -1,13 +1,13 @@
 #!/usr/bin/env bash
 # REVERIE ablation: no object names in the prompt (geometry only). Same configuration, seed and data as main.sh,
-# stopped after ${STOP_AFTER:-1000} MLE steps (the budget every ablation gets; compare with the
+# stopped after ${STOP_AFTER:-500} MLE steps (the budget every ablation gets; compare with the
 # full model's validation at the same step in its log.jsonl). Predictions land in
 # experiments/reverie/ablations/no-objects/.
 #   AIGEN_DATA=../shared/data bash experiments/reverie/ablation_no-objects.sh
 cd "$(dirname "$0")/../.."
 source experiments/lib.sh
 R=$AIGEN_DATA/REVERIE
-export STOP_AFTER=${STOP_AFTER:-1000}
+export STOP_AFTER=${STOP_AFTER:-500}
 run_experiment reverie no-objects experiments/reverie/ablations/no-objects "$R/data_v2/REVERIE_train.json" \
     --config experiments/reverie/cpu.toml --seed "${SEED:-0}" --no-objects "$@" -- \
     val_seen="$R/REVERIE_val_seen.json" val_unseen="$R/REVERIE_val_unseen.json"
