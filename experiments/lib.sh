@@ -2,7 +2,9 @@
 # report split, score them with `aigen eval`, and write a summary with wall-clock times.
 #
 # Inputs (environment): AIGEN_DATA (data root laid out like ../shared/data), AIGEN (the binary,
-# default target/release/aigen), RUNS (run directories, default experiments/runs, not committed).
+# default target/release/aigen), RUNS (run directories, default experiments/runs, not committed),
+# DECODE (decoding flags for `aigen generate`, default greedy) with TAG (a suffix that keeps
+# that decoding's outputs apart inside the run directory).
 set -euo pipefail
 
 : "${AIGEN_DATA:?set AIGEN_DATA to the data root (laid out like ../shared/data)}"
@@ -55,14 +57,14 @@ run_experiment() {
         local g0 g1
         g0=$(now)
         "$AIGEN" generate --model "$run/best" --input "$file" --data-root "$AIGEN_DATA" \
-            --out "$run/$split.jsonl" --strategy greedy --seed 0 \
+            --out "$run/$split${TAG:-}.jsonl" ${DECODE:---strategy greedy --seed 0} \
             --max-new-tokens "${MAX_NEW_TOKENS:-60}"
         g1=$(now)
-        "$AIGEN" export --input "$run/$split.jsonl" --format predictions \
+        "$AIGEN" export --input "$run/$split${TAG:-}.jsonl" --format predictions \
             --out "$outdir/${split}_predictions.json"
         "$AIGEN" eval --refs "$file" --preds "$outdir/${split}_predictions.json" \
-            --train "$train_file" --json "$run/${split}_eval.json" | tee "$run/${split}_eval.txt"
-        python3 - "$run/${split}_eval.json" "$outdir/${split}_eval.json" <<'PY'
+            --train "$train_file" --json "$run/${split}${TAG:-}_eval.json" | tee "$run/${split}${TAG:-}_eval.txt"
+        python3 - "$run/${split}${TAG:-}_eval.json" "$outdir/${split}_eval.json" <<'PY'
 import json, sys
 r = json.load(open(sys.argv[1]))
 for m in r.get("metrics", {}).values():

@@ -9,5 +9,5 @@ source experiments/lib.sh
 R=$AIGEN_DATA/REVERIE
 export STOP_AFTER=${STOP_AFTER:-500}
 run_experiment reverie final-objects experiments/reverie/ablations/final-objects "$R/data_v2/REVERIE_train.json" \
-    --config experiments/reverie/cpu-final-objects.toml --seed "${SEED:-0}"  "$@" -- \
+    --config experiments/reverie/ablation-final-objects.toml --seed "${SEED:-0}"  "$@" -- \
     val_seen="$R/REVERIE_val_seen.json" val_unseen="$R/REVERIE_val_unseen.json"

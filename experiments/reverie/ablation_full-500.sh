@@ -10,5 +10,5 @@ source experiments/lib.sh
 R=$AIGEN_DATA/REVERIE
 export STOP_AFTER=${STOP_AFTER:-500}
 run_experiment reverie full-500 experiments/reverie/ablations/full-500 "$R/data_v2/REVERIE_train.json" \
-    --config experiments/reverie/cpu.toml --seed "${SEED:-0}"  "$@" -- \
+    --config experiments/reverie/ablation.toml --seed "${SEED:-0}"  "$@" -- \
     val_seen="$R/REVERIE_val_seen.json" val_unseen="$R/REVERIE_val_unseen.json"

@@ -9,5 +9,5 @@ source experiments/lib.sh
 R=$AIGEN_DATA/REVERIE
 export STOP_AFTER=${STOP_AFTER:-500}
 run_experiment reverie no-geometry experiments/reverie/ablations/no-geometry "$R/data_v2/REVERIE_train.json" \
-    --config experiments/reverie/cpu.toml --seed "${SEED:-0}" --no-geometry "$@" -- \
+    --config experiments/reverie/ablation.toml --seed "${SEED:-0}" --no-geometry "$@" -- \
     val_seen="$R/REVERIE_val_seen.json" val_unseen="$R/REVERIE_val_unseen.json"
