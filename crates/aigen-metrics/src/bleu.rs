@@ -4,64 +4,93 @@
 //! `(correct + 1e-15) / (guess + 1e-9)` applied at both the sentence and corpus level.
 //! Corpus BLEU comes from summed statistics, not from the mean of sentence scores.
 
-use crate::ngrams::{NgramCounts, Vocabulary};
+use crate::fxhash::FxHashMap;
+use crate::ngrams::{count_items, Ngram};
 use crate::{MetricScore, TokenizedItem};
-use std::collections::HashMap;
+use rayon::prelude::*;
 
 const SMALL: f64 = 1e-9;
 const TINY: f64 = 1e-15;
+
+/// The exponent `1 / (k + 1)`, hidden from the optimiser: once a loop is unrolled, LLVM turns
+/// `pow(x, 0.5)` into `sqrt(x)`, which differs from the libm `pow` Python calls in the last bit
+/// now and then (seen on a REVERIE item's BLEU-2).
+fn root(k: usize) -> f64 {
+    std::hint::black_box(1.0 / (k as f64 + 1.0))
+}
 
 /// BLEU-1..BLEU-4 (index 0..3), corpus and per item.
 // Index loops mirror the reference's parallel per-n arrays.
 #[allow(clippy::needless_range_loop)]
 pub fn bleu(items: &[TokenizedItem]) -> [MetricScore; 4] {
-    let mut vocab = Vocabulary::default();
+    struct ItemStats {
+        test_len: usize,
+        ref_len: usize,
+        guess: [usize; 4],
+        correct: [usize; 4],
+        scores: [f64; 4],
+    }
+    // Items are independent; the corpus totals are integer sums (order-free).
+    let stats: Vec<ItemStats> = count_items(items, 4)
+        .par_iter()
+        .map(|(test, refs)| {
+            let mut max_ref: FxHashMap<Ngram, usize> = FxHashMap::default();
+            let mut ref_lens = Vec::with_capacity(refs.len());
+            for counts in refs {
+                ref_lens.push(counts.len);
+                for (g, c) in counts.iter() {
+                    let e = max_ref.entry(*g).or_insert(0);
+                    *e = (*e).max(c);
+                }
+            }
+            let test_len = test.len;
+            // min over (|l - testlen|, l): closest, ties to the shorter.
+            let ref_len = ref_lens
+                .iter()
+                .copied()
+                .min_by_key(|&l| (l.abs_diff(test_len), l))
+                .unwrap_or(0);
+            let mut guess = [0usize; 4];
+            let mut correct = [0usize; 4];
+            for k in 0..4 {
+                guess[k] = (test_len + 1).saturating_sub(k + 1);
+            }
+            for (g, c) in test.iter() {
+                correct[g.len() - 1] += c.min(max_ref.get(g).copied().unwrap_or(0));
+            }
+            let mut b = 1.0f64;
+            let ratio = (test_len as f64 + TINY) / (ref_len as f64 + SMALL);
+            let mut scores = [0.0f64; 4];
+            for k in 0..4 {
+                b *= (correct[k] as f64 + TINY) / (guess[k] as f64 + SMALL);
+                let mut s = b.powf(root(k));
+                if ratio < 1.0 {
+                    s *= (1.0 - 1.0 / ratio).exp();
+                }
+                scores[k] = s;
+            }
+            ItemStats {
+                test_len,
+                ref_len,
+                guess,
+                correct,
+                scores,
+            }
+        })
+        .collect();
+
     let mut per_item: [Vec<f64>; 4] = Default::default();
     let mut total_test = 0usize;
     let mut total_ref = 0usize;
     let mut total_guess = [0usize; 4];
     let mut total_correct = [0usize; 4];
-
-    for item in items {
-        let test = NgramCounts::new(&mut vocab, &item.candidate, 4);
-        let mut max_ref: HashMap<crate::ngrams::Ngram, usize> = HashMap::new();
-        let mut ref_lens = Vec::with_capacity(item.references.len());
-        for r in &item.references {
-            let counts = NgramCounts::new(&mut vocab, r, 4);
-            ref_lens.push(counts.len);
-            for (g, c) in counts.iter() {
-                let e = max_ref.entry(*g).or_insert(0);
-                *e = (*e).max(c);
-            }
-        }
-        let test_len = test.len;
-        // min over (|l - testlen|, l): closest, ties to the shorter.
-        let ref_len = ref_lens
-            .iter()
-            .copied()
-            .min_by_key(|&l| (l.abs_diff(test_len), l))
-            .unwrap_or(0);
-        let mut guess = [0usize; 4];
-        let mut correct = [0usize; 4];
+    for s in &stats {
+        total_test += s.test_len;
+        total_ref += s.ref_len;
         for k in 0..4 {
-            guess[k] = (test_len + 1).saturating_sub(k + 1);
-        }
-        for (g, c) in test.iter() {
-            correct[g.len() - 1] += c.min(max_ref.get(g).copied().unwrap_or(0));
-        }
-        total_test += test_len;
-        total_ref += ref_len;
-        let mut b = 1.0f64;
-        let ratio = (test_len as f64 + TINY) / (ref_len as f64 + SMALL);
-        for k in 0..4 {
-            total_guess[k] += guess[k];
-            total_correct[k] += correct[k];
-            b *= (correct[k] as f64 + TINY) / (guess[k] as f64 + SMALL);
-            let mut s = b.powf(1.0 / (k as f64 + 1.0));
-            if ratio < 1.0 {
-                s *= (1.0 - 1.0 / ratio).exp();
-            }
-            per_item[k].push(s);
+            total_guess[k] += s.guess[k];
+            total_correct[k] += s.correct[k];
+            per_item[k].push(s.scores[k]);
         }
     }
 
@@ -70,7 +99,7 @@ pub fn bleu(items: &[TokenizedItem]) -> [MetricScore; 4] {
     let mut corpus = [0.0f64; 4];
     for k in 0..4 {
         b *= (total_correct[k] as f64 + TINY) / (total_guess[k] as f64 + SMALL);
-        corpus[k] = b.powf(1.0 / (k as f64 + 1.0));
+        corpus[k] = b.powf(root(k));
         if ratio < 1.0 {
             corpus[k] *= (1.0 - 1.0 / ratio).exp();
         }

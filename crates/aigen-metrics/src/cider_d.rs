@@ -9,32 +9,21 @@
 //! counts (`max(len - 1, 0)`), not of word counts. Sums follow the toolkit's order so results
 //! match to the last bits; the corpus score is numpy's mean.
 
-use crate::ngrams::{Ngram, NgramCounts, Vocabulary};
+use crate::fxhash::{FxHashMap, FxHashSet};
+use crate::ngrams::{count_items, Ngram, NgramCounts};
 use crate::{numpy, MetricScore, TokenizedItem};
-use std::collections::{HashMap, HashSet};
+use rayon::prelude::*;
 
 const N: usize = 4;
 const SIGMA: f64 = 6.0;
 
 pub fn cider_d(items: &[TokenizedItem]) -> MetricScore {
-    let mut vocab = Vocabulary::default();
-    let cands: Vec<NgramCounts> = items
-        .iter()
-        .map(|it| NgramCounts::new(&mut vocab, &it.candidate, N))
-        .collect();
-    let refs: Vec<Vec<NgramCounts>> = items
-        .iter()
-        .map(|it| {
-            it.references
-                .iter()
-                .map(|r| NgramCounts::new(&mut vocab, r, N))
-                .collect()
-        })
-        .collect();
-
-    let mut df: HashMap<Ngram, f64> = HashMap::new();
-    for item_refs in &refs {
-        let mut seen: HashSet<Ngram> = HashSet::new();
+    let counted = count_items(items, N);
+    // Document frequency: a float count per n-gram, so the order of additions cannot matter.
+    let mut df: FxHashMap<Ngram, f64> = FxHashMap::default();
+    let mut seen: FxHashSet<Ngram> = FxHashSet::default();
+    for (_, item_refs) in &counted {
+        seen.clear();
         for r in item_refs {
             for (g, _) in r.iter() {
                 if seen.insert(*g) {
@@ -69,9 +58,8 @@ pub fn cider_d(items: &[TokenizedItem]) -> MetricScore {
         }
     };
 
-    let per_item: Vec<f64> = cands
-        .iter()
-        .zip(&refs)
+    let per_item: Vec<f64> = counted
+        .par_iter()
         .map(|(c, item_refs)| {
             let vc = vectorize(c);
             let mut score = [0.0f64; N];
@@ -96,7 +84,7 @@ pub fn cider_d(items: &[TokenizedItem]) -> MetricScore {
 struct Vector {
     /// Per n, the weights in the toolkit's insertion order.
     weights: [Vec<(Ngram, f64)>; N],
-    lookup: Vec<HashMap<Ngram, f64>>,
+    lookup: Vec<FxHashMap<Ngram, f64>>,
     norm: [f64; N],
     /// Number of bigrams (the toolkit's "length").
     length: usize,

@@ -113,18 +113,29 @@ pub struct Report {
     pub diversity: diversity::Diversity,
 }
 
+/// Loads the native METEOR data (or says why it cannot).
+fn load_native_meteor(
+    options: &Options,
+    meteor_options: &MeteorOptions,
+) -> Result<meteor::Meteor, String> {
+    meteor::locate_data(
+        options.meteor_jar.as_deref(),
+        meteor_options.paraphrase.as_deref(),
+    )
+    .and_then(|paths| meteor::Meteor::load(&paths))
+}
+
 fn meteor_outcome(
     options: &Options,
     meteor_options: &MeteorOptions,
+    native: Option<Result<meteor::Meteor, String>>,
     items: &[crate::TokenizedItem],
 ) -> Outcome {
     let result = match meteor_options.engine {
-        MeteorEngine::Native => meteor::locate_data(
-            options.meteor_jar.as_deref(),
-            meteor_options.paraphrase.as_deref(),
-        )
-        .and_then(|paths| meteor::Meteor::load(&paths))
-        .map(|m| (m.score(items), "native (meteor-1.5 data)")),
+        MeteorEngine::Native => native
+            .unwrap_or_else(|| load_native_meteor(options, meteor_options))
+            .and_then(|m| m.score(items))
+            .map(|s| (s, "native (meteor-1.5 data)")),
         MeteorEngine::Jar => meteor::locate_jar(options.meteor_jar.as_deref())
             .and_then(|jar| meteor::meteor_with_jar(&jar, items))
             .map(|s| (s, "meteor-1.5.jar via java")),
@@ -149,7 +160,13 @@ pub fn evaluate_with(
     options: &Options,
     meteor_options: &MeteorOptions,
 ) -> Report {
-    let items = tokenize_set(set);
+    // The METEOR data (jar tables, paraphrase index) loads while the text is tokenized.
+    let wants_native =
+        options.metrics.contains(&Metric::Meteor) && meteor_options.engine == MeteorEngine::Native;
+    let (items, mut native) = rayon::join(
+        || tokenize_set(set),
+        || wants_native.then(|| load_native_meteor(options, meteor_options)),
+    );
     let mut metrics = BTreeMap::new();
     for m in &options.metrics {
         match m {
@@ -167,7 +184,7 @@ pub fn evaluate_with(
             Metric::Meteor => {
                 metrics.insert(
                     "METEOR".into(),
-                    meteor_outcome(options, meteor_options, &items),
+                    meteor_outcome(options, meteor_options, native.take(), &items),
                 );
             }
             Metric::Spice => {

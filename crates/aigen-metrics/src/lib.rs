@@ -9,6 +9,7 @@ pub mod cider_d;
 pub mod diversity;
 pub mod error;
 pub mod evaluate;
+mod fxhash;
 pub mod meteor;
 pub mod nav;
 mod ngrams;

@@ -1,23 +1,41 @@
 //! N-gram counting shared by BLEU and CIDEr-D, keeping the toolkit's insertion order
 //! (n = 1 first, then by position) because CIDEr-D's float sums follow it.
 
-use std::collections::HashMap;
+use crate::fxhash::FxHashMap;
+use rayon::prelude::*;
 
 /// Interns words so n-grams are small fixed-size keys.
 #[derive(Default)]
-pub struct Vocabulary {
-    ids: HashMap<String, u32>,
+pub struct Vocabulary<'a> {
+    ids: FxHashMap<&'a str, u32>,
 }
 
-impl Vocabulary {
-    pub fn id(&mut self, word: &str) -> u32 {
-        if let Some(&i) = self.ids.get(word) {
-            return i;
-        }
-        let i = self.ids.len() as u32;
-        self.ids.insert(word.to_string(), i);
-        i
+impl<'a> Vocabulary<'a> {
+    pub fn id(&mut self, word: &'a str) -> u32 {
+        let next = self.ids.len() as u32;
+        *self.ids.entry(word).or_insert(next)
     }
+
+    /// Word ids of a sentence split on whitespace like Python's `str.split()`.
+    pub fn sentence(&mut self, sentence: &'a str) -> Vec<u32> {
+        sentence.split_whitespace().map(|w| self.id(w)).collect()
+    }
+}
+
+/// Each item's candidate and references as word ids. Interning is sequential (one shared
+/// vocabulary; ids only need to be consistent, not ordered), the counting that follows is
+/// per item and runs in parallel.
+pub fn intern_items(items: &[crate::TokenizedItem]) -> Vec<(Vec<u32>, Vec<Vec<u32>>)> {
+    let mut vocab = Vocabulary::default();
+    items
+        .iter()
+        .map(|it| {
+            (
+                vocab.sentence(&it.candidate),
+                it.references.iter().map(|r| vocab.sentence(r)).collect(),
+            )
+        })
+        .collect()
 }
 
 /// Up to four word ids; unused slots are `u32::MAX`.
@@ -38,11 +56,11 @@ pub struct NgramCounts {
 }
 
 impl NgramCounts {
-    /// Splits on whitespace like Python's `str.split()`.
-    pub fn new(vocab: &mut Vocabulary, sentence: &str, n: usize) -> Self {
-        let words: Vec<u32> = sentence.split_whitespace().map(|w| vocab.id(w)).collect();
-        let mut index: HashMap<Ngram, usize> = HashMap::new();
-        let mut order: Vec<(Ngram, usize)> = Vec::new();
+    /// Counts the n-grams (n = 1..=`n`) of a sentence given as word ids.
+    pub fn from_ids(words: &[u32], n: usize) -> Self {
+        let mut index: FxHashMap<Ngram, usize> = FxHashMap::default();
+        index.reserve(words.len() * n);
+        let mut order: Vec<(Ngram, usize)> = Vec::with_capacity(words.len() * n);
         for k in 1..=n {
             if words.len() < k {
                 break;
@@ -69,4 +87,20 @@ impl NgramCounts {
     pub fn iter(&self) -> impl Iterator<Item = (&Ngram, usize)> {
         self.order.iter().map(|(g, c)| (g, *c))
     }
+}
+
+/// Candidate and reference n-gram counts of every item, counted in parallel.
+pub fn count_items(
+    items: &[crate::TokenizedItem],
+    n: usize,
+) -> Vec<(NgramCounts, Vec<NgramCounts>)> {
+    intern_items(items)
+        .par_iter()
+        .map(|(c, rs)| {
+            (
+                NgramCounts::from_ids(c, n),
+                rs.iter().map(|r| NgramCounts::from_ids(r, n)).collect(),
+            )
+        })
+        .collect()
 }

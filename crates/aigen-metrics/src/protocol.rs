@@ -349,8 +349,8 @@ pub fn tokenize_set(set: &MatchedSet) -> Vec<TokenizedItem> {
         .iter()
         .map(|c| clean_line_breaks(c))
         .collect();
-    let mut tok_refs = tokenize_call(&flat_refs).into_iter();
-    let tok_cands = tokenize_call(&cands);
+    let (tok_refs, tok_cands) = rayon::join(|| tokenize_call(&flat_refs), || tokenize_call(&cands));
+    let mut tok_refs = tok_refs.into_iter();
     set.references
         .iter()
         .zip(tok_cands)

@@ -4,11 +4,12 @@
 //! item scores.
 
 use crate::{numpy, MetricScore, TokenizedItem};
+use rayon::prelude::*;
 
 const BETA: f64 = 1.2;
 
 pub fn rouge_l(items: &[TokenizedItem]) -> MetricScore {
-    let per_item: Vec<f64> = items.iter().map(item_score).collect();
+    let per_item: Vec<f64> = items.par_iter().map(item_score).collect();
     MetricScore {
         corpus: numpy::mean(&per_item),
         per_item,

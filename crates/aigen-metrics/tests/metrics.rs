@@ -332,7 +332,7 @@ fn native_meteor_matches_the_jar_on_fixture_sets() {
                 )
             })
             .collect();
-        let s = meteor.score(&items);
+        let s = meteor.score(&items).unwrap();
         for (i, k) in keys.iter().enumerate() {
             let theirs = set["per_item"][k]["METEOR"].as_f64().unwrap();
             let gap = (s.per_item[i] - theirs).abs();
@@ -407,7 +407,7 @@ fn native_meteor_on_synthetic_tables_matches_hand_computed_scores() {
     };
     let empty = TokenizedItem::new("", vec!["walk"]);
     let items = vec![same, syn, para, stem, empty];
-    let s = meteor.score(&items);
+    let s = meteor.score(&items).unwrap();
     let expected = [1.0, syn_expected, para_expected, stem_expected, 0.0];
     for (i, (ours, want)) in s.per_item.iter().zip(expected).enumerate() {
         assert_close(&format!("synthetic item {i}"), *ours, want, 1e-12);

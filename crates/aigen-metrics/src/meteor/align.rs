@@ -17,10 +17,13 @@ pub struct Word {
     pub stem_hash: i32,
     /// Sorted synset ids of the word and of its base forms.
     pub synsets: Vec<u32>,
-    /// Paraphrase-table id, or -1.
-    pub para_id: i64,
+    /// Paraphrase-table id, or [`NO_PARAPHRASE`].
+    pub para_id: u32,
     pub function: bool,
 }
+
+/// [`Word::para_id`] of a word the paraphrase table does not contain.
+pub const NO_PARAPHRASE: u32 = u32::MAX;
 
 /// Java's `String.hashCode`.
 pub fn java_hash(s: &str) -> i32 {
@@ -43,10 +46,65 @@ pub const MODULES: usize = 4;
 const SEARCH_WEIGHTS: [f64; MODULES] = [1.0, 0.5, 0.5, 0.5];
 const BEAM: usize = 40;
 
+/// The words being scored and, when small enough, their synonym relation as a bit matrix.
+pub struct Lexicon {
+    pub words: Vec<Word>,
+    /// Row `b`, bit `a`: words `a` and `b` share a synset (`words.len()` bits per row).
+    synonyms: Option<(Vec<u64>, usize)>,
+}
+
+/// Above this many distinct words the synonym matrix (`n^2 / 8` bytes) is not built and pairs
+/// are intersected one by one instead.
+const MATRIX_MAX_WORDS: usize = 24_000;
+
+impl Lexicon {
+    /// Builds the synonym matrix from an inverted index (synset -> words), so a word pair is
+    /// one bit test in the aligner's `n1 * n2` loop instead of a sorted-list intersection.
+    pub fn new(words: Vec<Word>) -> Lexicon {
+        let n = words.len();
+        if n > MATRIX_MAX_WORDS {
+            return Lexicon {
+                words,
+                synonyms: None,
+            };
+        }
+        let mut by_synset: crate::fxhash::FxHashMap<u32, Vec<u32>> = Default::default();
+        for (i, w) in words.iter().enumerate() {
+            for &s in &w.synsets {
+                by_synset.entry(s).or_default().push(i as u32);
+            }
+        }
+        let row = n.div_ceil(64);
+        let mut bits = vec![0u64; row * n];
+        for list in by_synset.values() {
+            for &b in list {
+                for &a in list {
+                    bits[b as usize * row + a as usize / 64] |= 1 << (a % 64);
+                }
+            }
+        }
+        Lexicon {
+            words,
+            synonyms: Some((bits, row)),
+        }
+    }
+
+    fn synonyms(&self, a: u32, b: u32) -> bool {
+        match &self.synonyms {
+            Some((bits, row)) => bits[b as usize * row + a as usize / 64] >> (a % 64) & 1 != 0,
+            None => intersects(
+                &self.words[a as usize].synsets,
+                &self.words[b as usize].synsets,
+            ),
+        }
+    }
+}
+
 /// Paraphrase lookup over word ids: phrase -> paraphrases in table order.
 pub trait ParaphraseLookup: Sync {
     fn paraphrases(&self, phrase: &[u32]) -> Option<&[Vec<u32>]>;
-    fn max_len(&self) -> usize;
+    /// The longest phrase starting with word `first` (0 if none): longer spans cannot match.
+    fn max_len_from(&self, first: u32) -> usize;
 }
 
 /// Sufficient statistics of one hypothesis-reference pair (or of a corpus, summed).
@@ -152,32 +210,87 @@ impl Stats {
     }
 }
 
-#[derive(Clone)]
+/// A partial alignment in the beam. Paths are cloned at every branch, so they hold no heap
+/// data: the matches chosen by the search form a linked list in [`Arena::nodes`] (a child only
+/// appends), and the used-word bitsets live in a slot of [`Arena::bits`] recycled on drop.
+/// Fixed one-to-one matches are shared by every path and read from [`Arena::fixed`].
+#[derive(Clone, Copy)]
 struct Path {
-    matches: Vec<Option<Match>>,
     matches1: i32,
     matches2: i32,
     chunks: i32,
     idx: usize,
     last_match_end: i64,
     distance: i32,
-    used1: Vec<bool>,
-    used2: Vec<bool>,
+    /// Last match chosen by the search (index into `Arena::nodes`), or `NONE`.
+    chain: u32,
+    /// Bitset slot: `used2` (reference) words first, then `used1` (hypothesis).
+    slot: u32,
+}
+
+const NONE: u32 = u32::MAX;
+
+struct Arena {
+    fixed: Vec<Option<Match>>,
+    nodes: Vec<(Match, u32)>,
+    bits: Vec<u64>,
+    free: Vec<u32>,
+    /// `u64`s per slot for the reference bits (the hypothesis bits follow).
+    w2: usize,
+    /// `u64`s per slot (at least 1, so slots stay distinct for empty sentences).
+    slot_words: usize,
+}
+
+impl Arena {
+    fn slot(&self, slot: u32) -> std::ops::Range<usize> {
+        let at = slot as usize * self.slot_words;
+        at..at + self.slot_words
+    }
+
+    fn new_slot(&mut self) -> u32 {
+        if let Some(s) = self.free.pop() {
+            return s;
+        }
+        let s = (self.bits.len() / self.slot_words) as u32;
+        self.bits.resize(self.bits.len() + self.slot_words, 0);
+        s
+    }
+
+    fn copy_slot(&mut self, from: u32) -> u32 {
+        let to = self.new_slot();
+        let src = self.slot(from);
+        let dst = self.slot(to).start;
+        self.bits.copy_within(src, dst);
+        to
+    }
+
+    fn any(&self, base: usize, from: usize, len: usize) -> bool {
+        (from..from + len).any(|i| self.bits[base + i / 64] >> (i % 64) & 1 != 0)
+    }
+
+    fn set(&mut self, base: usize, from: usize, len: usize) {
+        for i in from..from + len {
+            self.bits[base + i / 64] |= 1 << (i % 64);
+        }
+    }
+
+    fn used2(&self, p: &Path, i: usize) -> bool {
+        self.any(self.slot(p.slot).start, i, 1)
+    }
+
+    fn is_used(&self, p: &Path, m: &Match) -> bool {
+        let base = self.slot(p.slot).start;
+        self.any(base, m.start, m.length) || self.any(base + self.w2, m.match_start, m.match_length)
+    }
+
+    fn set_used(&mut self, slot: u32, m: &Match) {
+        let base = self.slot(slot).start;
+        self.set(base, m.start, m.length);
+        self.set(base + self.w2, m.match_start, m.match_length);
+    }
 }
 
 impl Path {
-    fn is_used(&self, m: &Match) -> bool {
-        self.used2[m.start..m.start + m.length].iter().any(|&u| u)
-            || self.used1[m.match_start..m.match_start + m.match_length]
-                .iter()
-                .any(|&u| u)
-    }
-
-    fn set_used(&mut self, m: &Match) {
-        self.used2[m.start..m.start + m.length].fill(true);
-        self.used1[m.match_start..m.match_start + m.match_length].fill(true);
-    }
-
     /// Counts `m` into the search totals (Java's implicit `(int)` narrowing included).
     fn count(&mut self, m: &Match) {
         let w = SEARCH_WEIGHTS[m.module];
@@ -207,20 +320,12 @@ fn compare(x: &Path, y: &Path) -> Ordering {
 
 /// Aligns hypothesis `h` with reference `r` (words as indices into `lex`) and returns the pair's
 /// statistics.
-pub fn align(h: &[u32], r: &[u32], lex: &[Word], para: &dyn ParaphraseLookup) -> Stats {
+pub fn align(h: &[u32], r: &[u32], lexicon: &Lexicon, para: &dyn ParaphraseLookup) -> Stats {
+    let lex = &lexicon.words[..];
     let (n1, n2) = (h.len(), r.len());
-    let mut stage: Vec<Vec<Match>> = vec![Vec::new(); n2];
-    let mut cov1 = vec![0u32; n1];
-    let mut cov2 = vec![0u32; n2];
-    let mut add = |m: Match, stage: &mut Vec<Vec<Match>>| {
-        cov1[m.match_start..m.match_start + m.match_length]
-            .iter_mut()
-            .for_each(|c| *c += 1);
-        cov2[m.start..m.start + m.length]
-            .iter_mut()
-            .for_each(|c| *c += 1);
-        stage[m.start].push(m);
-    };
+    // Every candidate match, in the jar's insertion order; bucketed by reference start below.
+    let mut found: Vec<Match> = Vec::new();
+    let add = |m: Match, found: &mut Vec<Match>| found.push(m);
     let one = |j: usize, i: usize, module: usize| Match {
         start: j,
         length: 1,
@@ -235,7 +340,7 @@ pub fn align(h: &[u32], r: &[u32], lex: &[Word], para: &dyn ParaphraseLookup) ->
     for j in 0..n2 {
         for i in 0..n1 {
             if lex[h[i] as usize].hash == lex[r[j] as usize].hash {
-                add(one(j, i, 0), &mut stage);
+                add(one(j, i, 0), &mut found);
             }
         }
     }
@@ -245,7 +350,7 @@ pub fn align(h: &[u32], r: &[u32], lex: &[Word], para: &dyn ParaphraseLookup) ->
             for i in 0..n1 {
                 let a = &lex[h[i] as usize];
                 if a.stem_hash == b.stem_hash && a.hash != b.hash {
-                    add(one(j, i, 1), &mut stage);
+                    add(one(j, i, 1), &mut found);
                 }
             }
         }
@@ -253,32 +358,51 @@ pub fn align(h: &[u32], r: &[u32], lex: &[Word], para: &dyn ParaphraseLookup) ->
             let b = &lex[r[j] as usize];
             for i in 0..n1 {
                 let a = &lex[h[i] as usize];
-                if a.hash != b.hash && intersects(&a.synsets, &b.synsets) {
-                    add(one(j, i, 2), &mut stage);
+                if a.hash != b.hash && lexicon.synonyms(h[i], r[j]) {
+                    add(one(j, i, 2), &mut found);
                 }
             }
         }
-        let t1: Vec<i64> = h.iter().map(|&w| lex[w as usize].para_id).collect();
-        let t2: Vec<i64> = r.iter().map(|&w| lex[w as usize].para_id).collect();
+        let t1: Vec<u32> = h.iter().map(|&w| lex[w as usize].para_id).collect();
+        let t2: Vec<u32> = r.iter().map(|&w| lex[w as usize].para_id).collect();
         // Reference phrases paraphrased into the hypothesis, then the other way round.
-        for (from, to, forward) in [(&t2, &t1, true), (&t1, &t2, false)] {
+        let positions = |t: &[u32]| {
+            let mut v: Vec<(u32, usize)> = t.iter().enumerate().map(|(o, &w)| (w, o)).collect();
+            v.sort_unstable();
+            v
+        };
+        let (p1, p2) = (positions(&t1), positions(&t2));
+        for (from, to, to_pos, forward) in [(&t2, &t1, &p1, true), (&t1, &t2, &p2, false)] {
             for s in 0..from.len() {
-                for len in 1..=para.max_len().min(from.len() - s) {
+                if from[s] == NO_PARAPHRASE {
+                    continue;
+                }
+                for len in 1..=para.max_len_from(from[s]).min(from.len() - s) {
                     let phrase = &from[s..s + len];
-                    if phrase.iter().any(|&id| id < 0) {
+                    if phrase.contains(&NO_PARAPHRASE) {
                         break;
                     }
-                    let key: Vec<u32> = phrase.iter().map(|&id| id as u32).collect();
-                    let Some(list) = para.paraphrases(&key) else {
+                    let Some(list) = para.paraphrases(phrase) else {
                         continue;
                     };
                     for p in list {
-                        for o in 0..to.len() {
+                        // The positions where `p` can start, ascending (every position for an
+                        // empty paraphrase, which matches everywhere, as in the jar).
+                        let starts: Box<dyn Iterator<Item = usize>> = match p.first() {
+                            None => Box::new(0..to.len()),
+                            Some(&w) => {
+                                let lo = to_pos.partition_point(|&(x, _)| x < w);
+                                Box::new(
+                                    to_pos[lo..]
+                                        .iter()
+                                        .take_while(move |&&(x, _)| x == w)
+                                        .map(|&(_, o)| o),
+                                )
+                            }
+                        };
+                        for o in starts {
                             if o + p.len() <= to.len()
-                                && to[o..o + p.len()]
-                                    .iter()
-                                    .zip(p)
-                                    .all(|(&a, &b)| a == b as i64)
+                                && to[o..o + p.len()].iter().zip(p).all(|(&a, &b)| a == b)
                             {
                                 let m = if forward {
                                     Match {
@@ -297,7 +421,7 @@ pub fn align(h: &[u32], r: &[u32], lex: &[Word], para: &dyn ParaphraseLookup) ->
                                         module: 3,
                                     }
                                 };
-                                add(m, &mut stage);
+                                add(m, &mut found);
                             }
                         }
                     }
@@ -306,30 +430,66 @@ pub fn align(h: &[u32], r: &[u32], lex: &[Word], para: &dyn ParaphraseLookup) ->
         }
     }
 
-    let mut start = Path {
-        matches: vec![None; n2],
+    let mut cov1 = vec![0u32; n1];
+    let mut cov2 = vec![0u32; n2];
+    for m in &found {
+        cov1[m.match_start..m.match_start + m.match_length]
+            .iter_mut()
+            .for_each(|c| *c += 1);
+        cov2[m.start..m.start + m.length]
+            .iter_mut()
+            .for_each(|c| *c += 1);
+    }
+    // Stable: each start keeps its matches in insertion order.
+    found.sort_by_key(|m| m.start);
+    let mut bounds = vec![0usize; n2 + 1];
+    for m in &found {
+        bounds[m.start + 1] += 1;
+    }
+    for j in 0..n2 {
+        bounds[j + 1] += bounds[j];
+    }
+    let stage: Vec<&[Match]> = (0..n2).map(|j| &found[bounds[j]..bounds[j + 1]]).collect();
+
+    let (w1, w2) = (n1.div_ceil(64), n2.div_ceil(64));
+    let mut arena = Arena {
+        fixed: vec![None; n2],
+        nodes: Vec::new(),
+        bits: Vec::new(),
+        free: Vec::new(),
+        w2,
+        slot_words: (w1 + w2).max(1),
+    };
+    let start = Path {
         matches1: 0,
         matches2: 0,
         chunks: 0,
         idx: 0,
         last_match_end: -1,
         distance: 0,
-        used1: vec![false; n1],
-        used2: vec![false; n2],
+        chain: NONE,
+        slot: arena.new_slot(),
     };
     for (i, ms) in stage.iter().enumerate() {
-        if let [m] = ms.as_slice() {
+        if let [m] = ms {
             let overlap = cov2[i..i + m.length].iter().any(|&c| c != 1)
                 || cov1[m.match_start..m.match_start + m.match_length]
                     .iter()
                     .any(|&c| c != 1);
             if !overlap {
-                start.matches[i] = Some(*m);
-                start.set_used(m);
+                arena.fixed[i] = Some(*m);
+                arena.set_used(start.slot, m);
             }
         }
     }
-    let best = resolve(&stage, start);
+    let best = resolve(&stage, start, &mut arena);
+    let mut best_matches = std::mem::take(&mut arena.fixed);
+    let mut node = best.chain;
+    while node != NONE {
+        let (m, prev) = arena.nodes[node as usize];
+        best_matches[m.start] = Some(m);
+        node = prev;
+    }
 
     let mut s = Stats {
         test_length: n1 as f64,
@@ -342,7 +502,7 @@ pub fn align(h: &[u32], r: &[u32], lex: &[Word], para: &dyn ParaphraseLookup) ->
     let mut last_end: i64 = -1;
     let mut idx = 0;
     while idx < n2 {
-        match best.matches[idx] {
+        match best_matches[idx] {
             None => {
                 if last_end != -1 {
                     chunks += 1;
@@ -398,15 +558,42 @@ fn intersects(a: &[u32], b: &[u32]) -> bool {
     false
 }
 
+/// Orders paths as a stable sort by the jar's comparator would (more matches first, then fewer
+/// chunks, then less distance, then earlier), but only as far as the beam needs: the first
+/// `BEAM` in order, the rest after them in any order.
+fn sort_paths(paths: &mut [Path]) {
+    // The position makes the key a total order, so any sort by it is the stable sort.
+    let key = |(i, p): &(usize, Path)| (-(p.matches1 + p.matches2), p.chunks, p.distance, *i);
+    if paths.len() <= BEAM {
+        paths.sort_by(compare);
+        return;
+    }
+    let mut keyed: Vec<(usize, Path)> = paths.iter().copied().enumerate().collect();
+    keyed.select_nth_unstable_by_key(BEAM - 1, key);
+    keyed[..BEAM].sort_unstable_by_key(key);
+    for (dst, (_, p)) in paths.iter_mut().zip(keyed) {
+        *dst = p;
+    }
+}
+
 #[allow(clippy::needless_range_loop)] // `current` runs one past the end, as in the jar
-fn resolve(stage: &[Vec<Match>], start: Path) -> Path {
+fn resolve(stage: &[&[Match]], start: Path, arena: &mut Arena) -> Path {
     let n2 = stage.len();
     let mut next = vec![start];
+    let mut paths: Vec<Path> = Vec::new();
+    let mut dropped: Vec<u32> = Vec::new();
     for current in 0..=n2 {
-        let mut paths = std::mem::take(&mut next);
-        paths.sort_by(compare);
-        let fallback = paths[0].clone();
-        for mut path in paths.into_iter().take(BEAM) {
+        std::mem::swap(&mut paths, &mut next);
+        next.clear();
+        sort_paths(&mut paths);
+        // The fallback's bits are never written during a step (only children's are), so a
+        // copy of the head is enough; its slot is released only if the fallback is not used.
+        let fallback = paths[0];
+        for p in paths.iter().skip(BEAM) {
+            dropped.push(p.slot);
+        }
+        for &path in paths.iter().take(BEAM) {
+            let mut path = path;
             if current == n2 {
                 if path.last_match_end != -1 {
                     path.chunks += 1;
@@ -414,23 +601,29 @@ fn resolve(stage: &[Vec<Match>], start: Path) -> Path {
                 next.push(path);
                 continue;
             }
-            if path.used2[current] {
+            if arena.used2(&path, current) {
                 if current < path.idx {
                     next.push(path);
-                } else if let Some(m) = path.matches[path.idx] {
+                } else if let Some(m) = arena.fixed[path.idx] {
+                    // Matches the search chose all end before `idx`, so the match at `idx`
+                    // is a fixed one.
                     path.count(&m);
                     path.distance += (m.start as i32 - m.match_start as i32).abs();
                     next.push(path);
+                } else {
+                    dropped.push(path.slot);
                 }
                 continue;
             }
-            for m in &stage[current] {
-                if path.is_used(m) {
+            for m in stage[current] {
+                if arena.is_used(&path, m) {
                     continue;
                 }
-                let mut child = path.clone();
-                child.set_used(m);
-                child.matches[current] = Some(*m);
+                let mut child = path;
+                child.slot = arena.copy_slot(path.slot);
+                arena.set_used(child.slot, m);
+                arena.nodes.push((*m, path.chain));
+                child.chain = (arena.nodes.len() - 1) as u32;
                 child.count(m);
                 path.distance += (m.start as i32 - m.match_start as i32).abs();
                 next.push(child);
@@ -443,9 +636,15 @@ fn resolve(stage: &[Vec<Match>], start: Path) -> Path {
             next.push(path);
         }
         if next.is_empty() {
+            dropped.retain(|&s| s != fallback.slot);
             next.push(fallback);
         }
+        arena.free.append(&mut dropped);
     }
-    next.sort_by(compare);
-    next.swap_remove(0)
+    // The first of the stable sort.
+    next.iter()
+        .enumerate()
+        .min_by(|(i, x), (j, y)| compare(x, y).then(i.cmp(j)))
+        .map(|(_, p)| *p)
+        .expect("the beam is never empty")
 }

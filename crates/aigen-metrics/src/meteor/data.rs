@@ -3,11 +3,14 @@
 //!
 //! The paraphrase table is 5.3 M pairs (270 MB of text behind 62 MB of gzip): inflating it alone
 //! takes longer than scoring. The first load therefore writes a binary copy (word ids) to a cache
-//! directory, and every load keeps only the pairs whose words all occur in the text being scored,
-//! since no other pair can ever match.
+//! directory, grouped by the phrase's first word, and every load reads only the groups of the
+//! words being scored and keeps the pairs whose words all occur in that text, since no other
+//! pair can ever match.
 
 use super::normalize::{parse_prefixes, Prefix, JAVA_DELIMS};
+use crate::fxhash::FxHashMap;
 use flate2::read::{DeflateDecoder, GzDecoder};
+use rayon::prelude::*;
 use std::collections::{HashMap, HashSet};
 use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
@@ -222,19 +225,37 @@ impl JarData {
     }
 }
 
-/// The paraphrase table as word ids: `vocab[id]` and, per pair in file order,
-/// `[len1, ids1.., len2, ids2..]` flattened into `pairs`.
+/// The paraphrase table as word ids, grouped by each pair's rarest word: group `w` holds every
+/// pair whose least frequent word (over the table; ties to the lower id) is `w`, flattened as
+/// `[ordinal, len1, ids1.., len2, ids2..]` (`ordinal`: the pair's position in the file).
+///
+/// Only pairs made entirely of the scored words can ever match, and such a pair's rarest word
+/// is a scored word, so [`RawParaphrases::restrict`] reads only the groups of the scored words.
+/// Keying by the rarest word (not, say, the first) keeps those groups small: a pair with "the"
+/// and a word the text lacks is never read. The ordinals restore the file order per phrase.
 pub struct RawParaphrases {
     pub vocab: Vec<String>,
-    pub pairs: Vec<u32>,
+    /// `offsets[w]..offsets[w + 1]`: group `w` in the pairs.
+    offsets: Vec<u64>,
+    pairs: Pairs,
+}
+
+/// A pair kept by [`RawParaphrases::restrict`]: file ordinal, phrase, paraphrase.
+type KeptPair = (u32, Vec<u32>, Vec<u32>);
+
+/// Where the grouped pairs are: parsed in memory, or in the cache file, read group by group.
+enum Pairs {
+    Memory(Vec<u32>),
+    File { file: std::fs::File, base: u64 },
 }
 
 /// Paraphrase pairs restricted to a vocabulary: phrase (ids) -> its paraphrases, in file order.
 #[derive(Debug, Default)]
 pub struct Paraphrases {
     pub ids: HashMap<String, u32>,
-    pub table: HashMap<Vec<u32>, Vec<Vec<u32>>>,
-    pub max_len: usize,
+    pub table: FxHashMap<Vec<u32>, Vec<Vec<u32>>>,
+    /// Per word id: the longest kept phrase starting with it (0 if none).
+    pub first_max_len: Vec<u32>,
 }
 
 impl RawParaphrases {
@@ -253,9 +274,9 @@ impl RawParaphrases {
         mut reader: impl BufRead,
         path: &Path,
     ) -> Result<RawParaphrases, DataError> {
-        let mut ids: HashMap<String, u32> = HashMap::with_capacity(1 << 20);
+        let mut ids: HashMap<String, u32> = HashMap::with_capacity(1 << 16);
         let mut vocab = Vec::new();
-        let mut pairs = Vec::with_capacity(40_000_000);
+        let mut flat = Vec::with_capacity(1 << 20);
         let mut line = String::new();
         let mut n = 0usize;
         loop {
@@ -267,8 +288,8 @@ impl RawParaphrases {
             if n % 3 == 1 {
                 continue;
             }
-            let len_at = pairs.len();
-            pairs.push(0);
+            let len_at = flat.len();
+            flat.push(0);
             for w in line.split(JAVA_DELIMS).filter(|t| !t.is_empty()) {
                 let id = match ids.get(w) {
                     Some(&id) => id,
@@ -279,9 +300,9 @@ impl RawParaphrases {
                         id
                     }
                 };
-                pairs.push(id);
+                flat.push(id);
             }
-            pairs[len_at] = (pairs.len() - len_at - 1) as u32;
+            flat[len_at] = (flat.len() - len_at - 1) as u32;
         }
         if !n.is_multiple_of(3) {
             return Err(DataError::Format {
@@ -291,12 +312,81 @@ impl RawParaphrases {
                 ),
             });
         }
-        Ok(RawParaphrases { vocab, pairs })
+        Ok(Self::grouped(vocab, &flat))
     }
 
-    const MAGIC: &'static [u8; 8] = b"AGMPAR01";
+    /// Regroups pairs given in file order by their rarest word. Pairs with an empty phrase are
+    /// dropped: no lookup asks for one.
+    fn grouped(vocab: Vec<String>, flat: &[u32]) -> RawParaphrases {
+        let pair_at = |at: usize| {
+            let n1 = flat[at] as usize;
+            let n2 = flat[at + 1 + n1] as usize;
+            (n1, 2 + n1 + n2)
+        };
+        let words_of = |at: usize, n1: usize, len: usize| {
+            flat[at + 1..at + 1 + n1]
+                .iter()
+                .chain(&flat[at + 2 + n1..at + len])
+        };
+        let mut freq = vec![0u64; vocab.len()];
+        let mut at = 0;
+        while at < flat.len() {
+            let (n1, len) = pair_at(at);
+            for &w in words_of(at, n1, len) {
+                freq[w as usize] += 1;
+            }
+            at += len;
+        }
+        let mut keys = Vec::new();
+        let mut sizes = vec![0u64; vocab.len() + 1];
+        let mut at = 0;
+        while at < flat.len() {
+            let (n1, len) = pair_at(at);
+            if n1 > 0 {
+                let key = words_of(at, n1, len)
+                    .copied()
+                    .min_by_key(|&w| (freq[w as usize], w))
+                    .expect("a non-empty phrase");
+                sizes[key as usize + 1] += len as u64 + 1;
+                keys.push(key);
+            }
+            at += len;
+        }
+        for w in 0..vocab.len() {
+            sizes[w + 1] += sizes[w];
+        }
+        let offsets = sizes;
+        let mut fill: Vec<u64> = offsets.clone();
+        let mut pairs = vec![0u32; *offsets.last().unwrap_or(&0) as usize];
+        let (mut at, mut ordinal, mut k) = (0, 0u32, 0);
+        while at < flat.len() {
+            let (n1, len) = pair_at(at);
+            if n1 > 0 {
+                let w = keys[k] as usize;
+                k += 1;
+                let to = fill[w] as usize;
+                pairs[to] = ordinal;
+                pairs[to + 1..to + 1 + len].copy_from_slice(&flat[at..at + len]);
+                fill[w] += len as u64 + 1;
+            }
+            ordinal += 1;
+            at += len;
+        }
+        RawParaphrases {
+            vocab,
+            offsets,
+            pairs: Pairs::Memory(pairs),
+        }
+    }
 
+    const MAGIC: &'static [u8; 8] = b"AGMPAR03";
+
+    /// Cache layout (little-endian): magic, vocab blob length + blob (`\n`-joined), number of
+    /// groups + 1 and the `u64` group offsets, then the grouped `u32` pairs.
     fn write_cache(&self, path: &Path) -> std::io::Result<()> {
+        let Pairs::Memory(pairs) = &self.pairs else {
+            return Ok(());
+        };
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir)?;
         }
@@ -306,8 +396,10 @@ impl RawParaphrases {
         let blob = self.vocab.join("\n");
         f.write_all(&(blob.len() as u64).to_le_bytes())?;
         f.write_all(blob.as_bytes())?;
-        f.write_all(&(self.pairs.len() as u64).to_le_bytes())?;
-        for chunk in self.pairs.chunks(1 << 16) {
+        f.write_all(&(self.offsets.len() as u64).to_le_bytes())?;
+        let bytes: Vec<u8> = self.offsets.iter().flat_map(|v| v.to_le_bytes()).collect();
+        f.write_all(&bytes)?;
+        for chunk in pairs.chunks(1 << 16) {
             let bytes: Vec<u8> = chunk.iter().flat_map(|v| v.to_le_bytes()).collect();
             f.write_all(&bytes)?;
         }
@@ -315,24 +407,46 @@ impl RawParaphrases {
         std::fs::rename(&tmp, path)
     }
 
+    /// Opens the cache, reading only the vocabulary and the group offsets; groups are read
+    /// when [`RawParaphrases::restrict`] needs them.
     fn read_cache(path: &Path) -> Option<RawParaphrases> {
-        let bytes = std::fs::read(path).ok()?;
-        if bytes.get(..8)? != Self::MAGIC {
+        use std::io::Seek;
+        let mut file = std::fs::File::open(path).ok()?;
+        let total = file.metadata().ok()?.len();
+        let mut head = [0u8; 16];
+        file.read_exact(&mut head).ok()?;
+        if &head[..8] != Self::MAGIC {
             return None;
         }
-        let u64_at = |o: usize| -> Option<usize> {
-            Some(u64::from_le_bytes(bytes.get(o..o + 8)?.try_into().ok()?) as usize)
-        };
-        let blob_len = u64_at(8)?;
-        let blob = std::str::from_utf8(bytes.get(16..16 + blob_len)?).ok()?;
-        let vocab = blob.split('\n').map(String::from).collect();
-        let n = u64_at(16 + blob_len)?;
-        let data = bytes.get(24 + blob_len..24 + blob_len + 4 * n)?;
-        let pairs = data
-            .chunks_exact(4)
-            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        let blob_len = u64::from_le_bytes(head[8..16].try_into().ok()?);
+        let mut blob = vec![0u8; usize::try_from(blob_len).ok()?];
+        file.read_exact(&mut blob).ok()?;
+        let vocab = String::from_utf8(blob)
+            .ok()?
+            .split('\n')
+            .map(String::from)
+            .collect::<Vec<_>>();
+        let mut n = [0u8; 8];
+        file.read_exact(&mut n).ok()?;
+        let n = u64::from_le_bytes(n) as usize;
+        if n != vocab.len() + 1 {
+            return None;
+        }
+        let mut raw = vec![0u8; 8 * n];
+        file.read_exact(&mut raw).ok()?;
+        let offsets: Vec<u64> = raw
+            .chunks_exact(8)
+            .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
             .collect();
-        Some(RawParaphrases { vocab, pairs })
+        let base = file.stream_position().ok()?;
+        if base + 4 * offsets.last()? != total {
+            return None;
+        }
+        Some(RawParaphrases {
+            vocab,
+            offsets,
+            pairs: Pairs::File { file, base },
+        })
     }
 
     /// Loads through the binary cache in `cache_dir` (written on first use; a cache that cannot
@@ -344,7 +458,7 @@ impl RawParaphrases {
             .ok()
             .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
             .map_or(0, |d| d.as_nanos());
-        let cache = cache_dir.map(|d| d.join(format!("paraphrase-{}-{mtime}.bin", meta.len())));
+        let cache = cache_dir.map(|d| d.join(format!("paraphrase-v3-{}-{mtime}.bin", meta.len())));
         if let Some(raw) = cache.as_deref().and_then(Self::read_cache) {
             return Ok(raw);
         }
@@ -355,36 +469,74 @@ impl RawParaphrases {
         Ok(raw)
     }
 
+    /// The pairs of group `w` (read from the cache file when not in memory).
+    fn group(&self, w: usize) -> std::io::Result<std::borrow::Cow<'_, [u32]>> {
+        let (from, to) = (self.offsets[w], self.offsets[w + 1]);
+        match &self.pairs {
+            Pairs::Memory(p) => Ok(std::borrow::Cow::Borrowed(&p[from as usize..to as usize])),
+            Pairs::File { file, base } => {
+                use std::os::unix::fs::FileExt;
+                let mut bytes = vec![0u8; 4 * (to - from) as usize];
+                file.read_exact_at(&mut bytes, base + 4 * from)?;
+                Ok(std::borrow::Cow::Owned(
+                    bytes
+                        .chunks_exact(4)
+                        .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                        .collect(),
+                ))
+            }
+        }
+    }
+
     /// Keeps the pairs whose words are all in `words`.
-    pub fn restrict(&self, words: &HashSet<&str>) -> Paraphrases {
+    pub fn restrict(&self, words: &HashSet<&str>) -> std::io::Result<Paraphrases> {
         let mut keep = vec![false; self.vocab.len()];
         let mut ids = HashMap::new();
+        let mut scored = Vec::new();
         for (i, w) in self.vocab.iter().enumerate() {
             if words.contains(w.as_str()) {
                 keep[i] = true;
                 ids.insert(w.clone(), i as u32);
+                scored.push(i);
             }
         }
-        let mut table: HashMap<Vec<u32>, Vec<Vec<u32>>> = HashMap::new();
-        let mut max_len = 0;
-        let p = &self.pairs;
-        let mut at = 0;
-        while at < p.len() {
-            let n1 = p[at] as usize;
-            let a = &p[at + 1..at + 1 + n1];
-            let n2 = p[at + 1 + n1] as usize;
-            let b = &p[at + 2 + n1..at + 2 + n1 + n2];
-            at += 2 + n1 + n2;
-            if a.iter().chain(b).all(|&id| keep[id as usize]) {
-                max_len = max_len.max(n1);
-                table.entry(a.to_vec()).or_default().push(b.to_vec());
-            }
+        let groups: Vec<std::io::Result<Vec<KeptPair>>> = scored
+            .par_iter()
+            .map(|&w| {
+                let p = self.group(w)?;
+                let mut kept = Vec::new();
+                let mut at = 0;
+                while at < p.len() {
+                    let ordinal = p[at];
+                    let n1 = p[at + 1] as usize;
+                    let a = &p[at + 2..at + 2 + n1];
+                    let n2 = p[at + 2 + n1] as usize;
+                    let b = &p[at + 3 + n1..at + 3 + n1 + n2];
+                    at += 3 + n1 + n2;
+                    if a.iter().chain(b).all(|&id| keep[id as usize]) {
+                        kept.push((ordinal, a.to_vec(), b.to_vec()));
+                    }
+                }
+                Ok(kept)
+            })
+            .collect();
+        let mut kept = Vec::new();
+        for g in groups {
+            kept.extend(g?);
         }
-        Paraphrases {
+        kept.sort_unstable_by_key(|(ordinal, _, _)| *ordinal);
+        let mut table: FxHashMap<Vec<u32>, Vec<Vec<u32>>> = FxHashMap::default();
+        let mut first_max_len = vec![0u32; self.vocab.len()];
+        for (_, a, b) in kept {
+            let m = &mut first_max_len[a[0] as usize];
+            *m = (*m).max(a.len() as u32);
+            table.entry(a).or_default().push(b);
+        }
+        Ok(Paraphrases {
             ids,
             table,
-            max_len,
-        }
+            first_max_len,
+        })
     }
 }
 

@@ -15,7 +15,7 @@ pub mod stem;
 pub use jar::{locate_jar, meteor_with_jar, pycocoevalcap_dir};
 
 use crate::{MetricScore, TokenizedItem};
-use align::{align, java_hash, Params, ParaphraseLookup, Stats, Word, EN};
+use align::{align, java_hash, Lexicon, Params, ParaphraseLookup, Stats, Word, EN, NO_PARAPHRASE};
 use data::{default_cache_dir, JarData, Paraphrases, RawParaphrases};
 use normalize::{java_trim, normalize_words};
 use rayon::prelude::*;
@@ -58,8 +58,8 @@ impl ParaphraseLookup for Paraphrases {
     fn paraphrases(&self, phrase: &[u32]) -> Option<&[Vec<u32>]> {
         self.table.get(phrase).map(Vec::as_slice)
     }
-    fn max_len(&self) -> usize {
-        self.max_len
+    fn max_len_from(&self, first: u32) -> usize {
+        self.first_max_len.get(first as usize).copied().unwrap_or(0) as usize
     }
 }
 
@@ -109,12 +109,17 @@ impl Meteor {
         Meteor { jar, raw }
     }
 
-    /// METEOR of each item (best reference) and of the corpus (summed statistics).
-    pub fn score(&self, items: &[TokenizedItem]) -> MetricScore {
+    /// METEOR of each item (best reference) and of the corpus (summed statistics). `Err` only
+    /// when the paraphrase cache file cannot be read any more (METEOR is then unavailable).
+    pub fn score(&self, items: &[TokenizedItem]) -> Result<MetricScore, String> {
         self.score_with(items, &EN)
     }
 
-    pub fn score_with(&self, items: &[TokenizedItem], params: &Params) -> MetricScore {
+    pub fn score_with(
+        &self,
+        items: &[TokenizedItem],
+        params: &Params,
+    ) -> Result<MetricScore, String> {
         let prefixes = &self.jar.prefixes;
         let texts: Vec<(Vec<String>, Vec<Vec<String>>)> = items
             .par_iter()
@@ -152,17 +157,24 @@ impl Meteor {
             ids.push((h, rs));
         }
         let vocab: HashSet<&str> = words.iter().copied().collect();
-        let para = self.raw.restrict(&vocab);
+        let para = match self.raw.restrict(&vocab) {
+            Ok(p) => p,
+            Err(e) => return Err(format!("paraphrase cache: cannot read: {e}")),
+        };
         let lex: Vec<Word> = words
             .par_iter()
-            .map(|w| Word {
-                hash: java_hash(w),
-                stem_hash: java_hash(&stem::stem(w)),
-                synsets: self.jar.synonyms.synset_union(w),
-                para_id: para.ids.get(*w).map_or(-1, |&id| id as i64),
-                function: self.jar.function_words.contains(&w.to_lowercase()),
+            .map(|w| {
+                let synsets = self.jar.synonyms.synset_union(w);
+                Word {
+                    hash: java_hash(w),
+                    stem_hash: java_hash(&stem::stem(w)),
+                    synsets,
+                    para_id: para.ids.get(*w).copied().unwrap_or(NO_PARAPHRASE),
+                    function: self.jar.function_words.contains(&w.to_lowercase()),
+                }
             })
             .collect();
+        let lex = Lexicon::new(lex);
         let best: Vec<Stats> = ids
             .par_iter()
             .map(|(h, refs)| {
@@ -183,9 +195,9 @@ impl Meteor {
         for s in &best {
             total.add(s);
         }
-        MetricScore {
+        Ok(MetricScore {
             corpus: total.score(params),
             per_item: best.iter().map(|s| s.score(params)).collect(),
-        }
+        })
     }
 }

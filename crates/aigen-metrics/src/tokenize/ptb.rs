@@ -10,6 +10,8 @@
 //! two-letter contraction differently (`she'll` at the very end gives `she ` ll`, the backquote
 //! then being filtered).
 
+use rayon::prelude::*;
+
 /// Tokens the toolkit drops after tokenizing (`PUNCTUATIONS` in `ptbtokenizer.py`).
 pub const PUNCTUATION_FILTER: [&str; 17] = [
     "''", "'", "``", "`", "-LRB-", "-RRB-", "-LCB-", "-RCB-", ".", "?", "!", ",", ":", "-", "--",
@@ -22,10 +24,11 @@ pub const PUNCTUATION_FILTER: [&str; 17] = [
 /// Captions must not contain line breaks: the caller decides how `\r`/`\n` are handled (the
 /// protocol replaces both with spaces). The last caption of the call is lexed with the
 /// end-of-input quirk, so refs and candidates must be separate calls, as in the toolkit.
-pub fn tokenize_call<S: AsRef<str>>(captions: &[S]) -> Vec<String> {
+pub fn tokenize_call<S: AsRef<str> + Sync>(captions: &[S]) -> Vec<String> {
     let n = captions.len();
+    // Lines are lexed independently (only the last one differs), so in parallel.
     captions
-        .iter()
+        .par_iter()
         .enumerate()
         .map(|(i, c)| {
             let tokens = lex_line(c.as_ref(), i + 1 == n);
