@@ -102,9 +102,18 @@ impl Lexicon {
 
 /// Paraphrase lookup over word ids: phrase -> paraphrases in table order.
 pub trait ParaphraseLookup: Sync {
-    fn paraphrases(&self, phrase: &[u32]) -> Option<&[Vec<u32>]>;
+    /// The paraphrases of `phrase` in table order, flattened as `[len, ids.., len, ids..]`.
+    fn paraphrases(&self, phrase: &[u32]) -> Option<&[u32]>;
     /// The longest phrase starting with word `first` (0 if none): longer spans cannot match.
     fn max_len_from(&self, first: u32) -> usize;
+}
+
+/// A sentence's word positions sorted by word id (`words[k]` is the word at `positions[k]`),
+/// so a paraphrase is only tried where its first word occurs.
+struct Positions {
+    words: Vec<u32>,
+    positions: Vec<usize>,
+    every: Vec<usize>,
 }
 
 /// Sufficient statistics of one hypothesis-reference pair (or of a corpus, summed).
@@ -369,7 +378,11 @@ pub fn align(h: &[u32], r: &[u32], lexicon: &Lexicon, para: &dyn ParaphraseLooku
         let positions = |t: &[u32]| {
             let mut v: Vec<(u32, usize)> = t.iter().enumerate().map(|(o, &w)| (w, o)).collect();
             v.sort_unstable();
-            v
+            Positions {
+                words: v.iter().map(|&(w, _)| w).collect(),
+                positions: v.iter().map(|&(_, o)| o).collect(),
+                every: (0..t.len()).collect(),
+            }
         };
         let (p1, p2) = (positions(&t1), positions(&t2));
         for (from, to, to_pos, forward) in [(&t2, &t1, &p1, true), (&t1, &t2, &p2, false)] {
@@ -385,22 +398,22 @@ pub fn align(h: &[u32], r: &[u32], lexicon: &Lexicon, para: &dyn ParaphraseLooku
                     let Some(list) = para.paraphrases(phrase) else {
                         continue;
                     };
-                    for p in list {
+                    let mut at = 0;
+                    while at < list.len() {
+                        let n = list[at] as usize;
+                        let p = &list[at + 1..at + 1 + n];
+                        at += 1 + n;
                         // The positions where `p` can start, ascending (every position for an
                         // empty paraphrase, which matches everywhere, as in the jar).
-                        let starts: Box<dyn Iterator<Item = usize>> = match p.first() {
-                            None => Box::new(0..to.len()),
+                        let starts = match p.first() {
+                            None => &to_pos.every[..],
                             Some(&w) => {
-                                let lo = to_pos.partition_point(|&(x, _)| x < w);
-                                Box::new(
-                                    to_pos[lo..]
-                                        .iter()
-                                        .take_while(move |&&(x, _)| x == w)
-                                        .map(|&(_, o)| o),
-                                )
+                                let lo = to_pos.words.partition_point(|&x| x < w);
+                                let hi = lo + to_pos.words[lo..].partition_point(|&x| x == w);
+                                &to_pos.positions[lo..hi]
                             }
                         };
-                        for o in starts {
+                        for &o in starts {
                             if o + p.len() <= to.len()
                                 && to[o..o + p.len()].iter().zip(p).all(|(&a, &b)| a == b)
                             {

@@ -240,9 +240,6 @@ pub struct RawParaphrases {
     pairs: Pairs,
 }
 
-/// A pair kept by [`RawParaphrases::restrict`]: file ordinal, phrase, paraphrase.
-type KeptPair = (u32, Vec<u32>, Vec<u32>);
-
 /// Where the grouped pairs are: parsed in memory, or in the cache file, read group by group.
 enum Pairs {
     Memory(Vec<u32>),
@@ -253,7 +250,8 @@ enum Pairs {
 #[derive(Debug, Default)]
 pub struct Paraphrases {
     pub ids: HashMap<String, u32>,
-    pub table: FxHashMap<Vec<u32>, Vec<Vec<u32>>>,
+    /// Phrase -> its paraphrases in file order, flattened as `[len, ids.., len, ids..]`.
+    pub table: FxHashMap<Vec<u32>, Vec<u32>>,
     /// Per word id: the longest kept phrase starting with it (0 if none).
     pub first_max_len: Vec<u32>,
 }
@@ -500,37 +498,54 @@ impl RawParaphrases {
                 scored.push(i);
             }
         }
-        let groups: Vec<std::io::Result<Vec<KeptPair>>> = scored
+        // Per group, the kept records `[ordinal, len1, ids1.., len2, ids2..]` in one buffer.
+        let groups: Vec<std::io::Result<Vec<u32>>> = scored
             .par_iter()
             .map(|&w| {
                 let p = self.group(w)?;
                 let mut kept = Vec::new();
                 let mut at = 0;
                 while at < p.len() {
-                    let ordinal = p[at];
                     let n1 = p[at + 1] as usize;
-                    let a = &p[at + 2..at + 2 + n1];
                     let n2 = p[at + 2 + n1] as usize;
-                    let b = &p[at + 3 + n1..at + 3 + n1 + n2];
-                    at += 3 + n1 + n2;
-                    if a.iter().chain(b).all(|&id| keep[id as usize]) {
-                        kept.push((ordinal, a.to_vec(), b.to_vec()));
+                    let record = &p[at..at + 3 + n1 + n2];
+                    at += record.len();
+                    if record[2..2 + n1]
+                        .iter()
+                        .chain(&record[3 + n1..])
+                        .all(|&id| keep[id as usize])
+                    {
+                        kept.extend_from_slice(record);
                     }
                 }
                 Ok(kept)
             })
             .collect();
-        let mut kept = Vec::new();
-        for g in groups {
-            kept.extend(g?);
+        let groups = groups.into_iter().collect::<std::io::Result<Vec<_>>>()?;
+        // A phrase's pairs can sit in several groups: collect (ordinal, record) per phrase,
+        // then restore file order.
+        let mut by_phrase: FxHashMap<&[u32], Vec<(u32, &[u32])>> = FxHashMap::default();
+        for g in &groups {
+            let mut at = 0;
+            while at < g.len() {
+                let n1 = g[at + 1] as usize;
+                let n2 = g[at + 2 + n1] as usize;
+                let a = &g[at + 2..at + 2 + n1];
+                let b = &g[at + 2 + n1..at + 3 + n1 + n2];
+                by_phrase.entry(a).or_default().push((g[at], b));
+                at += 3 + n1 + n2;
+            }
         }
-        kept.sort_unstable_by_key(|(ordinal, _, _)| *ordinal);
-        let mut table: FxHashMap<Vec<u32>, Vec<Vec<u32>>> = FxHashMap::default();
+        let mut table: FxHashMap<Vec<u32>, Vec<u32>> = FxHashMap::default();
+        table.reserve(by_phrase.len());
         let mut first_max_len = vec![0u32; self.vocab.len()];
-        for (_, a, b) in kept {
+        for (a, mut list) in by_phrase {
+            list.sort_unstable_by_key(|&(ordinal, _)| ordinal);
             let m = &mut first_max_len[a[0] as usize];
             *m = (*m).max(a.len() as u32);
-            table.entry(a).or_default().push(b);
+            // Each `b` slice starts with its length: the flattened layout as is.
+            let flat: Vec<u32> = list.iter().flat_map(|(_, b)| b.iter().copied()).collect();
+            table.insert(a.to_vec(), flat);
         }
         Ok(Paraphrases {
             ids,
@@ -550,4 +565,67 @@ pub fn default_cache_dir() -> Option<PathBuf> {
         .map(PathBuf::from)
         .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))?;
     Some(base.join("aigen").join("meteor"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// "a" has three paraphrases whose rarest words differ, so they land in three groups; the
+    /// restricted table must still list them in file order, from memory and from the cache.
+    const TABLE: &str = "0.1\na\nx y\n0.1\nb\nc\n0.1\na\nz\n0.1\na\nb\n0.1\nb c\nq\n0.1\nx\nz\n";
+
+    fn restricted(raw: &RawParaphrases, words: &[&str]) -> Vec<(Vec<String>, Vec<Vec<String>>)> {
+        let set: HashSet<&str> = words.iter().copied().collect();
+        let p = raw.restrict(&set).unwrap();
+        let name = |ids: &[u32]| -> Vec<String> {
+            ids.iter().map(|&i| raw.vocab[i as usize].clone()).collect()
+        };
+        let mut out: Vec<(Vec<String>, Vec<Vec<String>>)> = p
+            .table
+            .iter()
+            .map(|(a, flat)| {
+                let mut list = Vec::new();
+                let mut at = 0;
+                while at < flat.len() {
+                    let n = flat[at] as usize;
+                    list.push(name(&flat[at + 1..at + 1 + n]));
+                    at += 1 + n;
+                }
+                (name(a), list)
+            })
+            .collect();
+        out.sort();
+        out
+    }
+
+    #[test]
+    fn restriction_keeps_file_order_from_memory_and_from_the_cache() {
+        let raw = RawParaphrases::parse_reader(TABLE.as_bytes(), Path::new("t")).unwrap();
+        let words = ["a", "b", "c", "x", "y", "z"];
+        let s = |v: &[&str]| v.iter().map(|w| w.to_string()).collect::<Vec<_>>();
+        let want = vec![
+            (s(&["a"]), vec![s(&["x", "y"]), s(&["z"]), s(&["b"])]),
+            (s(&["b"]), vec![s(&["c"])]),
+            (s(&["x"]), vec![s(&["z"])]),
+        ];
+        assert_eq!(restricted(&raw, &words), want);
+        // Dropping "y" drops exactly the pair that uses it; "q" was never there.
+        let without_y = restricted(&raw, &["a", "b", "c", "x", "z", "q"]);
+        assert_eq!(without_y[0].1, vec![s(&["z"]), s(&["b"])]);
+        assert_eq!(without_y[1], (s(&["b"]), vec![s(&["c"])]));
+        assert_eq!(without_y[2], (s(&["b", "c"]), vec![s(&["q"])]));
+
+        let dir = std::env::temp_dir().join(format!("aigen-para-test-{}", std::process::id()));
+        let path = dir.join("cache.bin");
+        raw.write_cache(&path).unwrap();
+        let cached = RawParaphrases::read_cache(&path).expect("cache reads back");
+        assert!(matches!(cached.pairs, Pairs::File { .. }));
+        assert_eq!(restricted(&cached, &words), want);
+        // A truncated cache is rejected, not misread.
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() - 4]).unwrap();
+        assert!(RawParaphrases::read_cache(&path).is_none());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -55,7 +55,7 @@ pub fn locate_data(jar: Option<&Path>, paraphrase: Option<&Path>) -> Result<Data
 }
 
 impl ParaphraseLookup for Paraphrases {
-    fn paraphrases(&self, phrase: &[u32]) -> Option<&[Vec<u32>]> {
+    fn paraphrases(&self, phrase: &[u32]) -> Option<&[u32]> {
         self.table.get(phrase).map(Vec::as_slice)
     }
     fn max_len_from(&self, first: u32) -> usize {
