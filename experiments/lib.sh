@@ -36,7 +36,8 @@ run_experiment() {
         echo "== $run already trained; skipping training"
     elif [ -f "$run/config.toml" ]; then
         echo "== resuming $run"
-        "$AIGEN" train --out "$run" --resume "${stop[@]}"
+        "$AIGEN" train --out "$run" --resume --dataset "$dataset" --data-root "$AIGEN_DATA" \
+            "${train_args[@]}" "${stop[@]}"
     else
         echo "== training $run: ${train_args[*]} ${stop[*]}"
         "$AIGEN" train --out "$run" --dataset "$dataset" --data-root "$AIGEN_DATA" \
