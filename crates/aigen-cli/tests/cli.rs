@@ -476,7 +476,7 @@ fn generate_resumes_after_kill_9_and_shards_merge_to_the_same_bytes() {
 
 #[cfg(feature = "model")]
 #[test]
-fn plot_and_tokenizer_train() {
+fn tokenizer_train_caps_the_vocab() {
     let dir = tempfile::tempdir().unwrap();
     demo(dir.path());
     let tok = dir.path().join("tok.json");
@@ -494,15 +494,6 @@ fn plot_and_tokenizer_train() {
     let t: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&tok).unwrap()).unwrap();
     assert!(t["model"]["vocab"].as_object().unwrap().len() <= 300);
-
-    let run = dir.path().join("run");
-    std::fs::create_dir_all(&run).unwrap();
-    std::fs::write(run.join("log.jsonl"), "{\"order\":1,\"stage\":\"mle\",\"step\":1,\"loss\":3.0}\n{\"order\":2,\"stage\":\"mle\",\"step\":2,\"loss\":2.5}\n{\"order\":3,\"stage\":\"adversarial\",\"step\":1,\"d_real\":0.6,\"d_fake\":0.4}\n").unwrap();
-    let o = aigen(&["plot", run.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", text(&o.stderr));
-    let svg = std::fs::read_to_string(run.join("plots/loss.svg")).unwrap();
-    assert!(svg.contains("<svg") && svg.contains("<polyline"), "{svg}");
-    assert!(run.join("plots/d_fake.svg").exists());
 }
 
 #[test]
@@ -611,4 +602,131 @@ fn beam_n_best_is_reranked_by_the_critic() {
     let (code, err, _) = run("bad.jsonl", &["--candidates", "5"]);
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("--beam-width 4"), "{err}");
+}
+
+/// `aigen plot` on a real (tiny) training run: the three figures in PNG and SVG, with the size
+/// each figure's panel count gives, ink in several colours (lines and text), and every series.
+#[cfg(feature = "model")]
+#[test]
+fn plot_writes_png_and_svg_figures_of_a_training_run() {
+    let dir = tempfile::tempdir().unwrap();
+    // Short D warm-up so L_G is logged; evaluations in both stages.
+    let config = dir.path().join("config.toml");
+    std::fs::write(
+        &config,
+        "preset = \"demo\"\n[mle]\nsteps = 30\n[adversarial]\nsteps = 6\n\
+         discriminator_warmup_steps = 2\n[eval]\nevery = 15\n",
+    )
+    .unwrap();
+    let run = dir.path().join("run");
+    let o = aigen(&[
+        "train",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let out = dir.path().join("plots");
+    let o = aigen(&[
+        "plot",
+        run.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    // (figure, panels, legends that must appear in the SVG)
+    let figures = [
+        ("mle", 3, &["loss", "lr", "grad norm", "MLE loss"][..]),
+        ("adversarial", 2, &["L_D", "L_G", "D(real)", "D(fake)"][..]),
+        (
+            "validation",
+            3,
+            &["CIDEr-D", "BLEU-4", "ROUGE-L", "Div-1", "Div-2"][..],
+        ),
+    ];
+    for (name, panels, legends) in figures {
+        let png = image::open(out.join(format!("{name}.png")))
+            .unwrap()
+            .to_rgb8();
+        assert_eq!(png.dimensions(), (900, 300 * panels), "{name}.png");
+        let colours: std::collections::HashSet<[u8; 3]> = png.pixels().map(|p| p.0).collect();
+        assert!(colours.len() >= 8, "{name}.png: {} colours", colours.len());
+        // The caption band of the first panel holds dark (text) pixels: the font rendered.
+        let dark = (0..900)
+            .flat_map(|x| (0..24).map(move |y| (x, y)))
+            .filter(|&(x, y)| png.get_pixel(x, y).0.iter().all(|&c| c < 100))
+            .count();
+        assert!(
+            dark > 50,
+            "{name}.png: no caption text ({dark} dark pixels)"
+        );
+
+        let svg = std::fs::read_to_string(out.join(format!("{name}.svg"))).unwrap();
+        assert!(svg.trim_start().starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
+        assert_eq!(svg.matches("<text").count(), svg.matches("</text>").count());
+        assert!(
+            svg.matches("<polyline").count() >= legends.len() - 1,
+            "{name}.svg"
+        );
+        let texts: Vec<&str> = svg
+            .split("<text")
+            .skip(1)
+            .map(|t| {
+                t.split_once('>')
+                    .unwrap()
+                    .1
+                    .split("</text>")
+                    .next()
+                    .unwrap()
+                    .trim()
+            })
+            .collect();
+        for legend in legends {
+            assert!(
+                texts
+                    .iter()
+                    .any(|t| *t == *legend || t.starts_with(&format!("{legend} ("))),
+                "{name}.svg lacks {legend}: {texts:?}"
+            );
+        }
+    }
+    for only in ["png", "svg"] {
+        let sub = dir.path().join(only);
+        let o = aigen(&[
+            "plot",
+            run.to_str().unwrap(),
+            "--out",
+            sub.to_str().unwrap(),
+            "--format",
+            only,
+        ]);
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        let mut names: Vec<_> = std::fs::read_dir(&sub)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        names.sort();
+        assert_eq!(
+            names,
+            ["adversarial", "mle", "validation"].map(|n| format!("{n}.{only}"))
+        );
+    }
+}
+
+/// Malformed and empty logs are errors naming the file (and line).
+#[test]
+fn plot_rejects_malformed_and_empty_logs() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("log.jsonl");
+    std::fs::write(&log, "{\"step\":1,\"loss\":2}\n{\"step\":2,\"loss\":\n").unwrap();
+    let o = aigen(&["plot", dir.path().to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));
+    let err = text(&o.stderr);
+    assert!(err.contains("log.jsonl") && err.contains("line 2"), "{err}");
+    std::fs::write(&log, "\n").unwrap();
+    let o = aigen(&["plot", dir.path().to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(text(&o.stderr).contains("empty log"), "{}", text(&o.stderr));
+    assert!(!dir.path().join("plots").exists());
 }
