@@ -304,6 +304,25 @@ fn meteor_data() -> Option<aigen_metrics::meteor::DataPaths> {
     }
 }
 
+/// A JSON array of strings.
+fn strings(v: &Value) -> Vec<String> {
+    v.as_array()
+        .expect("an array")
+        .iter()
+        .map(|s| s.as_str().expect("a string").to_string())
+        .collect()
+}
+
+/// A fixture set's items as the toolkit tokenized them.
+fn fixture_items(set: &Value, keys: &[String]) -> Vec<TokenizedItem> {
+    keys.iter()
+        .map(|k| {
+            let t = &set["tokenized"][k];
+            TokenizedItem::new(t["candidate"].as_str().unwrap(), strings(&t["references"]))
+        })
+        .collect()
+}
+
 #[test]
 fn native_meteor_matches_the_jar_on_fixture_sets() {
     let Some(paths) = meteor_data() else { return };
@@ -311,27 +330,8 @@ fn native_meteor_matches_the_jar_on_fixture_sets() {
     let sets = fixture("caption_scores.json");
     let mut worst = 0.0f64;
     for (name, set) in sets.as_object().unwrap() {
-        let keys: Vec<String> = set["keys"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|k| k.as_str().unwrap().to_string())
-            .collect();
-        let items: Vec<TokenizedItem> = keys
-            .iter()
-            .map(|k| {
-                let t = &set["tokenized"][k];
-                TokenizedItem::new(
-                    t["candidate"].as_str().unwrap(),
-                    t["references"]
-                        .as_array()
-                        .unwrap()
-                        .iter()
-                        .map(|r| r.as_str().unwrap().to_string())
-                        .collect(),
-                )
-            })
-            .collect();
+        let keys = strings(&set["keys"]);
+        let items = fixture_items(set, &keys);
         let s = meteor.score(&items).unwrap();
         for (i, k) in keys.iter().enumerate() {
             let theirs = set["per_item"][k]["METEOR"].as_f64().unwrap();
@@ -350,6 +350,42 @@ fn native_meteor_matches_the_jar_on_fixture_sets() {
     }
     eprintln!("worst per-item METEOR gap {worst:e}");
     assert!(worst < 1e-3, "worst per-item gap {worst}");
+}
+
+/// The fixture's dedicated METEOR set (stems, synonyms, paraphrases, the `-norm` path,
+/// punctuation-only, empty and very long sentences): the native engine must give the jar's
+/// doubles exactly, per item and for the corpus, since it reproduces every step.
+#[test]
+fn native_meteor_is_bit_exact_on_the_dedicated_cases() {
+    let Some(paths) = meteor_data() else { return };
+    let meteor = aigen_metrics::meteor::Meteor::load(&paths).expect("METEOR data loads");
+    let set = &fixture("caption_scores.json")["meteor_cases"];
+    let keys = strings(&set["keys"]);
+    assert!(keys.len() >= 50, "{} cases", keys.len());
+    let items = fixture_items(set, &keys);
+    // The set must really reach past the aligner's 64- and 128-word bitset boundaries.
+    let longest = items
+        .iter()
+        .flat_map(|i| std::iter::once(&i.candidate).chain(&i.references))
+        .map(|s| s.split(' ').count())
+        .max()
+        .unwrap();
+    assert!(longest > 128, "longest sentence {longest} words");
+    let s = meteor.score(&items).unwrap();
+    let mut wrong = Vec::new();
+    for (i, k) in keys.iter().enumerate() {
+        let theirs = set["per_item"][k.as_str()]["METEOR"].as_f64().unwrap();
+        if s.per_item[i] != theirs {
+            wrong.push(format!("{k}: native {} jar {theirs}", s.per_item[i]));
+        }
+    }
+    assert!(
+        wrong.is_empty(),
+        "per-item differences:\n{}",
+        wrong.join("\n")
+    );
+    let theirs = set["corpus"]["METEOR"].as_f64().unwrap();
+    assert_eq!(s.corpus, theirs, "corpus METEOR");
 }
 
 /// A tiny synthetic synonym/paraphrase table (no jar needed): checks the matchers and the
