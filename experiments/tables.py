@@ -31,6 +31,19 @@ HUMAN = {
 }
 
 
+LABELS = {
+    "full-500": "full model, 500 steps (ablations' reference)",
+    "no-objects": "w/o object names, 500 steps",
+    "no-geometry": "w/o geometry, 500 steps",
+    "final-objects": "final-panorama objects only, 500 steps",
+    "no-adversarial": "w/o adversarial stage (main's MLE stage)",
+}
+
+
+def label(name):
+    return LABELS.get(name, name)
+
+
 def load(path):
     with open(path) as f:
         return json.load(f)
@@ -104,15 +117,20 @@ def main():
                 if os.path.exists(p):
                     abl.append((name, load(p)))
         for split in ["val_seen", "val_unseen"]:
-            rows = [(f"aigen full ({s['train_seconds'] / 60:.0f} min training)", s["splits"][split]["eval"])]
-            rows += [(f"ablation: {n} ({a['train_seconds'] / 60:.0f} min)", a["splits"][split]["eval"]) for n, a in abl]
+            rows = [(f"aigen full, greedy ({s['train_seconds'] / 60:.0f} min training)", s["splits"][split]["eval"])]
+            samp = os.path.join(base, dataset, "sampling", "summary.json")
+            if os.path.exists(samp):
+                rows.append(("aigen full, nucleus sampling p=0.9", load(samp)["splits"][split]["eval"]))
+            rows += [(f"{label(n)} ({a['train_seconds'] / 60:.0f} min)", a["splits"][split]["eval"]) for n, a in abl]
             sections.append(metric_table(dataset, split, rows))
             gt = os.path.join(base, dataset, f"gt_{split}_eval.json")
             drows = []
             if os.path.exists(gt):
                 drows.append(("ground truth (first instruction per item)", load(gt)))
-            drows.append(("aigen full", s["splits"][split]["eval"]))
-            drows += [(f"ablation: {n}", a["splits"][split]["eval"]) for n, a in abl]
+            drows.append(("aigen full, greedy", s["splits"][split]["eval"]))
+            if os.path.exists(samp):
+                drows.append(("aigen full, nucleus sampling p=0.9", load(samp)["splits"][split]["eval"]))
+            drows += [(label(n), a["splits"][split]["eval"]) for n, a in abl]
             sections.append(f"Diversity, {dataset.upper()} {split}:\n\n" + diversity_table(drows))
         if abl:
             curves = {n: val_curve(f"{dataset}-{n}") for n, _ in abl}
