@@ -5,7 +5,7 @@
 //! Corpus BLEU comes from summed statistics, not from the mean of sentence scores.
 
 use crate::fxhash::FxHashMap;
-use crate::ngrams::{count_items, Ngram};
+use crate::ngrams::{count_items, Ngram, NgramCounts};
 use crate::{MetricScore, TokenizedItem};
 use rayon::prelude::*;
 
@@ -23,6 +23,12 @@ fn root(k: usize) -> f64 {
 // Index loops mirror the reference's parallel per-n arrays.
 #[allow(clippy::needless_range_loop)]
 pub fn bleu(items: &[TokenizedItem]) -> [MetricScore; 4] {
+    bleu_counted(&count_items(items, 4))
+}
+
+/// [`bleu`] from n-gram counts (n = 1..4) shared with CIDEr-D.
+#[allow(clippy::needless_range_loop)]
+pub(crate) fn bleu_counted(counted: &[(NgramCounts, Vec<NgramCounts>)]) -> [MetricScore; 4] {
     struct ItemStats {
         test_len: usize,
         ref_len: usize,
@@ -31,7 +37,7 @@ pub fn bleu(items: &[TokenizedItem]) -> [MetricScore; 4] {
         scores: [f64; 4],
     }
     // Items are independent; the corpus totals are integer sums (order-free).
-    let stats: Vec<ItemStats> = count_items(items, 4)
+    let stats: Vec<ItemStats> = counted
         .par_iter()
         .map(|(test, refs)| {
             let mut max_ref: FxHashMap<Ngram, usize> = FxHashMap::default();

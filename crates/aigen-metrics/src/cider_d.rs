@@ -18,11 +18,15 @@ const N: usize = 4;
 const SIGMA: f64 = 6.0;
 
 pub fn cider_d(items: &[TokenizedItem]) -> MetricScore {
-    let counted = count_items(items, N);
+    cider_d_counted(&count_items(items, N))
+}
+
+/// [`cider_d`] from n-gram counts (n = 1..4) shared with BLEU.
+pub(crate) fn cider_d_counted(counted: &[(NgramCounts, Vec<NgramCounts>)]) -> MetricScore {
     // Document frequency: a float count per n-gram, so the order of additions cannot matter.
     let mut df: FxHashMap<Ngram, f64> = FxHashMap::default();
     let mut seen: FxHashSet<Ngram> = FxHashSet::default();
-    for (_, item_refs) in &counted {
+    for (_, item_refs) in counted {
         seen.clear();
         for r in item_refs {
             for (g, _) in r.iter() {
@@ -32,7 +36,7 @@ pub fn cider_d(items: &[TokenizedItem]) -> MetricScore {
             }
         }
     }
-    let ref_len = (items.len() as f64).ln();
+    let ref_len = (counted.len() as f64).ln();
     let vectorize = |counts: &NgramCounts| -> Vector {
         let mut weights: [Vec<(Ngram, f64)>; N] = Default::default();
         let mut norm = [0.0f64; N];

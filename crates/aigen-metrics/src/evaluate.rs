@@ -2,7 +2,7 @@
 //! (fractions 0-1; CIDEr-D on the toolkit's x10 scale).
 
 use crate::protocol::{tokenize_set, MatchedSet};
-use crate::{bleu, cider_d, diversity, meteor, rouge_l, spice, MetricScore};
+use crate::{bleu, cider_d, diversity, meteor, ngrams, rouge_l, spice, MetricScore};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
@@ -168,10 +168,17 @@ pub fn evaluate_with(
         || wants_native.then(|| load_native_meteor(options, meteor_options)),
     );
     let mut metrics = BTreeMap::new();
+    // BLEU and CIDEr-D count the same n-grams (n = 1..4): count once.
+    let counted =
+        if options.metrics.contains(&Metric::Bleu) || options.metrics.contains(&Metric::CiderD) {
+            ngrams::count_items(&items, 4)
+        } else {
+            Vec::new()
+        };
     for m in &options.metrics {
         match m {
             Metric::Bleu => {
-                for (k, s) in bleu::bleu(&items).into_iter().enumerate() {
+                for (k, s) in bleu::bleu_counted(&counted).into_iter().enumerate() {
                     metrics.insert(format!("Bleu_{}", k + 1), Outcome::native(s));
                 }
             }
@@ -179,7 +186,10 @@ pub fn evaluate_with(
                 metrics.insert("ROUGE_L".into(), Outcome::native(rouge_l::rouge_l(&items)));
             }
             Metric::CiderD => {
-                metrics.insert("CIDEr".into(), Outcome::native(cider_d::cider_d(&items)));
+                metrics.insert(
+                    "CIDEr".into(),
+                    Outcome::native(cider_d::cider_d_counted(&counted)),
+                );
             }
             Metric::Meteor => {
                 metrics.insert(

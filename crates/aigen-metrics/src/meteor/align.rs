@@ -574,19 +574,28 @@ fn intersects(a: &[u32], b: &[u32]) -> bool {
 /// Orders paths as a stable sort by the jar's comparator would (more matches first, then fewer
 /// chunks, then less distance, then earlier), but only as far as the beam needs: the first
 /// `BEAM` in order, the rest after them in any order.
-fn sort_paths(paths: &mut [Path]) {
-    // The position makes the key a total order, so any sort by it is the stable sort.
-    let key = |(i, p): &(usize, Path)| (-(p.matches1 + p.matches2), p.chunks, p.distance, *i);
-    if paths.len() <= BEAM {
-        paths.sort_by(compare);
-        return;
+///
+/// Sorting packed `u128` keys (the comparator's fields, then the position, which makes the key
+/// a total order, so any sort by it is the stable sort) and gathering afterwards is cheaper
+/// than moving whole paths around.
+fn sort_paths(paths: &mut Vec<Path>, keys: &mut Vec<u128>, sorted: &mut Vec<Path>) {
+    let ordered = |x: i32| u128::from((x as u32) ^ 0x8000_0000);
+    keys.clear();
+    keys.extend(paths.iter().enumerate().map(|(i, p)| {
+        ordered(-(p.matches1 + p.matches2)) << 96
+            | ordered(p.chunks) << 64
+            | ordered(p.distance) << 32
+            | i as u128
+    }));
+    if keys.len() > BEAM {
+        keys.select_nth_unstable(BEAM - 1);
+        keys[..BEAM].sort_unstable();
+    } else {
+        keys.sort_unstable();
     }
-    let mut keyed: Vec<(usize, Path)> = paths.iter().copied().enumerate().collect();
-    keyed.select_nth_unstable_by_key(BEAM - 1, key);
-    keyed[..BEAM].sort_unstable_by_key(key);
-    for (dst, (_, p)) in paths.iter_mut().zip(keyed) {
-        *dst = p;
-    }
+    sorted.clear();
+    sorted.extend(keys.iter().map(|&k| paths[(k & 0xffff_ffff) as usize]));
+    std::mem::swap(paths, sorted);
 }
 
 #[allow(clippy::needless_range_loop)] // `current` runs one past the end, as in the jar
@@ -595,10 +604,11 @@ fn resolve(stage: &[&[Match]], start: Path, arena: &mut Arena) -> Path {
     let mut next = vec![start];
     let mut paths: Vec<Path> = Vec::new();
     let mut dropped: Vec<u32> = Vec::new();
+    let (mut keys, mut sorted) = (Vec::new(), Vec::new());
     for current in 0..=n2 {
         std::mem::swap(&mut paths, &mut next);
         next.clear();
-        sort_paths(&mut paths);
+        sort_paths(&mut paths, &mut keys, &mut sorted);
         // The fallback's bits are never written during a step (only children's are), so a
         // copy of the head is enough; its slot is released only if the fallback is not used.
         let fallback = paths[0];
