@@ -549,6 +549,26 @@ fn predictions_export_is_what_eval_reads() {
         serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     let bleu1 = r["metrics"]["Bleu_1"]["corpus"].as_f64().unwrap();
     assert!((bleu1 - 1.0).abs() < 1e-9, "BLEU-1 {bleu1}");
+    // `aigen-eval` (no libtorch) is the same command: the same report, byte for byte.
+    let report2 = dir.path().join("eval2.json");
+    let o = Command::new(env!("CARGO_BIN_EXE_aigen-eval"))
+        .args([
+            "--refs",
+            refs.to_str().unwrap(),
+            "--preds",
+            preds.to_str().unwrap(),
+            "--metrics",
+            "bleu",
+            "--json",
+            report2.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert_eq!(
+        std::fs::read(&report).unwrap(),
+        std::fs::read(&report2).unwrap()
+    );
 }
 
 #[cfg(feature = "model")]

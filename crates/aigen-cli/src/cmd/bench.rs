@@ -206,7 +206,9 @@ fn train(a: TrainArgs) -> anyhow::Result<Outcome> {
     let mut opt = Adam::new(&lm.vs, 0.9, 0.999, 1e-8, 0.0);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
     let mut ids = |n: i64| -> Tensor {
-        let v: Vec<i64> = (0..a.batch * n).map(|_| rng.gen_range(0..a.vocab)).collect();
+        let v: Vec<i64> = (0..a.batch * n)
+            .map(|_| rng.gen_range(0..a.vocab))
+            .collect();
         Tensor::from_slice(&v).view([a.batch, n]).to_device(device)
     };
     let (prompt, targets) = (ids(a.prefix), ids(a.text));
