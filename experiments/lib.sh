@@ -3,8 +3,9 @@
 #
 # Inputs (environment): AIGEN_DATA (data root laid out like ../shared/data), AIGEN (the binary,
 # default target/release/aigen), RUNS (run directories, default experiments/runs, not committed),
-# DECODE (decoding flags for `aigen generate`, default greedy) with TAG (a suffix that keeps
-# that decoding's outputs apart inside the run directory).
+# DECODE (decoding flags for `aigen generate`, default greedy) and MODEL (`best`, the default:
+# best validation CIDEr; or `final`: the end of training) with TAG (a suffix that keeps those
+# outputs apart inside the run directory).
 set -euo pipefail
 
 : "${AIGEN_DATA:?set AIGEN_DATA to the data root (laid out like ../shared/data)}"
@@ -57,7 +58,7 @@ run_experiment() {
         local split=${spec%%=*} file=${spec#*=}
         local g0 g1
         g0=$(now)
-        "$AIGEN" generate --model "$run/best" --input "$file" --data-root "$AIGEN_DATA" \
+        "$AIGEN" generate --model "$run/${MODEL:-best}" --input "$file" --data-root "$AIGEN_DATA" \
             --out "$run/$split${TAG:-}.jsonl" ${DECODE:---strategy greedy --seed 0} \
             --max-new-tokens "${MAX_NEW_TOKENS:-60}"
         g1=$(now)
