@@ -118,9 +118,11 @@ def main():
                     abl.append((name, load(p)))
         for split in ["val_seen", "val_unseen"]:
             rows = [(f"aigen full, greedy ({s['train_seconds'] / 60:.0f} min training)", s["splits"][split]["eval"])]
-            samp = os.path.join(base, dataset, "sampling", "summary.json")
-            if os.path.exists(samp):
-                rows.append(("aigen full, nucleus sampling p=0.9", load(samp)["splits"][split]["eval"]))
+            extra = [(os.path.join(base, dataset, d, "summary.json"), lab) for d, lab in [
+                ("adversarial-final", "after the adversarial stage (final/), greedy"),
+                ("sampling", "aigen full, nucleus sampling p=0.9")]]
+            extra = [(load(p), lab) for p, lab in extra if os.path.exists(p)]
+            rows += [(lab, e["splits"][split]["eval"]) for e, lab in extra]
             rows += [(f"{label(n)} ({a['train_seconds'] / 60:.0f} min)", a["splits"][split]["eval"]) for n, a in abl]
             sections.append(metric_table(dataset, split, rows))
             gt = os.path.join(base, dataset, f"gt_{split}_eval.json")
@@ -128,8 +130,7 @@ def main():
             if os.path.exists(gt):
                 drows.append(("ground truth (first instruction per item)", load(gt)))
             drows.append(("aigen full, greedy", s["splits"][split]["eval"]))
-            if os.path.exists(samp):
-                drows.append(("aigen full, nucleus sampling p=0.9", load(samp)["splits"][split]["eval"]))
+            drows += [(lab, e["splits"][split]["eval"]) for e, lab in extra]
             drows += [(label(n), a["splits"][split]["eval"]) for n, a in abl]
             sections.append(f"Diversity, {dataset.upper()} {split}:\n\n" + diversity_table(drows))
         if abl:
