@@ -358,7 +358,6 @@ mod decoding {
     const V: i64 = 40;
 
     fn generator() -> Generator {
-        tch::manual_seed(11);
         let config = GeneratorConfig {
             gpt2: Gpt2Config::sized(V, 64, 32, 2, 4),
             prefix: PrefixConfig {
@@ -371,11 +370,25 @@ mod decoding {
             eos_token_id: V - 1,
         };
         let g = Generator::new(&config, Device::Cpu).unwrap();
-        // Larger weights than HF's init, so that greedy paths are long and varied.
+        // Larger weights than HF's init, so that greedy paths are long and varied, drawn from a
+        // local seeded RNG: libtorch's global generator is shared with the tests running in
+        // parallel (model loading draws from it), so weights made from it differ from run to run.
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut vars: Vec<(String, Tensor)> = g.vs.variables().into_iter().collect();
+        vars.sort_by(|a, b| a.0.cmp(&b.0));
         tch::no_grad(|| {
-            for (_, mut v) in g.vs.variables() {
-                let noise = v.randn_like() * 0.3;
-                let _ = v.g_add_(&noise);
+            for (_, mut v) in vars {
+                // Constant-initialised LayerNorm scales stay around 1, everything else around 0.
+                let base = if v.eq(1.0).all().int64_value(&[]) == 1 {
+                    1.0
+                } else {
+                    0.0
+                };
+                let n = v.numel();
+                let noise: Vec<f32> = (0..n).map(|_| rng.gen_range(-0.52f32..0.52)).collect();
+                let fresh = Tensor::from_slice(&noise).view(v.size().as_slice()) + base;
+                let _ = v.copy_(&fresh);
             }
         });
         g
