@@ -388,7 +388,7 @@ mod decoding {
                 let n = v.numel();
                 let noise: Vec<f32> = (0..n).map(|_| rng.gen_range(-0.52f32..0.52)).collect();
                 let fresh = Tensor::from_slice(&noise).view(v.size().as_slice()) + base;
-                let _ = v.copy_(&fresh);
+                v.copy_(&fresh);
             }
         });
         g
