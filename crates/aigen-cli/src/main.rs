@@ -4,6 +4,9 @@
 //! (0 ok, 1 ran but found problems, 2 error).
 
 mod cmd;
+mod exit;
+
+pub use exit::Outcome;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -65,22 +68,9 @@ enum Command {
     Bench(cmd::bench::BenchCommand),
 }
 
-/// What a command reports when it ran to the end.
-pub enum Outcome {
-    Ok,
-    /// The command ran but found problems (validation findings): exit code 1.
-    Findings,
-}
-
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(&cli.log));
-    tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_target(false)
-        .init();
+    exit::init_logging(&cli.log);
     let result = match cli.command {
         Command::Quickstart(args) => cmd::quickstart::run(args),
         Command::Data(c) => cmd::data::run(c),
@@ -103,12 +93,5 @@ fn main() -> ExitCode {
         #[cfg(feature = "model")]
         Command::Bench(c) => cmd::bench::run(c),
     };
-    match result {
-        Ok(Outcome::Ok) => ExitCode::SUCCESS,
-        Ok(Outcome::Findings) => ExitCode::from(1),
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::from(2)
-        }
-    }
+    exit::exit_code(result)
 }

@@ -77,10 +77,9 @@ impl DecodeOptions {
 pub struct Decoded {
     pub tokens: Vec<Vec<i64>>,
     pub scores: Vec<f64>,
-    /// Per row, the n-best list `(score, tokens)`, best first: beam search keeps up to `width`
-    /// distinct hypotheses (finished ones, then the running ones if the row did not stop), so a
-    /// critic can rerank them; greedy and sampling give their one answer. `nbest[r][0]` is
-    /// always `(scores[r], tokens[r])`.
+    /// Beam search only (empty otherwise): per row, the n-best list `(score, tokens)`, best
+    /// first, up to `width` distinct hypotheses (finished ones, then the running ones if the row
+    /// did not stop), so a critic can rerank them. `nbest[r][0]` is `(scores[r], tokens[r])`.
     pub nbest: Vec<Vec<(f64, Vec<i64>)>>,
 }
 
@@ -305,15 +304,10 @@ pub fn decode(
                 last = step_fn(&mut cache, &ids, &pos)?;
                 pos += 1;
             }
-            let nbest = scores
-                .iter()
-                .zip(&tokens)
-                .map(|(&s, t)| vec![(s, t.clone())])
-                .collect();
             Ok(Decoded {
                 tokens,
                 scores,
-                nbest,
+                nbest: Vec::new(),
             })
         }
     }

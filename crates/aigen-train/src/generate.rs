@@ -171,6 +171,12 @@ impl Model {
         options: &GenerateOptions,
         context: &str,
     ) -> Result<Vec<GeneratedInstruction>> {
+        if options.candidates > 1 && options.decode.strategy == Strategy::Greedy {
+            return Err(TrainError::Dataset(
+                "candidates > 1: reranking needs sampling or beam search (greedy gives one answer)"
+                    .into(),
+            ));
+        }
         let inputs = self.inputs(conditioning, items, context)?;
         let sampling = matches!(options.decode.strategy, Strategy::Sample { .. });
         let mut tokens: Vec<Vec<i64>> = vec![Vec::new(); items.len()];

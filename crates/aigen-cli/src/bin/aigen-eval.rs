@@ -4,16 +4,13 @@
 
 #[path = "../cmd/eval.rs"]
 mod eval;
+#[path = "../exit.rs"]
+mod exit;
+
+pub use exit::Outcome;
 
 use clap::Parser;
 use std::process::ExitCode;
-
-/// What a command reports besides errors (the same codes as `aigen`).
-pub enum Outcome {
-    Ok,
-    #[allow(dead_code)]
-    Findings,
-}
 
 #[derive(Parser)]
 #[command(
@@ -31,19 +28,6 @@ struct Cli {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(&cli.log));
-    tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_target(false)
-        .init();
-    match eval::run(cli.args) {
-        Ok(Outcome::Ok) => ExitCode::SUCCESS,
-        Ok(Outcome::Findings) => ExitCode::from(1),
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::from(2)
-        }
-    }
+    exit::init_logging(&cli.log);
+    exit::exit_code(eval::run(cli.args))
 }

@@ -21,8 +21,9 @@ pub enum BenchCommand {
     Train(TrainArgs),
 }
 
+/// What both benchmarks share: the GPT-2's size and where and how it runs.
 #[derive(clap::Args)]
-pub struct TrainArgs {
+pub struct ModelArgs {
     #[arg(long, default_value_t = 12)]
     layers: i64,
     #[arg(long, default_value_t = 768)]
@@ -31,6 +32,36 @@ pub struct TrainArgs {
     heads: i64,
     #[arg(long, default_value_t = 50257)]
     vocab: i64,
+    /// libtorch intra-op threads (0 = libtorch's default).
+    #[arg(long, default_value_t = 0)]
+    threads: i32,
+    /// `cpu`, `cuda` or `cuda:N`.
+    #[arg(long, default_value = "cpu")]
+    device: String,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+impl ModelArgs {
+    /// Parses the device (refusing CUDA when libtorch sees none), sets the thread count and
+    /// seeds libtorch.
+    fn setup(&self) -> anyhow::Result<Device> {
+        let device = parse_device(&self.device)?;
+        if matches!(device, Device::Cuda(_)) && !tch::Cuda::is_available() {
+            bail!("--device {}: libtorch sees no CUDA device (see crates/aigen-model/README.md, CUDA build)", self.device);
+        }
+        if self.threads > 0 {
+            tch::set_num_threads(self.threads);
+        }
+        tch::manual_seed(self.seed as i64);
+        Ok(device)
+    }
+}
+
+#[derive(clap::Args)]
+pub struct TrainArgs {
+    #[command(flatten)]
+    m: ModelArgs,
     #[arg(long, default_value_t = 6)]
     batch: i64,
     /// Prompt (trajectory prefix) positions per row.
@@ -44,26 +75,12 @@ pub struct TrainArgs {
     steps: usize,
     #[arg(long, default_value_t = 0.1)]
     dropout: f64,
-    /// libtorch intra-op threads (0 = libtorch's default).
-    #[arg(long, default_value_t = 0)]
-    threads: i32,
-    /// `cpu`, `cuda` or `cuda:N`.
-    #[arg(long, default_value = "cpu")]
-    device: String,
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
 }
 
 #[derive(clap::Args)]
 pub struct DecodeArgs {
-    #[arg(long, default_value_t = 12)]
-    layers: i64,
-    #[arg(long, default_value_t = 768)]
-    hidden: i64,
-    #[arg(long, default_value_t = 12)]
-    heads: i64,
-    #[arg(long, default_value_t = 50257)]
-    vocab: i64,
+    #[command(flatten)]
+    m: ModelArgs,
     #[arg(long, default_value_t = 1)]
     batch: i64,
     /// Prompt length in tokens.
@@ -77,14 +94,6 @@ pub struct DecodeArgs {
     /// `f32` or `bf16`.
     #[arg(long, default_value = "f32")]
     dtype: String,
-    /// libtorch intra-op threads (0 = libtorch's default).
-    #[arg(long, default_value_t = 0)]
-    threads: i32,
-    /// `cpu`, `cuda` or `cuda:N`.
-    #[arg(long, default_value = "cpu")]
-    device: String,
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
 }
 
 pub fn run(c: BenchCommand) -> anyhow::Result<Outcome> {
@@ -114,13 +123,7 @@ fn peak_rss_bytes() -> Option<u64> {
 }
 
 fn decode(a: DecodeArgs) -> anyhow::Result<Outcome> {
-    let device = parse_device(&a.device)?;
-    if matches!(device, Device::Cuda(_)) && !tch::Cuda::is_available() {
-        bail!("--device {}: libtorch sees no CUDA device (see crates/aigen-model/README.md, CUDA build)", a.device);
-    }
-    if a.threads > 0 {
-        tch::set_num_threads(a.threads);
-    }
+    let device = a.m.setup()?;
     let kind = match a.dtype.as_str() {
         "f32" => Kind::Float,
         "bf16" => Kind::BFloat16,
@@ -129,16 +132,15 @@ fn decode(a: DecodeArgs) -> anyhow::Result<Outcome> {
     if a.rounds == 0 {
         bail!("--rounds must be at least 1");
     }
-    tch::manual_seed(a.seed as i64);
     let positions = (a.prompt + a.new_tokens as i64).max(1024);
-    let config = Gpt2Config::sized(a.vocab, positions, a.hidden, a.layers, a.heads);
+    let config = Gpt2Config::sized(a.m.vocab, positions, a.m.hidden, a.m.layers, a.m.heads);
     let mut lm = Gpt2Lm::new(&config, device).context("building the model")?;
     if kind == Kind::BFloat16 {
         lm.vs.bfloat16();
     }
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.m.seed);
     let ids: Vec<i64> = (0..a.batch * a.prompt)
-        .map(|_| rng.gen_range(0..a.vocab))
+        .map(|_| rng.gen_range(0..a.m.vocab))
         .collect();
     let prompt = Tensor::from_slice(&ids)
         .view([a.batch, a.prompt])
@@ -169,10 +171,10 @@ fn decode(a: DecodeArgs) -> anyhow::Result<Outcome> {
     let peak = peak_rss_bytes().map(|b| b as f64 / 1e9);
     let result = serde_json::json!({
         "impl": "aigen (tch)",
-        "device": a.device,
+        "device": a.m.device,
         "dtype": a.dtype,
         "threads": tch::get_num_threads(),
-        "layers": a.layers, "hidden": a.hidden, "heads": a.heads, "vocab": a.vocab,
+        "layers": a.m.layers, "hidden": a.m.hidden, "heads": a.m.heads, "vocab": a.m.vocab,
         "batch": a.batch, "prompt": a.prompt, "new_tokens": a.new_tokens,
         "rounds": a.rounds,
         "median_s": median,
@@ -189,25 +191,21 @@ fn decode(a: DecodeArgs) -> anyhow::Result<Outcome> {
 fn train(a: TrainArgs) -> anyhow::Result<Outcome> {
     use aigen_train::optim::Adam;
     use aigen_train::trainer::masked_cross_entropy;
-    let device = parse_device(&a.device)?;
-    if a.threads > 0 {
-        tch::set_num_threads(a.threads);
-    }
+    let device = a.m.setup()?;
     if a.steps == 0 || a.text < 1 || a.prefix < 1 {
         bail!("--steps, --prefix and --text must be at least 1");
     }
-    tch::manual_seed(a.seed as i64);
     let t = a.prefix + a.text;
-    let mut config = Gpt2Config::sized(a.vocab, t.max(1024), a.hidden, a.layers, a.heads);
+    let mut config = Gpt2Config::sized(a.m.vocab, t.max(1024), a.m.hidden, a.m.layers, a.m.heads);
     config.resid_pdrop = a.dropout;
     config.embd_pdrop = a.dropout;
     config.attn_pdrop = a.dropout;
     let lm = Gpt2Lm::new(&config, device).context("building the model")?;
     let mut opt = Adam::new(&lm.vs, 0.9, 0.999, 1e-8, 0.0);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.m.seed);
     let mut ids = |n: i64| -> Tensor {
         let v: Vec<i64> = (0..a.batch * n)
-            .map(|_| rng.gen_range(0..a.vocab))
+            .map(|_| rng.gen_range(0..a.m.vocab))
             .collect();
         Tensor::from_slice(&v).view([a.batch, n]).to_device(device)
     };
@@ -245,9 +243,9 @@ fn train(a: TrainArgs) -> anyhow::Result<Outcome> {
     let median = times[times.len() / 2];
     let result = serde_json::json!({
         "impl": "aigen (tch)",
-        "device": a.device,
+        "device": a.m.device,
         "threads": tch::get_num_threads(),
-        "layers": a.layers, "hidden": a.hidden, "heads": a.heads, "vocab": a.vocab,
+        "layers": a.m.layers, "hidden": a.m.hidden, "heads": a.m.heads, "vocab": a.m.vocab,
         "batch": a.batch, "prefix": a.prefix, "text": a.text, "steps": a.steps,
         "median_step_s": median,
         "peak_rss_gb": peak_rss_bytes().map(|b| b as f64 / 1e9),
