@@ -12,6 +12,7 @@ pub mod graph;
 pub mod ids;
 pub mod json;
 pub mod objects;
+pub mod prompt;
 pub mod sample;
 pub mod shard;
 pub mod stats;

@@ -22,6 +22,7 @@
 //!     run: None,
 //!     evaluation: Options { metrics: vec![Metric::Bleu, Metric::CiderD], ..Options::default() },
 //!     title: None,
+//!     prompts: None,
 //! };
 //! let summary = write_report(&config, "site".as_ref())?;
 //! println!("{} items -> {}", summary.items, summary.index.display());

@@ -16,12 +16,13 @@ use crate::map::{
 };
 use aigen_data::annotations::{load_episodes, Episode, Grouping};
 use aigen_data::objects::{ObjectSource, ObjectTable};
+use aigen_data::prompt::PromptExplanation;
 use aigen_data::trajectory::{trajectory_views, TrajectoryViews};
 use aigen_data::{GraphSet, NavGraph};
 use aigen_metrics::evaluate::{evaluate, Options, Outcome, Report};
 use aigen_metrics::protocol::{load_candidates, load_references, match_sets};
 use serde_json::Value;
-use std::collections::{HashMap, HashSet};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::fmt::Write;
 use std::path::{Path, PathBuf};
 
@@ -50,6 +51,8 @@ pub struct ReportConfig {
     pub evaluation: Options,
     /// Page title; default names the split and predictions files.
     pub title: Option<String>,
+    /// Each trajectory's prompt in words (`aigen generate --explain`), by trajectory id.
+    pub prompts: Option<BTreeMap<String, PromptExplanation>>,
 }
 
 /// What was written.
@@ -253,6 +256,7 @@ pub fn write_report(config: &ReportConfig, out: &Path) -> Result<Summary> {
             discriminator: scores[i],
             cider_rank: ranks.as_ref().map(|r| (r[i], set.keys.len())),
             objects: config.objects.as_ref(),
+            prompt: config.prompts.as_ref().and_then(|m| m.get(&ep.item_id)),
             images,
             previous: i.checked_sub(1).map(|p| (&set.keys[p], &files[p])),
             next: set.keys.get(i + 1).map(|k| (k, &files[i + 1])),
@@ -503,6 +507,7 @@ struct ItemPage<'a> {
     discriminator: Option<f64>,
     cider_rank: Option<(usize, usize)>,
     objects: Option<&'a ObjectTable>,
+    prompt: Option<&'a PromptExplanation>,
     images: Option<StepImages>,
     previous: Option<(&'a String, &'a String)>,
     next: Option<(&'a String, &'a String)>,
@@ -744,6 +749,38 @@ impl Site {
             let _ = writeln!(out, "<li>{}</li>", esc(r.trim()));
         }
         out.push_str("</ol>\n</div>\n</div>\n</section>\n");
+
+        // What the speaker was told (`aigen generate --explain`).
+        if let Some(prompt) = p.prompt {
+            let _ = write!(
+                out,
+                "<section aria-labelledby=\"prompt-h\">\n<h2 id=\"prompt-h\">What the speaker was told</h2>\n\
+                 <p>Setting: <strong id=\"prompt-setting\">{}</strong>. Object names in prompt order ({}):</p>\n<ol class=\"prompt-objects\" id=\"prompt-objects\">\n",
+                esc(&prompt.setting.replace('_', " ")),
+                prompt.objects.len()
+            );
+            for o in &prompt.objects {
+                let _ = writeln!(out, "<li>{}</li>", esc(o));
+            }
+            out.push_str(
+                "</ol>\n<table id=\"prompt-steps\">\n<caption>Per-step geometry in the prompt</caption>\n\
+                 <thead><tr><th scope=\"col\">step</th><th scope=\"col\">viewpoint</th><th scope=\"col\" class=\"n\">frontal view</th><th scope=\"col\" class=\"n\">turn (°)</th><th scope=\"col\" class=\"n\">elevation (°)</th><th scope=\"col\" class=\"n\">distance (m)</th><th scope=\"col\" class=\"n\">level</th></tr></thead>\n<tbody>\n",
+            );
+            for (k, st) in prompt.steps.iter().enumerate() {
+                let _ = writeln!(
+                    out,
+                    "<tr><td>{}</td><td>{}</td><td class=\"n\">{}</td><td class=\"n\">{:.1}</td><td class=\"n\">{:.1}</td><td class=\"n\">{:.2}</td><td class=\"n\">{}</td></tr>",
+                    k + 1,
+                    esc(&st.viewpoint),
+                    st.view_index,
+                    st.turn_deg,
+                    st.elevation_deg,
+                    st.distance_m,
+                    st.level + 1
+                );
+            }
+            out.push_str("</tbody>\n</table>\n</section>\n");
+        }
 
         // Scores.
         out.push_str(

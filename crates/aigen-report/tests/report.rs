@@ -72,6 +72,7 @@ fn config(data: &Path, split: &Path, preds: &Path) -> ReportConfig {
             ..Options::default()
         },
         title: Some("Demo <report> & test".into()),
+        prompts: None,
     }
 }
 
@@ -688,6 +689,7 @@ fn real_data_page_with_sample_views() {
             ..Options::default()
         },
         title: Some("REVERIE val_seen items through the sample viewpoint".into()),
+        prompts: None,
     };
     let site = dir.path().join("site");
     let summary = write_report(&cfg, &site).unwrap();

@@ -119,6 +119,29 @@ pub enum ObjectMode {
     Both,
 }
 
+/// The two tasks a REVERIE speaker can be trained for; every REVERIE number names one.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Setting {
+    /// The paper's task: the target is not given. The prompt lists what a detector would: the
+    /// final panorama's objects, nearest the final heading first (ties: larger box, then name),
+    /// then each step's frontal-view objects; nothing in that order depends on which object is
+    /// the target.
+    Benchmark,
+    /// Augmentation (HM3D-AutoVLN's sampled paths): the goal object is known and its name goes
+    /// first, then the per-step and final-panorama objects.
+    KnownGoal,
+}
+
+impl Setting {
+    pub fn name(self) -> &'static str {
+        match self {
+            Setting::Benchmark => "benchmark",
+            Setting::KnownGoal => "known_goal",
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PrefixOptions {
@@ -126,9 +149,9 @@ pub struct PrefixOptions {
     pub use_objects: bool,
     pub use_geometry: bool,
     pub objects: ObjectMode,
-    /// Put the target object's name first when the trajectory has one (REVERIE, the sampler),
-    /// as HM3D-AutoVLN's speaker does.
-    pub target_first: bool,
+    /// What the generator is told about the goal: `benchmark` (the paper's task) or
+    /// `known_goal` (augmentation). See [`Setting`].
+    pub setting: Setting,
     /// At most this many distinct object names, kept in prompt order.
     pub max_objects: usize,
 }
@@ -192,6 +215,11 @@ pub struct EvalConfig {
     /// Evaluate (greedy-decode the validation split and score it) every N steps of each stage.
     pub every: u64,
     pub max_new_tokens: usize,
+    /// Validation decoding bans repeating any n-gram of this length (0 = off), as `aigen
+    /// generate` does by default: greedy decoding of long prompts otherwise loops on object
+    /// names, and model selection should see the decoder users run.
+    #[serde(default = "default_no_repeat_ngram")]
+    pub no_repeat_ngram: usize,
     pub batch_size: usize,
     /// Checkpoint every N steps (and at each evaluation and at the end).
     pub checkpoint_every: u64,
@@ -199,6 +227,10 @@ pub struct EvalConfig {
     #[serde(default)]
     pub meteor_jar: Option<PathBuf>,
     pub meteor: bool,
+}
+
+fn default_no_repeat_ngram() -> usize {
+    3
 }
 
 impl TrainConfig {
@@ -240,7 +272,7 @@ impl TrainConfig {
                 use_objects: true,
                 use_geometry: true,
                 objects: ObjectMode::Both,
-                target_first: true,
+                setting: Setting::KnownGoal,
                 max_objects: 24,
             },
             mle: MleConfig {
@@ -276,6 +308,7 @@ impl TrainConfig {
             eval: EvalConfig {
                 every: 1_000,
                 max_new_tokens: 60,
+                no_repeat_ngram: default_no_repeat_ngram(),
                 batch_size: 32,
                 checkpoint_every: 1_000,
                 meteor_jar: None,
@@ -407,6 +440,14 @@ impl TrainConfig {
         };
         let user: toml::Table =
             toml::from_str(text).map_err(|e| cfg_err("<file>".into(), e.message().to_owned()))?;
+        if let Some(toml::Value::Table(prefix)) = user.get("prefix") {
+            if prefix.contains_key("target_first") {
+                return Err(cfg_err(
+                    "prefix.target_first".into(),
+                    "replaced by prefix.setting: \"known_goal\" (target_first = true) or \"benchmark\" (target_first = false)".into(),
+                ));
+            }
+        }
         let merged = match user.get("preset") {
             Some(toml::Value::String(name)) => {
                 let preset = Self::preset(name).ok_or_else(|| {
@@ -585,6 +626,19 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("generator.hidden"), "{e}");
+        let e = parse("preset = \"demo\"\n[prefix]\ntarget_first = false\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("prefix.target_first") && e.contains("benchmark"),
+            "{e}"
+        );
+        let e = parse("preset = \"demo\"\n[prefix]\nsetting = \"paper\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("prefix.setting"), "{e}");
+        let c = parse("preset = \"cpu\"\n[prefix]\nsetting = \"benchmark\"\n").unwrap();
+        assert_eq!(c.prefix.setting, Setting::Benchmark);
         let e = parse("preset = \"demo\"\n[prefix]\nuse_visual = true\n")
             .unwrap_err()
             .to_string();

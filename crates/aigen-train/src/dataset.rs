@@ -4,12 +4,15 @@
 //! The same [`Conditioning`] turns any trajectory (an annotated episode, a sampled path) into a
 //! [`TrajectoryInput`], so training and `aigen generate` see identical prompts.
 
-use crate::config::{DatasetKind, ObjectMode, PrefixOptions, TokenizerConfig, TrainConfig};
+use crate::config::{
+    DatasetKind, ObjectMode, PrefixOptions, Setting, TokenizerConfig, TrainConfig,
+};
 use crate::error::{Result, TrainError};
 use aigen_data::annotations::{episodes_from_value, load_episodes, Episode};
 use aigen_data::demo::{DemoConfig, DemoWorld};
 use aigen_data::features::{open_store, FeatureStore, OpenOptions};
 use aigen_data::objects::{display_name, ObjectSource, ObjectTable};
+pub use aigen_data::prompt::{PromptExplanation, StepExplanation};
 use aigen_data::trajectory::trajectory_views;
 use aigen_data::{GraphSet, ScanId, ViewpointId};
 use aigen_metrics::protocol::clean_line_breaks;
@@ -54,6 +57,20 @@ pub struct TrajectoryRef<'a> {
     pub obj_name: Option<String>,
 }
 
+impl<'a> TrajectoryRef<'a> {
+    /// A sampled or loaded trajectory (`aigen generate`'s input); `context` names it in errors.
+    pub fn of(t: &'a aigen_data::sample::Trajectory, context: &'a str) -> Self {
+        TrajectoryRef {
+            context,
+            scan: &t.scan,
+            path: &t.path,
+            heading: t.heading,
+            objid: t.objid.clone(),
+            obj_name: t.obj_name.clone(),
+        }
+    }
+}
+
 impl Conditioning {
     /// Visual width of the feature store (0 without one).
     pub fn visual_width(&self) -> usize {
@@ -75,33 +92,89 @@ impl Conditioning {
                 names.push(n);
             }
         };
-        if self.options.target_first {
-            let goal = &t.path[t.path.len() - 1];
-            let target = t.obj_name.clone().or_else(|| {
-                t.objid
-                    .as_deref()
-                    .and_then(|o| objects.object_name(t.scan, goal, o))
-                    .map(display_name)
-            });
-            if let Some(name) = target {
-                push(name, &mut names);
-            }
-        }
-        if matches!(self.options.objects, ObjectMode::PerStep | ObjectMode::Both) {
-            for (vp, view) in steps {
-                for o in objects.view_objects(t.scan, vp, *view) {
-                    push(o.display_name(), &mut names);
+        let goal = &t.path[t.path.len() - 1];
+        let per_step = matches!(self.options.objects, ObjectMode::PerStep | ObjectMode::Both);
+        let final_pano = matches!(self.options.objects, ObjectMode::Final | ObjectMode::Both);
+        match self.options.setting {
+            Setting::KnownGoal => {
+                let target = t.obj_name.clone().or_else(|| {
+                    t.objid
+                        .as_deref()
+                        .and_then(|o| objects.object_name(t.scan, goal, o))
+                        .map(display_name)
+                });
+                if let Some(name) = target {
+                    push(name, &mut names);
+                }
+                if per_step {
+                    for (vp, view) in steps {
+                        for o in objects.view_objects(t.scan, vp, *view) {
+                            push(o.display_name(), &mut names);
+                        }
+                    }
+                }
+                if final_pano {
+                    for o in objects.panorama_objects(t.scan, goal) {
+                        push(o.display_name(), &mut names);
+                    }
                 }
             }
-        }
-        if matches!(self.options.objects, ObjectMode::Final | ObjectMode::Both) {
-            let goal = &t.path[t.path.len() - 1];
-            for o in objects.panorama_objects(t.scan, goal) {
-                push(o.display_name(), &mut names);
+            Setting::Benchmark => {
+                // The goal is among the final panorama's objects: they go first (so the cap
+                // never drops them), ordered by where they are, as a detector would report.
+                if final_pano {
+                    let heading_bin = steps.last().map(|s| s.1 % 12).unwrap_or(0);
+                    for o in final_panorama_by_direction(objects, t.scan, goal, heading_bin) {
+                        push(o.display_name(), &mut names);
+                    }
+                }
+                if per_step {
+                    for (vp, view) in steps {
+                        for o in objects.view_objects(t.scan, vp, *view) {
+                            push(o.display_name(), &mut names);
+                        }
+                    }
+                }
             }
         }
         names.truncate(self.options.max_objects);
         names
+    }
+
+    /// The prompt in words (`aigen generate --explain`): the object names in prompt order and
+    /// the per-step geometry, exactly as [`Conditioning::input`] builds them (`id` left empty
+    /// for the caller).
+    pub fn explain(&mut self, t: &TrajectoryRef) -> Result<PromptExplanation> {
+        let graph = self.graphs.get(t.scan, t.context)?;
+        let views = trajectory_views(graph, t.path, t.heading, t.context)?;
+        let steps: Vec<(ViewpointId, usize)> = views
+            .steps
+            .iter()
+            .map(|s| (s.viewpoint.clone(), s.view_index))
+            .collect();
+        let objects = if self.options.use_objects {
+            self.object_names(t, &steps)
+        } else {
+            Vec::new()
+        };
+        let round = |x: f64, k: f64| (x * k).round() / k;
+        Ok(PromptExplanation {
+            id: String::new(),
+            setting: self.options.setting.name().to_owned(),
+            objects,
+            steps: views
+                .steps
+                .iter()
+                .map(|s| StepExplanation {
+                    viewpoint: s.viewpoint.0.clone(),
+                    view_index: s.view_index,
+                    turn_deg: round(s.turn_rad.to_degrees(), 10.0),
+                    elevation_deg: round(s.elevation_rad.to_degrees(), 10.0),
+                    distance_m: round(s.step_length_m, 100.0),
+                    level: s.level,
+                })
+                .collect(),
+        })
     }
 
     /// The model input for a trajectory.
@@ -155,6 +228,41 @@ impl Conditioning {
             object_tokens,
         })
     }
+}
+
+/// The final viewpoint's visible objects ordered by where they are: the smallest heading offset
+/// (in 30° view columns) between any view showing the object and the final heading first, then
+/// the larger box, then name and id. Nothing here looks at which object is the target.
+fn final_panorama_by_direction<'o>(
+    objects: &'o ObjectTable,
+    scan: &ScanId,
+    goal: &ViewpointId,
+    heading_bin: usize,
+) -> Vec<&'o aigen_data::objects::ViewpointObject> {
+    let offset = |v: usize| {
+        let d = (v % 12 + 12 - heading_bin) % 12;
+        d.min(12 - d)
+    };
+    let mut list: Vec<_> = objects
+        .panorama_objects(scan, goal)
+        .into_iter()
+        .map(|o| {
+            let near = o.views.iter().map(|&(v, _)| offset(v)).min().unwrap_or(6);
+            let area = o
+                .views
+                .iter()
+                .filter_map(|&(_, b)| b.map(|b| b[2] * b[3]))
+                .fold(0.0f64, f64::max);
+            (near, area, o)
+        })
+        .collect();
+    list.sort_by(|a, b| {
+        a.0.cmp(&b.0)
+            .then(b.1.total_cmp(&a.1))
+            .then_with(|| a.2.name.cmp(&b.2.name))
+            .then_with(|| a.2.obj_id.cmp(&b.2.obj_id))
+    });
+    list.into_iter().map(|(_, _, o)| o).collect()
 }
 
 /// The loaded training and validation data.
@@ -387,5 +495,61 @@ pub fn build_tokenizer(
                 *min_frequency,
             )?)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::TrainConfig;
+
+    /// Object names of every demo REVERIE item under `setting`, with its real target and with
+    /// every other object at its goal put in the target's place.
+    fn prompts_with_swapped_targets(setting: Setting) -> (usize, usize) {
+        let world = DemoWorld::generate(DemoConfig::default());
+        let mut options = TrainConfig::preset("demo").unwrap().prefix;
+        options.setting = setting;
+        options.max_objects = 64;
+        let mut c = Conditioning {
+            graphs: GraphSet::from_graphs("<demo>", world.graphs()),
+            objects: Some(world.objects.clone()),
+            features: None,
+            options,
+        };
+        let eps =
+            episodes_from_value(Path::new("demo.json"), &world.reverie["val_unseen"]).unwrap();
+        let (mut swaps, mut changed) = (0, 0);
+        for ep in &eps {
+            let goal = ep.path.last().unwrap().clone();
+            let base = c.explain(&episode_ref(ep, "t")).unwrap();
+            let others: Vec<String> = world
+                .objects
+                .panorama_objects(&ep.scan, &goal)
+                .iter()
+                .map(|o| o.obj_id.clone())
+                .filter(|id| Some(id.clone()) != ep.obj_id.map(|o| o.to_string()))
+                .collect();
+            for other in others {
+                let mut t = episode_ref(ep, "t");
+                t.objid = Some(other);
+                let swapped = c.explain(&t).unwrap();
+                swaps += 1;
+                changed += usize::from(swapped != base);
+            }
+        }
+        (swaps, changed)
+    }
+
+    #[test]
+    fn benchmark_prompt_does_not_depend_on_the_target() {
+        let (swaps, changed) = prompts_with_swapped_targets(Setting::Benchmark);
+        assert!(swaps > 20, "only {swaps} swaps");
+        assert_eq!(
+            changed, 0,
+            "{changed} of {swaps} swapped targets changed the prompt"
+        );
+        // The check can fail: the known-goal prompt names the target first.
+        let (swaps, changed) = prompts_with_swapped_targets(Setting::KnownGoal);
+        assert!(changed * 2 > swaps, "{changed} of {swaps}");
     }
 }

@@ -95,17 +95,7 @@ impl Model {
             .iter()
             .map(|t| {
                 let ctx = format!("{context} trajectory {}", t.id);
-                conditioning.input(
-                    &TrajectoryRef {
-                        context: &ctx,
-                        scan: &t.scan,
-                        path: &t.path,
-                        heading: t.heading,
-                        objid: t.objid.clone(),
-                        obj_name: t.obj_name.clone(),
-                    },
-                    &self.tokenizer,
-                )
+                conditioning.input(&TrajectoryRef::of(t, &ctx), &self.tokenizer)
             })
             .collect()
     }

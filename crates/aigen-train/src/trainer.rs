@@ -691,7 +691,10 @@ impl Trainer {
 
     /// Greedy-decodes validation items and returns their instructions (in item order).
     pub fn decode_items(&self, items: &[EvalItem]) -> Result<Vec<String>> {
-        let opts = DecodeOptions::greedy(self.config.eval.max_new_tokens);
+        let opts = DecodeOptions {
+            no_repeat_ngram: self.config.eval.no_repeat_ngram,
+            ..DecodeOptions::greedy(self.config.eval.max_new_tokens)
+        };
         let mut out = Vec::with_capacity(items.len());
         for chunk in items.chunks(self.config.eval.batch_size) {
             let inputs: Vec<TrajectoryInput> = chunk.iter().map(|i| i.input.clone()).collect();

@@ -15,7 +15,7 @@ use aigen_data::sample::{load_trajectories_jsonl, Trajectory};
 use aigen_data::shard::{ShardDir, ShardPlan, ShardSpec};
 use aigen_data::GraphSet;
 use aigen_model::decode::{DecodeOptions, Strategy};
-use aigen_train::dataset::Conditioning;
+use aigen_train::dataset::{Conditioning, TrajectoryRef};
 use aigen_train::generate::{GenerateOptions, Model};
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -58,8 +58,14 @@ pub struct Args {
     pub top_k: usize,
     #[arg(long, default_value_t = 1.0)]
     pub top_p: f64,
-    #[arg(long, default_value_t = 0)]
+    /// Never repeat an n-gram of this length (0 = off). On by default: greedy decoding of long
+    /// prompts otherwise loops on object names; training's validation uses the same default.
+    #[arg(long, default_value_t = 3)]
     pub no_repeat_ngram: usize,
+    /// Also write `<out>.prompts.jsonl`: each trajectory's prompt in words (object names in
+    /// prompt order, per-step geometry), which `aigen report --prompts` shows per item.
+    #[arg(long)]
+    pub explain: bool,
     #[arg(long, default_value_t = 60)]
     pub max_new_tokens: usize,
     #[arg(long, default_value_t = 0)]
@@ -209,6 +215,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         "aigen_version": env!("CARGO_PKG_VERSION"),
         "model": args.model.display().to_string(),
         "model_weights_sha256": model.weights_sha256,
+        "setting": model.train_config.prefix.setting.name(),
         "input": args.input.display().to_string(),
         "input_sha256": sha256_file(&args.input)?,
         "decoding": format!("{:?}", options.decode),
@@ -254,6 +261,14 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         options: prefix,
     };
     let context = args.input.display().to_string();
+    if args.explain {
+        let path = PathBuf::from(format!("{}.prompts.jsonl", args.out.display()));
+        write_prompts(&mut conditioning, &items, &context, &path)?;
+        eprintln!(
+            "wrote {} (each trajectory's prompt in words)",
+            path.display()
+        );
+    }
     for c in pending {
         let range = shards.plan().chunk_range(c);
         let generated = model.generate(
@@ -282,6 +297,25 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         return Ok(Outcome::Ok);
     }
     finish(&shards, &shard_dir, &args.out, args.min_score)
+}
+
+/// `--explain`: every trajectory's prompt in words, one JSON line each, in input order.
+fn write_prompts(
+    conditioning: &mut Conditioning,
+    items: &[Trajectory],
+    context: &str,
+    path: &Path,
+) -> anyhow::Result<()> {
+    let mut text = String::new();
+    for t in items {
+        let ctx = format!("{context} trajectory {}", t.id);
+        let mut p = conditioning.explain(&TrajectoryRef::of(t, &ctx))?;
+        p.id = t.id.clone();
+        text.push_str(&serde_json::to_string(&p)?);
+        text.push('\n');
+    }
+    write_atomic(path, text.as_bytes())?;
+    Ok(())
 }
 
 /// Merges the chunks into `out`, applies `min_score`, writes `<out>.provenance.json`.

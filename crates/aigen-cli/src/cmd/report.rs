@@ -51,6 +51,10 @@ pub struct Args {
     /// spice-1.0.jar with lib/stanford-corenlp-3.6.0*.jar next to it.
     #[arg(long)]
     pub spice_jar: Option<PathBuf>,
+    /// Prompts in words from `aigen generate --explain` (`<out>.prompts.jsonl`), shown on each
+    /// item's page beside the generated and human instructions.
+    #[arg(long)]
+    pub prompts: Option<PathBuf>,
     /// Page title [default: "<predictions> on <split>"].
     #[arg(long)]
     pub title: Option<String>,
@@ -88,6 +92,10 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             train: None,
         },
         title: args.title,
+        prompts: match &args.prompts {
+            Some(p) => Some(aigen_data::prompt::load_prompts_jsonl(p)?),
+            None => None,
+        },
     };
     let summary = write_report(&config, &args.out)?;
     eprintln!(

@@ -1,7 +1,7 @@
 //! `aigen train`: MLE pretraining then adversarial fine-tuning, resumable.
 
 use crate::Outcome;
-use aigen_train::config::DatasetKind;
+use aigen_train::config::{DatasetKind, Setting};
 use aigen_train::trainer::{Event, Observer, Stage};
 use aigen_train::{Limits, TrainConfig, Trainer};
 use anyhow::{bail, Context};
@@ -37,6 +37,10 @@ pub struct Args {
     pub mle_steps: Option<u64>,
     #[arg(long)]
     pub adversarial_steps: Option<u64>,
+    /// What the generator is told about a REVERIE goal: `benchmark` (the paper's task: the
+    /// target is one of the listed objects) or `known-goal` (augmentation: its name goes first).
+    #[arg(long, value_parser = ["benchmark", "known-goal"])]
+    pub setting: Option<String>,
     /// Ablation: no object names in the prompt.
     #[arg(long)]
     pub no_objects: bool,
@@ -88,6 +92,13 @@ impl Args {
         }
         if let Some(s) = self.adversarial_steps {
             c.adversarial.steps = s;
+        }
+        if let Some(s) = &self.setting {
+            c.prefix.setting = if s == "benchmark" {
+                Setting::Benchmark
+            } else {
+                Setting::KnownGoal
+            };
         }
         c.prefix.use_objects &= !self.no_objects;
         c.prefix.use_visual &= !self.no_visual;
