@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-const MODELS: [&str; 1] = ["reverie-speaker"];
+const MODELS: [&str; 2] = ["reverie-speaker", "reverie-speaker-known-goal"];
 
 fn model_dir(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
