@@ -64,6 +64,11 @@ for dataset, names in [("reverie", ["reverie-benchmark", "reverie-known-goal"]),
             p = PAPER[split]
             print(f"| AIGeN paper (benchmark, images + detections) | {p[0]:.3f} | - | {p[1]:.3f} | "
                   f"{p[2]:.3f} | {p[3]:.3f} | - | - | - |")
+        gt = os.path.join(HERE, "..", dataset, f"gt_{split}_eval.json")
+        if os.path.exists(gt):
+            d = json.load(open(gt))["diversity"]
+            print(f"| ground truth (first instruction per item; `experiments/ground_truth.sh`) | - | - | - | - | - | "
+                  f"{d['mean_length']:.1f} | {d['distinct_unigrams']} | {d['div2']:.3f} |")
         h = HUMAN[(dataset, split)]
         print(f"| human (leave-one-out, refs by `{'id' if dataset == 'reverie' else 'path_id'}`) | "
               f"{h[0]:.3f} | {h[1]:.3f} | {h[2]:.3f} | {h[3]:.3f} | {h[4]:.3f} | - | - | - |")

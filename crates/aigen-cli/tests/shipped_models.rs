@@ -5,7 +5,11 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-const MODELS: [&str; 2] = ["reverie-speaker", "reverie-speaker-known-goal"];
+const MODELS: [&str; 3] = [
+    "reverie-speaker",
+    "reverie-speaker-known-goal",
+    "r2r-speaker",
+];
 
 fn model_dir(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
