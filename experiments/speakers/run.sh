@@ -19,8 +19,8 @@ case "$name" in
     dataset=reverie; R=$AIGEN_DATA/REVERIE
     train=$R/data_v2/REVERIE_train.json
     splits=(val_seen="$R/REVERIE_val_seen.json" val_unseen="$R/REVERIE_val_unseen.json")
-    model=models/${name/reverie-benchmark/reverie-speaker}
-    model=${model/reverie-known-goal/reverie-speaker-known-goal} ;;
+    model=models/reverie-speaker
+    [ "$name" = reverie-known-goal ] && model=models/reverie-speaker-known-goal ;;
   r2r)
     dataset=r2r; R=$AIGEN_DATA/R2R
     train=$R/R2R_train.json

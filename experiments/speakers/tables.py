@@ -28,10 +28,9 @@ def fmt(ev, key):
 
 def row(label, ev):
     d = ev["diversity"]
-    long40 = ""
     return (f"| {label} | {fmt(ev, 'Bleu_1')} | {fmt(ev, 'Bleu_4')} | {fmt(ev, 'METEOR')} | "
             f"{fmt(ev, 'ROUGE_L')} | {fmt(ev, 'CIDEr')} | {d['mean_length']:.1f} | "
-            f"{d['distinct_unigrams']} | {d['div2']:.3f}{long40} |")
+            f"{d['distinct_unigrams']} | {d['div2']:.3f} |")
 
 
 def long_outputs(name, split):

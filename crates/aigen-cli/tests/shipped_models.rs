@@ -32,11 +32,15 @@ fn sha256_hex(path: &Path) -> String {
         .collect()
 }
 
-fn aigen(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_aigen"))
+fn run(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_aigen"))
         .args(args)
         .output()
-        .expect("the aigen binary runs");
+        .expect("the aigen binary runs")
+}
+
+fn aigen(args: &[&str]) -> String {
+    let out = run(args);
     assert!(
         out.status.success(),
         "aigen {args:?}: {}",
@@ -159,20 +163,28 @@ fn shipped_models_reproduce_their_card_scores_on_50_items() {
             assert_eq!(first["setting"], setting, "{name}");
         }
         if name == "reverie-speaker" {
+            let report = |prompts: &str, site: &Path| {
+                run(&[
+                    "report",
+                    "--split",
+                    items_s,
+                    "--preds",
+                    preds_s,
+                    "--data-root",
+                    data_s,
+                    "--prompts",
+                    prompts,
+                    "--out",
+                    site.to_str().unwrap(),
+                ])
+            };
             let site = tmp.path().join("site");
-            aigen(&[
-                "report",
-                "--split",
-                items_s,
-                "--preds",
-                preds_s,
-                "--data-root",
-                data_s,
-                "--prompts",
-                &format!("{gen_s}.prompts.jsonl"),
-                "--out",
-                site.to_str().unwrap(),
-            ]);
+            let out = report(&format!("{gen_s}.prompts.jsonl"), &site);
+            assert!(
+                out.status.success(),
+                "{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
             let object = first["objects"][0].as_str().unwrap().to_owned();
             let id = first["id"].as_str().unwrap().to_owned();
             let page = walk(&site)
@@ -182,6 +194,18 @@ fn shipped_models_reproduce_their_card_scores_on_50_items() {
                 .expect("a page for the first item");
             assert!(page.contains("What the speaker was told"), "{page}");
             assert!(page.contains(&format!("<li>{object}</li>")), "{page}");
+
+            // A prompts file that misses an item is refused, naming the file and the item.
+            let partial = tmp.path().join("partial.prompts.jsonl");
+            let rest: String = prompts.lines().skip(1).map(|l| format!("{l}\n")).collect();
+            std::fs::write(&partial, rest).unwrap();
+            let out = report(partial.to_str().unwrap(), &tmp.path().join("site2"));
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{err}");
+            assert!(
+                err.contains("partial.prompts.jsonl") && err.contains(&format!("`{id}`")),
+                "{err}"
+            );
         }
     }
 }

@@ -16,7 +16,7 @@ use crate::map::{
 };
 use aigen_data::annotations::{load_episodes, Episode, Grouping};
 use aigen_data::objects::{ObjectSource, ObjectTable};
-use aigen_data::prompt::PromptExplanation;
+use aigen_data::prompt::{load_prompts_jsonl, PromptExplanation};
 use aigen_data::trajectory::{trajectory_views, TrajectoryViews};
 use aigen_data::{GraphSet, NavGraph};
 use aigen_metrics::evaluate::{evaluate, Options, Outcome, Report};
@@ -51,8 +51,9 @@ pub struct ReportConfig {
     pub evaluation: Options,
     /// Page title; default names the split and predictions files.
     pub title: Option<String>,
-    /// Each trajectory's prompt in words (`aigen generate --explain`), by trajectory id.
-    pub prompts: Option<BTreeMap<String, PromptExplanation>>,
+    /// `<out>.prompts.jsonl` of `aigen generate --explain`: each trajectory's prompt in words,
+    /// shown on its page; it must hold a prompt for every item of the predictions.
+    pub prompts: Option<PathBuf>,
 }
 
 /// What was written.
@@ -163,6 +164,10 @@ pub fn write_report(config: &ReportConfig, out: &Path) -> Result<Summary> {
         Some(dir) => Some(load_run_log(dir)?),
         None => None,
     };
+    let prompts = match &config.prompts {
+        Some(path) => Some(load_item_prompts(path, &set.keys, &episodes, &episode_of)?),
+        None => None,
+    };
 
     // File names, unique even when two ids differ only in characters `slug` replaces.
     let mut used: HashSet<String> = HashSet::new();
@@ -256,7 +261,7 @@ pub fn write_report(config: &ReportConfig, out: &Path) -> Result<Summary> {
             discriminator: scores[i],
             cider_rank: ranks.as_ref().map(|r| (r[i], set.keys.len())),
             objects: config.objects.as_ref(),
-            prompt: config.prompts.as_ref().and_then(|m| m.get(&ep.item_id)),
+            prompt: prompts.as_ref().and_then(|m| m.get(&ep.item_id)),
             images,
             previous: i.checked_sub(1).map(|p| (&set.keys[p], &files[p])),
             next: set.keys.get(i + 1).map(|k| (k, &files[i + 1])),
@@ -489,6 +494,33 @@ struct IndexPage<'a> {
     scans: usize,
     images_copied: usize,
     steps_without_image: usize,
+}
+
+/// The prompts file, checked to cover every reported item (a file from another split or
+/// another input would otherwise leave the pages silently without it).
+fn load_item_prompts(
+    path: &Path,
+    keys: &[String],
+    episodes: &[Episode],
+    episode_of: &HashMap<String, usize>,
+) -> Result<BTreeMap<String, PromptExplanation>> {
+    let prompts = load_prompts_jsonl(path)?;
+    for key in keys {
+        if let Some(&i) = episode_of.get(key) {
+            let id = &episodes[i].item_id;
+            if !prompts.contains_key(id) {
+                return Err(ReportError::Field {
+                    path: path.to_owned(),
+                    record: format!("item `{key}`"),
+                    field: "id".into(),
+                    message: format!(
+                        "no prompt for trajectory `{id}` (was this file written for another input?)"
+                    ),
+                });
+            }
+        }
+    }
+    Ok(prompts)
 }
 
 struct ItemPage<'a> {

@@ -11,9 +11,9 @@ use crate::error::{Result, TrainError};
 use aigen_data::annotations::{episodes_from_value, load_episodes, Episode};
 use aigen_data::demo::{DemoConfig, DemoWorld};
 use aigen_data::features::{open_store, FeatureStore, OpenOptions};
-use aigen_data::objects::{display_name, ObjectSource, ObjectTable};
+use aigen_data::objects::{display_name, ObjectSource, ObjectTable, ViewpointObject};
 pub use aigen_data::prompt::{PromptExplanation, StepExplanation};
-use aigen_data::trajectory::trajectory_views;
+use aigen_data::trajectory::{trajectory_views, TrajectoryViews};
 use aigen_data::{GraphSet, ScanId, ViewpointId};
 use aigen_metrics::protocol::clean_line_breaks;
 use aigen_model::batch::{StepGeometry, TrajectoryInput};
@@ -77,7 +77,7 @@ impl Conditioning {
         self.features.as_ref().map(|f| f.dim()).unwrap_or(0)
     }
 
-    /// The object names of a trajectory's prompt, in prompt order (see `PrefixOptions`).
+    /// The object names of a trajectory's prompt, in prompt order (see [`Setting`]).
     pub fn object_names(
         &mut self,
         t: &TrajectoryRef,
@@ -86,16 +86,19 @@ impl Conditioning {
         let Some(objects) = &self.objects else {
             return Vec::new();
         };
-        let mut names: Vec<String> = Vec::new();
-        let push = |n: String, names: &mut Vec<String>| {
-            if !names.contains(&n) {
-                names.push(n);
-            }
-        };
         let goal = &t.path[t.path.len() - 1];
-        let per_step = matches!(self.options.objects, ObjectMode::PerStep | ObjectMode::Both);
+        let per_step: Vec<&ViewpointObject> =
+            if matches!(self.options.objects, ObjectMode::PerStep | ObjectMode::Both) {
+                steps
+                    .iter()
+                    .flat_map(|(vp, view)| objects.view_objects(t.scan, vp, *view))
+                    .collect()
+            } else {
+                Vec::new()
+            };
         let final_pano = matches!(self.options.objects, ObjectMode::Final | ObjectMode::Both);
-        match self.options.setting {
+        let mut names: Vec<String> = Vec::new();
+        let ordered: Vec<&ViewpointObject> = match self.options.setting {
             Setting::KnownGoal => {
                 let target = t.obj_name.clone().or_else(|| {
                     t.objid
@@ -103,60 +106,57 @@ impl Conditioning {
                         .and_then(|o| objects.object_name(t.scan, goal, o))
                         .map(display_name)
                 });
-                if let Some(name) = target {
-                    push(name, &mut names);
-                }
-                if per_step {
-                    for (vp, view) in steps {
-                        for o in objects.view_objects(t.scan, vp, *view) {
-                            push(o.display_name(), &mut names);
-                        }
-                    }
-                }
+                names.extend(target);
+                let mut list = per_step;
                 if final_pano {
-                    for o in objects.panorama_objects(t.scan, goal) {
-                        push(o.display_name(), &mut names);
-                    }
+                    list.extend(objects.panorama_objects(t.scan, goal));
                 }
+                list
             }
+            // The goal is among the final panorama's objects: they go first (so the cap never
+            // drops them), ordered by where they are, as a detector would report them.
             Setting::Benchmark => {
-                // The goal is among the final panorama's objects: they go first (so the cap
-                // never drops them), ordered by where they are, as a detector would report.
+                let mut list = Vec::new();
                 if final_pano {
                     let heading_bin = steps.last().map(|s| s.1 % 12).unwrap_or(0);
-                    for o in final_panorama_by_direction(objects, t.scan, goal, heading_bin) {
-                        push(o.display_name(), &mut names);
-                    }
+                    list = final_panorama_by_direction(objects, t.scan, goal, heading_bin);
                 }
-                if per_step {
-                    for (vp, view) in steps {
-                        for o in objects.view_objects(t.scan, vp, *view) {
-                            push(o.display_name(), &mut names);
-                        }
-                    }
-                }
+                list.extend(per_step);
+                list
+            }
+        };
+        for o in ordered {
+            let n = o.display_name();
+            if !names.contains(&n) {
+                names.push(n);
             }
         }
         names.truncate(self.options.max_objects);
         names
     }
 
-    /// The prompt in words (`aigen generate --explain`): the object names in prompt order and
-    /// the per-step geometry, exactly as [`Conditioning::input`] builds them (`id` left empty
-    /// for the caller).
-    pub fn explain(&mut self, t: &TrajectoryRef) -> Result<PromptExplanation> {
+    /// The steps of a trajectory and its object names in prompt order: the part of the prompt
+    /// that [`Conditioning::input`] encodes and [`Conditioning::explain`] writes out.
+    fn views_and_names(&mut self, t: &TrajectoryRef) -> Result<(TrajectoryViews, Vec<String>)> {
         let graph = self.graphs.get(t.scan, t.context)?;
         let views = trajectory_views(graph, t.path, t.heading, t.context)?;
-        let steps: Vec<(ViewpointId, usize)> = views
-            .steps
-            .iter()
-            .map(|s| (s.viewpoint.clone(), s.view_index))
-            .collect();
-        let objects = if self.options.use_objects {
+        let names = if self.options.use_objects {
+            let steps: Vec<(ViewpointId, usize)> = views
+                .steps
+                .iter()
+                .map(|s| (s.viewpoint.clone(), s.view_index))
+                .collect();
             self.object_names(t, &steps)
         } else {
             Vec::new()
         };
+        Ok((views, names))
+    }
+
+    /// The prompt in words (`aigen generate --explain`), exactly as [`Conditioning::input`]
+    /// builds it (`id` left empty for the caller).
+    pub fn explain(&mut self, t: &TrajectoryRef) -> Result<PromptExplanation> {
+        let (views, objects) = self.views_and_names(t)?;
         let round = |x: f64, k: f64| (x * k).round() / k;
         Ok(PromptExplanation {
             id: String::new(),
@@ -183,8 +183,7 @@ impl Conditioning {
         t: &TrajectoryRef,
         tokenizer: &TextTokenizer,
     ) -> Result<TrajectoryInput> {
-        let graph = self.graphs.get(t.scan, t.context)?;
-        let views = trajectory_views(graph, t.path, t.heading, t.context)?;
+        let (views, names) = self.views_and_names(t)?;
         let geometry: Vec<StepGeometry> = views
             .steps
             .iter()
@@ -195,19 +194,15 @@ impl Conditioning {
                 level: s.level as f32,
             })
             .collect();
-        let steps: Vec<(ViewpointId, usize)> = views
-            .steps
-            .iter()
-            .map(|s| (s.viewpoint.clone(), s.view_index))
-            .collect();
         let mut visual = Vec::new();
         if self.options.use_visual {
             let store = self.features.as_ref().ok_or_else(|| {
                 TrainError::Dataset("prefix.use_visual needs data.features".into())
             })?;
-            for (vp, view) in &steps {
+            for s in &views.steps {
+                let (vp, view) = (&s.viewpoint, s.view_index);
                 let f = store.get(t.scan, vp)?;
-                visual.extend_from_slice(f.view(*view).ok_or_else(|| {
+                visual.extend_from_slice(f.view(view).ok_or_else(|| {
                     TrainError::Dataset(format!(
                         "{}: features of {vp} have no view {view}",
                         t.context
@@ -216,7 +211,6 @@ impl Conditioning {
             }
         }
         let object_tokens = if self.options.use_objects {
-            let names = self.object_names(t, &steps);
             let refs: Vec<&str> = names.iter().map(String::as_str).collect();
             tokenizer.object_tokens(&refs)?
         } else {
@@ -238,7 +232,7 @@ fn final_panorama_by_direction<'o>(
     scan: &ScanId,
     goal: &ViewpointId,
     heading_bin: usize,
-) -> Vec<&'o aigen_data::objects::ViewpointObject> {
+) -> Vec<&'o ViewpointObject> {
     let offset = |v: usize| {
         let d = (v % 12 + 12 - heading_bin) % 12;
         d.min(12 - d)
@@ -538,6 +532,49 @@ mod tests {
             }
         }
         (swaps, changed)
+    }
+
+    #[test]
+    fn final_panorama_is_ordered_by_direction_then_box_size() {
+        let obj = |id: &str, name: &str, views: &[(usize, f64)]| ViewpointObject {
+            obj_id: id.into(),
+            name: name.into(),
+            views: views
+                .iter()
+                .map(|&(v, side)| (v, Some([0.0, 0.0, side, side])))
+                .collect(),
+        };
+        let (scan, goal) = (ScanId::from("s"), ViewpointId::from("g"));
+        let mut table = ObjectTable::default();
+        table
+            .insert(
+                aigen_data::ids::scan_viewpoint_key(&scan, &goal),
+                vec![
+                    obj("1", "behind", &[(18, 400.0)]),
+                    obj("2", "ahead, big", &[(12, 10.0), (30, 500.0)]),
+                    obj("3", "one column right", &[(25, 300.0)]),
+                    obj("4", "ahead", &[(0, 200.0)]),
+                    obj("5", "left, far", &[(9, 50.0)]),
+                ],
+                "t",
+            )
+            .unwrap();
+        let names: Vec<&str> = final_panorama_by_direction(&table, &scan, &goal, 0)
+            .iter()
+            .map(|o| o.name.as_str())
+            .collect();
+        // Offsets from heading column 0 (any elevation): 2 and 4 are ahead, 2 with the larger
+        // box (its largest in any view); 3 is one column away, 5 three, 1 six.
+        assert_eq!(
+            names,
+            [
+                "ahead, big",
+                "ahead",
+                "one column right",
+                "left, far",
+                "behind"
+            ]
+        );
     }
 
     #[test]

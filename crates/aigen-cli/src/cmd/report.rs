@@ -92,10 +92,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             train: None,
         },
         title: args.title,
-        prompts: match &args.prompts {
-            Some(p) => Some(aigen_data::prompt::load_prompts_jsonl(p)?),
-            None => None,
-        },
+        prompts: args.prompts,
     };
     let summary = write_report(&config, &args.out)?;
     eprintln!(
