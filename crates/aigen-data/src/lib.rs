@@ -16,6 +16,7 @@ pub mod prompt;
 pub mod sample;
 pub mod shard;
 pub mod stats;
+pub mod trainlog;
 pub mod trajectory;
 pub mod validate;
 

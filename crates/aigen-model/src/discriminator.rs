@@ -4,6 +4,12 @@
 //! (`bert.embeddings.word_embeddings`) is over the *generator's* vocabulary, so an instruction
 //! may arrive as ids or as distributions (`probs x E`, Gumbel-softmax samples) and gradients
 //! flow back into the generator. Its transformer layers can start from a pretrained BERT.
+//!
+//! Two options exist for the adversarial stage's diagnosis: pooling over the instruction's
+//! positions only (so a short fake does not dilute its text among prefix positions), and
+//! minibatch discrimination (Salimans et al. 2016): each item's closeness to the other items of
+//! its batch joins the head's input, so a generator that writes one template for every
+//! trajectory is visible to D.
 
 use crate::batch::{positions_from_mask, PrefixTensors};
 use crate::bert::{self, BertInput, BertModel};
@@ -25,7 +31,27 @@ pub struct DiscriminatorConfig {
     pub prefix: PrefixConfig,
     /// BOS of the generator vocabulary, separating prefix and instruction.
     pub bos_token_id: i64,
+    /// Which positions the head's mean pools over.
+    #[serde(default)]
+    pub pooling: Pooling,
+    /// Minibatch-discrimination kernels (0 = off).
+    #[serde(default)]
+    pub minibatch_features: i64,
 }
+
+/// Positions the discriminator's mean pooling reads.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Pooling {
+    /// Prefix, BOS and instruction (the original discriminator).
+    #[default]
+    All,
+    /// The instruction's positions only.
+    Text,
+}
+
+/// Width of each minibatch-discrimination kernel's projection.
+const MINIBATCH_KERNEL_DIMS: i64 = 8;
 
 impl DiscriminatorConfig {
     pub fn validate(&self) -> Result<()> {
@@ -40,6 +66,12 @@ impl DiscriminatorConfig {
                 ),
             ));
         }
+        if self.minibatch_features < 0 {
+            return Err(ModelError::config(
+                "minibatch_features",
+                format!("{} is negative", self.minibatch_features),
+            ));
+        }
         Ok(())
     }
 }
@@ -52,13 +84,43 @@ pub enum Instruction<'a> {
     Soft { probs: &'a Tensor, mask: &'a Tensor },
 }
 
+/// For each item and kernel, the mean over the *other* items of the batch of
+/// `exp(-|T_i - T_j|_1)` with `T = pooled W` split into kernels: near 1 when the batch's items
+/// look alike. A batch of one has nothing to compare with and gets zeros.
+///
+/// # Shapes
+/// `pooled: (B, H)`, `w: (H, K * C)` -> `(B, K)`.
+fn minibatch_closeness(pooled: &Tensor, w: &Tensor) -> Tensor {
+    let b = pooled.size()[0];
+    let k = w.size()[1] / MINIBATCH_KERNEL_DIMS;
+    let t = pooled.matmul(w).view([b, k, MINIBATCH_KERNEL_DIMS]);
+    let diff = (t.unsqueeze(1) - t.unsqueeze(0))
+        .abs()
+        .sum_dim_intlist(-1i64, false, t.kind());
+    let close = (-diff).exp();
+    let eye = Tensor::eye(b, (t.kind(), t.device())).unsqueeze(-1);
+    let off_diagonal: Tensor = eye.ones_like() - &eye;
+    let others = (close * off_diagonal).sum_dim_intlist(1i64, false, t.kind());
+    others / ((b - 1).max(1) as f64)
+}
+
 /// Parameters: `bert.*` (HF names), `prefix.*`, `head.*`.
 pub struct Discriminator {
     pub vs: VarStore,
     pub bert: BertModel,
     pub prefix: TrajectoryPrefix,
     head: Linear,
+    /// Minibatch-discrimination projection `(H, K * C)`, when enabled.
+    minibatch: Option<Tensor>,
     pub config: DiscriminatorConfig,
+}
+
+/// The head's logits and the pooled features they were computed from (for feature matching).
+pub struct Judgement {
+    /// `(B)`.
+    pub logits: Tensor,
+    /// `(B, H)`.
+    pub pooled: Tensor,
 }
 
 impl Discriminator {
@@ -74,12 +136,29 @@ impl Discriminator {
             c.initializer_range,
             c.layer_norm_eps,
         )?;
-        let head = Linear::new(vs.root() / "head", c.hidden_size, 1, c.initializer_range);
+        let k = config.minibatch_features;
+        let head = Linear::new(
+            vs.root() / "head",
+            c.hidden_size + k,
+            1,
+            c.initializer_range,
+        );
+        let minibatch = (k > 0).then(|| {
+            (vs.root() / "minibatch").var(
+                "weight",
+                &[c.hidden_size, k * MINIBATCH_KERNEL_DIMS],
+                tch::nn::Init::Randn {
+                    mean: 0.0,
+                    stdev: c.initializer_range,
+                },
+            )
+        });
         Ok(Discriminator {
             vs,
             bert,
             prefix,
             head,
+            minibatch,
             config: config.clone(),
         })
     }
@@ -94,6 +173,16 @@ impl Discriminator {
         instruction: Instruction,
         train: bool,
     ) -> Result<Tensor> {
+        Ok(self.judge(prefix, instruction, train)?.logits)
+    }
+
+    /// [`Self::logits`] with the pooled features.
+    pub fn judge(
+        &self,
+        prefix: &PrefixTensors,
+        instruction: Instruction,
+        train: bool,
+    ) -> Result<Judgement> {
         let wte = &self.bert.word_embeddings;
         let (te, tmask) = match instruction {
             Instruction::Ids { ids, mask } => (self.prefix.embed_text(ids, wte), mask),
@@ -133,10 +222,26 @@ impl Discriminator {
             attention_mask: Some(&mask),
         };
         let hidden = self.bert.forward(&input, train)?;
-        let m = mask.to_kind(hidden.kind()).unsqueeze(-1);
+        let pool_mask = match self.config.pooling {
+            Pooling::All => mask,
+            Pooling::Text => {
+                Tensor::cat(&[prefix.mask.zeros_like(), tmask.to_kind(Kind::Int64)], 1)
+            }
+        };
+        let m = pool_mask.to_kind(hidden.kind()).unsqueeze(-1);
         let pooled = (&hidden * &m).sum_dim_intlist(1, false, hidden.kind())
-            / m.sum_dim_intlist(1, false, m.kind());
-        Ok(self.head.forward(&pooled).squeeze_dim(-1))
+            / m.sum_dim_intlist(1, false, m.kind()).clamp_min(1.0);
+        let features = match &self.minibatch {
+            Some(w) => Tensor::cat(
+                &[pooled.shallow_clone(), minibatch_closeness(&pooled, w)],
+                1,
+            ),
+            None => pooled.shallow_clone(),
+        };
+        Ok(Judgement {
+            logits: self.head.forward(&features).squeeze_dim(-1),
+            pooled,
+        })
     }
 
     /// `D(I, x) = sigmoid(logits)`.

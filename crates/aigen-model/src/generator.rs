@@ -6,11 +6,18 @@ use crate::batch::{positions_from_mask, PrefixTensors, TextBatch};
 use crate::config::Gpt2Config;
 use crate::decode::{decode, DecodeOptions, DecodeStart, Decoded};
 use crate::error::{ModelError, Result};
-use crate::gpt2::{Gpt2Input, Gpt2Model};
+use crate::gpt2::{Gpt2Input, Gpt2Model, GrowingCache};
 use crate::prefix::{PrefixConfig, TrajectoryPrefix};
 use serde::{Deserialize, Serialize};
 use tch::nn::VarStore;
 use tch::{Device, Kind, Tensor};
+
+/// A differentiable rollout in progress ([`Generator::rollout_start`]).
+pub struct RolloutState {
+    cache: GrowingCache,
+    /// `(B, 1)` position of the next token.
+    next_position: Tensor,
+}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -194,6 +201,67 @@ impl Generator {
     ) -> Result<Tensor> {
         let h = self.forward_text(prefix, TextInput::Soft(probs), mask, train)?;
         Ok(self.lm.logits(&h))
+    }
+
+    /// Starts a differentiable rollout: the prefix through the decoder, returning the state
+    /// and the next-token logits at BOS.
+    ///
+    /// # Shapes
+    /// `prefix: (B, P)` -> logits `(B, V)`.
+    pub fn rollout_start(
+        &self,
+        prefix: &PrefixTensors,
+        train: bool,
+    ) -> Result<(RolloutState, Tensor)> {
+        let (embeds, mask, positions) = self.prefix_state(prefix)?;
+        let mut cache = GrowingCache::new(&self.config.gpt2);
+        let padded = mask.min().int64_value(&[]) == 0;
+        let input = Gpt2Input {
+            embeds: &embeds,
+            position_ids: &positions,
+            attention_mask: padded.then_some(&mask),
+        };
+        let hidden = self.lm.forward_growing(&input, &mut cache, train)?;
+        let last = hidden.select(1, hidden.size()[1] - 1);
+        let next_position = mask.sum_dim_intlist(1, true, Kind::Int64);
+        Ok((
+            RolloutState {
+                cache,
+                next_position,
+            },
+            self.lm.logits(&last),
+        ))
+    }
+
+    /// Feeds one soft (or one-hot) token per row and returns the next-token logits; equal to
+    /// [`Self::soft_logits`] over the whole history, at one position's cost.
+    ///
+    /// # Shapes
+    /// `probs: (B, V)` -> `(B, V)`.
+    pub fn rollout_next(
+        &self,
+        state: &mut RolloutState,
+        probs: &Tensor,
+        train: bool,
+    ) -> Result<Tensor> {
+        let v = self.config.gpt2.vocab_size;
+        if probs.size().len() != 2 || probs.size()[1] != v {
+            return Err(ModelError::input(
+                "probs",
+                format!("soft tokens {:?} are not (B, V={v})", probs.size()),
+            ));
+        }
+        let embeds = self
+            .prefix
+            .embed_soft_text(&probs.unsqueeze(1), &self.lm.wte);
+        let input = Gpt2Input {
+            embeds: &embeds,
+            position_ids: &state.next_position,
+            attention_mask: None,
+        };
+        let hidden = self.lm.forward_growing(&input, &mut state.cache, train)?;
+        state.next_position = &state.next_position + 1;
+        Ok(self.lm.logits(&hidden.select(1, 0)))
     }
 
     /// Decodes one instruction per trajectory (no autograd; see [`crate::decode`]).

@@ -88,6 +88,42 @@ impl KvCache {
     }
 }
 
+/// Keys and values grown by concatenation, one entry per layer: each step allocates anew, so
+/// unlike [`KvCache`] nothing is written in place and autograd can run through it (the
+/// differentiable rollouts of adversarial training).
+#[derive(Debug)]
+pub struct GrowingCache {
+    layers: Vec<Option<(Tensor, Tensor)>>,
+    /// `(B, len)` key validity, kept once any input had padding.
+    valid: Option<Tensor>,
+    len: i64,
+}
+
+impl GrowingCache {
+    pub fn new(cfg: &Gpt2Config) -> Self {
+        GrowingCache {
+            layers: (0..cfg.n_layer).map(|_| None).collect(),
+            valid: None,
+            len: 0,
+        }
+    }
+
+    pub fn len(&self) -> i64 {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+}
+
+/// Where an attention layer keeps its keys and values across calls.
+enum Cache<'a> {
+    None,
+    Fixed(&'a mut Tensor, &'a mut Tensor, i64),
+    Growing(&'a mut Option<(Tensor, Tensor)>),
+}
+
 #[derive(Debug)]
 struct Attention {
     c_attn: Conv1D,
@@ -97,21 +133,24 @@ struct Attention {
 }
 
 impl Attention {
-    fn forward(
-        &self,
-        x: &Tensor,
-        mask: &AttnMask,
-        cache: Option<(&mut Tensor, &mut Tensor, i64)>,
-        train: bool,
-    ) -> Tensor {
+    fn forward(&self, x: &Tensor, mask: &AttnMask, cache: Cache, train: bool) -> Tensor {
         let qkv = self.c_attn.forward(x).chunk(3, 2);
         let q = split_heads(&qkv[0], self.heads);
         let k = split_heads(&qkv[1], self.heads);
         let v = split_heads(&qkv[2], self.heads);
         let p = if train { self.dropout } else { 0.0 };
         let y = match cache {
-            None => mask.attend(&q, &k, &v, p),
-            Some((kc, vc, past)) => {
+            Cache::None => mask.attend(&q, &k, &v, p),
+            Cache::Growing(slot) => {
+                let (keys, values) = match slot.take() {
+                    Some((kp, vp)) => (Tensor::cat(&[kp, k], 2), Tensor::cat(&[vp, v], 2)),
+                    None => (k, v),
+                };
+                let y = mask.attend(&q, &keys, &values, p);
+                *slot = Some((keys, values));
+                y
+            }
+            Cache::Fixed(kc, vc, past) => {
                 let t = k.size()[2];
                 kc.narrow(2, past, t).copy_(&k);
                 vc.narrow(2, past, t).copy_(&v);
@@ -161,13 +200,7 @@ impl Block {
         }
     }
 
-    fn forward(
-        &self,
-        x: &Tensor,
-        mask: &AttnMask,
-        cache: Option<(&mut Tensor, &mut Tensor, i64)>,
-        train: bool,
-    ) -> Tensor {
+    fn forward(&self, x: &Tensor, mask: &AttnMask, cache: Cache, train: bool) -> Tensor {
         let x = x + self.attn.forward(&self.ln_1.forward(x), mask, cache, train);
         let h = self.act.apply(&self.c_fc.forward(&self.ln_2.forward(&x)));
         &x + self.mlp_proj.forward(&h).dropout(self.dropout, train)
@@ -274,7 +307,7 @@ impl Gpt2Model {
             None => {
                 let mask = AttnMask::causal(input.attention_mask, 0, t);
                 for block in &self.blocks {
-                    x = block.forward(&x, &mask, None, train);
+                    x = block.forward(&x, &mask, Cache::None, train);
                 }
             }
             Some(cache) => {
@@ -292,11 +325,57 @@ impl Gpt2Model {
                 let mask = AttnMask::causal(valid.as_ref(), past, t);
                 for (i, block) in self.blocks.iter().enumerate() {
                     let (k, v) = (&mut cache.keys[i], &mut cache.values[i]);
-                    x = block.forward(&x, &mask, Some((k, v, past)), train);
+                    x = block.forward(&x, &mask, Cache::Fixed(k, v, past), train);
                 }
                 cache.len += t;
             }
         }
+        Ok(self.ln_f.forward(&x))
+    }
+
+    /// [`Self::forward`] through a [`GrowingCache`] (autograd-safe incremental decoding):
+    /// the new tokens are positions `cache.len() .. cache.len() + T`.
+    pub fn forward_growing(
+        &self,
+        input: &Gpt2Input,
+        cache: &mut GrowingCache,
+        train: bool,
+    ) -> Result<Tensor> {
+        let (b, t, _) = input.embeds.size3().map_err(|_| {
+            ModelError::input(
+                "embeds",
+                format!("expected (B, T, H), got {:?}", input.embeds.size()),
+            )
+        })?;
+        let past = cache.len;
+        if past + t > self.config.n_positions {
+            return Err(ModelError::input(
+                "embeds",
+                format!(
+                    "{past} + {t} positions exceed n_positions {}",
+                    self.config.n_positions
+                ),
+            ));
+        }
+        let device = input.embeds.device();
+        if input.attention_mask.is_some() || cache.valid.is_some() {
+            let old = cache
+                .valid
+                .take()
+                .unwrap_or_else(|| Tensor::ones([b, past], (Kind::Int64, device)));
+            let new = input.attention_mask.map_or_else(
+                || Tensor::ones([b, t], (Kind::Int64, device)),
+                |m| m.to_kind(Kind::Int64),
+            );
+            cache.valid = Some(Tensor::cat(&[old, new], 1));
+        }
+        let positions = Tensor::embedding(&self.wpe, input.position_ids, -1, false, false);
+        let mut x = (input.embeds + positions).dropout(self.config.embd_pdrop, train);
+        let mask = AttnMask::causal(cache.valid.as_ref(), past, t);
+        for (block, slot) in self.blocks.iter().zip(cache.layers.iter_mut()) {
+            x = block.forward(&x, &mask, Cache::Growing(slot), train);
+        }
+        cache.len += t;
         Ok(self.ln_f.forward(&x))
     }
 

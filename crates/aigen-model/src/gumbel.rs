@@ -32,14 +32,24 @@ impl GumbelSoftmax {
     /// # Shapes
     /// `logits, uniform: (B, T, V)` -> `(B, T, V)`, rows summing to 1.
     pub fn forward_with_noise(&self, logits: &Tensor, uniform: &Tensor) -> Tensor {
+        self.forward_relaxed(&self.relaxed_with_noise(logits, uniform))
+    }
+
+    /// The relaxed sample `softmax((logits + g) / tau)`, before any straight-through step.
+    pub fn relaxed_with_noise(&self, logits: &Tensor, uniform: &Tensor) -> Tensor {
         let g = -(-uniform.clamp(1e-20, 1.0).log()).log();
-        let y = ((logits + g) / self.temperature).softmax(-1, logits.kind());
+        ((logits + g) / self.temperature).softmax(-1, logits.kind())
+    }
+
+    /// What is fed forward for a relaxed sample `y`: `y` itself, or with `straight_through`
+    /// the one-hot `argmax y` carrying `y`'s gradient.
+    pub fn forward_relaxed(&self, y: &Tensor) -> Tensor {
         if self.straight_through {
             let index = y.argmax(-1, true);
             let hard = y.zeros_like().scatter_value(-1, &index, 1.0);
             hard - y.detach() + y
         } else {
-            y
+            y.shallow_clone()
         }
     }
 

@@ -417,6 +417,46 @@ mod decoding {
             .to_device(Device::Cpu)
     }
 
+    /// The incremental differentiable rollout (growing cache) gives the logits and the
+    /// gradients of the full recomputation it replaces, on left-padded prefixes.
+    #[test]
+    fn growing_cache_rollout_equals_full_recomputation() {
+        let g = generator();
+        let xs = [
+            trajectory(3, vec![3, 4, 5], 0.0),
+            trajectory(1, vec![7], 1.5),
+        ];
+        let prefix = batch(&g, &xs);
+        let soft: Vec<Tensor> = (0..4)
+            .map(|t| {
+                Tensor::randn([2, V], (tch::Kind::Float, Device::Cpu)).softmax(-1, tch::Kind::Float)
+                    * (1.0 + t as f64 * 0.1)
+            })
+            .collect();
+        let leaf = Tensor::stack(&soft, 1).set_requires_grad(true);
+        let (mut state, first) = g.rollout_start(&prefix, false).unwrap();
+        let mut incremental = vec![first];
+        for t in 0..4 {
+            incremental.push(
+                g.rollout_next(&mut state, &leaf.select(1, t), false)
+                    .unwrap(),
+            );
+        }
+        let incremental = Tensor::stack(&incremental, 1);
+        let mut parts = vec![leaf.shallow_clone()];
+        parts.push(Tensor::zeros([2, 1, V], (tch::Kind::Float, Device::Cpu)));
+        let input = Tensor::cat(&parts, 1);
+        let mask = Tensor::ones([2, 5], (tch::Kind::Int64, Device::Cpu));
+        let full = g.soft_logits(&prefix, &input, &mask, false).unwrap();
+        assert_close("rollout logits", &incremental, &full, 1e-5);
+        let w = Tensor::randn([2, 5, V], (tch::Kind::Float, Device::Cpu));
+        let grad = |y: &Tensor| {
+            let loss = (y * &w).sum(tch::Kind::Float);
+            Tensor::run_backward(&[loss], &[&leaf], true, false).remove(0)
+        };
+        assert_close("rollout gradients", &grad(&incremental), &grad(&full), 1e-4);
+    }
+
     /// Greedy without a cache: recompute the whole sequence for every new token.
     fn naive_greedy(g: &Generator, x: &TrajectoryInput, max_new: usize) -> Vec<i64> {
         let prefix = batch(g, std::slice::from_ref(x));

@@ -10,6 +10,7 @@
 //! - `demo`: a tiny model for the synthetic demo world (quickstart, tests): a couple of minutes.
 
 use crate::error::{Result, TrainError};
+pub use aigen_model::discriminator::Pooling;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -105,6 +106,13 @@ pub struct DiscriminatorSize {
     /// then replace the ones above.
     #[serde(default)]
     pub init_from: Option<PathBuf>,
+    /// Mean pooling over `all` positions (prefix + instruction, the original) or `text` only,
+    /// so that a short fake's few positions are not averaged with the prefix.
+    #[serde(default)]
+    pub pooling: Pooling,
+    /// Minibatch-discrimination kernels (0 = off): D sees how alike the batch's items are.
+    #[serde(default)]
+    pub minibatch_features: i64,
 }
 
 /// Which object names enter the prompt.
@@ -207,6 +215,80 @@ pub struct AdversarialConfig {
     /// Longest generated rollout (tokens, EOS included).
     pub max_rollout_tokens: usize,
     pub grad_clip: f64,
+    /// Start the stage from this trained model directory (generator weights and tokenizer;
+    /// `mle.steps` must be 0), so a variant costs the adversarial steps only.
+    #[serde(default)]
+    pub init_from: Option<PathBuf>,
+    /// Evaluate every N adversarial steps (0 = `eval.every`); the stage also evaluates its
+    /// starting point, so every curve begins at the MLE model.
+    #[serde(default)]
+    pub eval_every: u64,
+    /// Dropout in the generator's differentiable rollout (MLE never saw its own soft history
+    /// with dropout; off keeps the rollout the model that is evaluated).
+    #[serde(default = "yes")]
+    pub rollout_dropout: bool,
+    /// Keep fakes that hit `max_rollout_tokens` without EOS, and reals longer than it, out of
+    /// both losses, so length cannot separate them.
+    #[serde(default)]
+    pub exclude_capped: bool,
+    /// `[low, high]` discriminator accuracy on the step's batch: above `high` its update is
+    /// skipped, below `low` it gets up to `d_extra_updates` more on the same batch.
+    #[serde(default = "full_band")]
+    pub d_accuracy_band: [f64; 2],
+    #[serde(default = "two")]
+    pub d_extra_updates: u64,
+    /// Linear warm-up of the generator's learning rate over its first N updates (0 = none).
+    #[serde(default)]
+    pub lr_generator_warmup_steps: u64,
+    /// Adam beta1 of both optimisers in this stage (default: `mle.beta1`; GANs often use 0.5).
+    #[serde(default)]
+    pub adam_beta1: Option<f64>,
+    /// Target of real instructions in `L_D` (one-sided label smoothing below 1).
+    #[serde(default = "one")]
+    pub real_label: f64,
+    /// Weight in `L_D` of mismatched pairs: another trajectory's real instruction labelled
+    /// fake, so D must judge whether an instruction matches its trajectory (0 = off).
+    #[serde(default)]
+    pub mismatched_negatives: f64,
+    /// Weight in `L_G` of `|mean pooled D features (real) - (fake)|^2` (0 = off).
+    #[serde(default)]
+    pub feature_matching: f64,
+    /// Rollouts per trajectory in each step (with minibatch features, D sees their spread).
+    #[serde(default = "one_usize")]
+    pub samples_per_item: usize,
+    /// `standard` (`L_D = -log(1-D(fake)) - log D(real)`, the paper's) or `relativistic`
+    /// (RSGAN: `-log sigmoid(z_real - z_fake)` and its mirror for G).
+    #[serde(default)]
+    pub loss: AdversarialLoss,
+    /// The rollout samples from `softmax(logits / rollout_temperature)` before the Gumbel
+    /// relaxation (below 1 sharpens toward the greedy decoder that is evaluated).
+    #[serde(default = "one")]
+    pub rollout_temperature: f64,
+}
+
+/// The adversarial objective.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AdversarialLoss {
+    #[default]
+    Standard,
+    Relativistic,
+}
+
+fn yes() -> bool {
+    true
+}
+fn one() -> f64 {
+    1.0
+}
+fn one_usize() -> usize {
+    1
+}
+fn two() -> u64 {
+    2
+}
+fn full_band() -> [f64; 2] {
+    [0.0, 1.0]
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -266,6 +348,8 @@ impl TrainConfig {
                 positions: 512,
                 dropout: 0.1,
                 init_from: None,
+                pooling: Pooling::All,
+                minibatch_features: 0,
             },
             prefix: PrefixOptions {
                 use_visual: false,
@@ -304,6 +388,20 @@ impl TrainConfig {
                 lambda_ce: 1.0,
                 max_rollout_tokens: 48,
                 grad_clip: 1.0,
+                init_from: None,
+                eval_every: 0,
+                rollout_dropout: true,
+                exclude_capped: false,
+                d_accuracy_band: full_band(),
+                d_extra_updates: 2,
+                lr_generator_warmup_steps: 0,
+                adam_beta1: None,
+                real_label: 1.0,
+                mismatched_negatives: 0.0,
+                feature_matching: 0.0,
+                samples_per_item: 1,
+                loss: AdversarialLoss::Standard,
+                rollout_temperature: 1.0,
             },
             eval: EvalConfig {
                 every: 1_000,
@@ -336,7 +434,7 @@ impl TrainConfig {
                     intermediate: 1024,
                     positions: 256,
                     dropout: 0.1,
-                    init_from: None,
+                    ..base.discriminator.clone()
                 },
                 mle: MleConfig {
                     steps: 6_000,
@@ -386,7 +484,7 @@ impl TrainConfig {
                     intermediate: 128,
                     positions: 128,
                     dropout: 0.0,
-                    init_from: None,
+                    ..base.discriminator.clone()
                 },
                 prefix: PrefixOptions {
                     max_objects: 12,
@@ -494,25 +592,86 @@ impl TrainConfig {
                 "must be a multiple of discriminator.heads",
             );
         }
-        if self.mle.batch_size == 0 || self.adversarial.batch_size == 0 || self.eval.batch_size == 0
-        {
-            return bad("mle.batch_size", "batch sizes must be positive");
+        for (key, size) in [
+            ("mle.batch_size", self.mle.batch_size),
+            ("adversarial.batch_size", self.adversarial.batch_size),
+            ("eval.batch_size", self.eval.batch_size),
+            (
+                "adversarial.samples_per_item",
+                self.adversarial.samples_per_item,
+            ),
+            (
+                "adversarial.max_rollout_tokens",
+                self.adversarial.max_rollout_tokens,
+            ),
+        ] {
+            if size == 0 {
+                return bad(key, "must be at least 1");
+            }
         }
-        if self.mle.lr.is_nan()
-            || self.mle.lr <= 0.0
-            || self.adversarial.lr_generator.is_nan()
-            || self.adversarial.lr_generator <= 0.0
-            || self.adversarial.lr_discriminator.is_nan()
-            || self.adversarial.lr_discriminator <= 0.0
-        {
-            return bad("mle.lr", "learning rates must be positive");
-        }
-        if self.adversarial.gumbel_temperature_start <= 0.0
-            || self.adversarial.gumbel_temperature_end <= 0.0
-        {
-            return bad(
+        let a = &self.adversarial;
+        for (key, value) in [
+            ("mle.lr", self.mle.lr),
+            ("adversarial.lr_generator", a.lr_generator),
+            ("adversarial.lr_discriminator", a.lr_discriminator),
+            (
                 "adversarial.gumbel_temperature_start",
-                "temperatures must be positive",
+                a.gumbel_temperature_start,
+            ),
+            (
+                "adversarial.gumbel_temperature_end",
+                a.gumbel_temperature_end,
+            ),
+            ("adversarial.rollout_temperature", a.rollout_temperature),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return bad(key, &format!("must be a positive number, not {value}"));
+            }
+        }
+        for (key, value) in [
+            ("adversarial.lambda_ce", a.lambda_ce),
+            ("adversarial.mismatched_negatives", a.mismatched_negatives),
+            ("adversarial.feature_matching", a.feature_matching),
+            ("adversarial.grad_clip", a.grad_clip),
+        ] {
+            if !(value.is_finite() && value >= 0.0) {
+                return bad(key, &format!("must be a number >= 0, not {value}"));
+            }
+        }
+        if !(a.real_label.is_finite() && a.real_label > 0.5 && a.real_label <= 1.0) {
+            return bad("adversarial.real_label", "must be in (0.5, 1]");
+        }
+        if let Some(b1) = a.adam_beta1 {
+            if !(0.0..1.0).contains(&b1) {
+                return bad("adversarial.adam_beta1", "must be in [0, 1)");
+            }
+        }
+        let [lo, hi] = a.d_accuracy_band;
+        if !(0.0 <= lo && lo <= hi && hi <= 1.0) {
+            return bad(
+                "adversarial.d_accuracy_band",
+                "must be [low, high] with 0 <= low <= high <= 1",
+            );
+        }
+        if self.discriminator.minibatch_features < 0 {
+            return bad("discriminator.minibatch_features", "must be >= 0");
+        }
+        if a.init_from.is_some() && self.mle.steps > 0 {
+            return bad(
+                "adversarial.init_from",
+                "starts from a trained model: set mle.steps = 0",
+            );
+        }
+        if a.init_from.is_some() && !(a.enabled && a.steps > 0) {
+            return bad(
+                "adversarial.init_from",
+                "needs adversarial.enabled = true and adversarial.steps > 0",
+            );
+        }
+        if self.mle.steps == 0 && a.init_from.is_none() {
+            return bad(
+                "mle.steps",
+                "0 would train from random weights: give adversarial.init_from = \"<model dir>\" or steps > 0",
             );
         }
         if self.eval.every == 0 || self.eval.checkpoint_every == 0 {
@@ -639,6 +798,74 @@ mod tests {
         assert!(e.contains("prefix.setting"), "{e}");
         let c = parse("preset = \"cpu\"\n[prefix]\nsetting = \"benchmark\"\n").unwrap();
         assert_eq!(c.prefix.setting, Setting::Benchmark);
+        for (section, line, key) in [
+            (
+                "adversarial",
+                "gumbel_temperature_end = 0.0",
+                "adversarial.gumbel_temperature_end",
+            ),
+            (
+                "adversarial",
+                "lr_discriminator = -1.0",
+                "adversarial.lr_discriminator",
+            ),
+            (
+                "adversarial",
+                "rollout_temperature = nan",
+                "adversarial.rollout_temperature",
+            ),
+            ("adversarial", "real_label = 0.3", "adversarial.real_label"),
+            ("adversarial", "adam_beta1 = 1.0", "adversarial.adam_beta1"),
+            (
+                "adversarial",
+                "d_accuracy_band = [0.9, 0.5]",
+                "adversarial.d_accuracy_band",
+            ),
+            (
+                "adversarial",
+                "mismatched_negatives = -1.0",
+                "adversarial.mismatched_negatives",
+            ),
+            (
+                "adversarial",
+                "feature_matching = inf",
+                "adversarial.feature_matching",
+            ),
+            (
+                "adversarial",
+                "samples_per_item = 0",
+                "adversarial.samples_per_item",
+            ),
+            (
+                "adversarial",
+                "max_rollout_tokens = 0",
+                "adversarial.max_rollout_tokens",
+            ),
+            ("adversarial", "loss = \"wasserstein\"", "adversarial.loss"),
+            ("adversarial", "init_from = \"m\"", "adversarial.init_from"),
+            (
+                "discriminator",
+                "minibatch_features = -2",
+                "discriminator.minibatch_features",
+            ),
+            (
+                "discriminator",
+                "pooling = \"max\"",
+                "discriminator.pooling",
+            ),
+            ("mle", "steps = 0", "mle.steps"),
+        ] {
+            let e = parse(&format!("preset = \"demo\"\n[{section}]\n{line}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(key), "{line}: {e}");
+        }
+        let c = parse("preset = \"demo\"\n[mle]\nsteps = 0\n[adversarial]\ninit_from = \"m\"\nstraight_through = true\nd_accuracy_band = [0.6, 0.9]\nloss = \"relativistic\"\n[discriminator]\npooling = \"text\"\n").unwrap();
+        assert_eq!(c.adversarial.loss, AdversarialLoss::Relativistic);
+        assert_eq!(c.discriminator.pooling, Pooling::Text);
+        // Configurations written before these keys existed keep their old meaning.
+        let old = parse("preset = \"demo\"\n").unwrap().adversarial;
+        assert!(old.rollout_dropout && !old.exclude_capped && old.samples_per_item == 1);
         let e = parse("preset = \"demo\"\n[prefix]\nuse_visual = true\n")
             .unwrap_err()
             .to_string();

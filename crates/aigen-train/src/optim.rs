@@ -79,6 +79,45 @@ impl Adam {
         total
     }
 
+    /// Copies of the current gradients (undefined ones as zeros), to tell the contributions of
+    /// two losses apart: see [`Self::grad_norm_since`].
+    pub fn grad_snapshot(&self) -> Vec<Tensor> {
+        let _guard = tch::no_grad_guard();
+        self.params
+            .iter()
+            .map(|(_, p, _, _)| {
+                let g = p.grad();
+                if g.defined() {
+                    g.copy()
+                } else {
+                    p.zeros_like()
+                }
+            })
+            .collect()
+    }
+
+    /// Global norm of `grad - snapshot`: the gradient accumulated since the snapshot.
+    pub fn grad_norm_since(&self, snapshot: &[Tensor]) -> f64 {
+        let _guard = tch::no_grad_guard();
+        let norms: Vec<Tensor> = self
+            .params
+            .iter()
+            .zip(snapshot)
+            .map(|((_, p, _, _), s)| {
+                let g = p.grad();
+                if g.defined() {
+                    (g - s).norm()
+                } else {
+                    s.norm()
+                }
+            })
+            .collect();
+        if norms.is_empty() {
+            return 0.0;
+        }
+        Tensor::stack(&norms, 0).norm().double_value(&[])
+    }
+
     /// One update with learning rate `lr`; parameters without a gradient are left alone.
     pub fn step(&mut self, lr: f64) {
         let _guard = tch::no_grad_guard();

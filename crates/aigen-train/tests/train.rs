@@ -1,6 +1,7 @@
 //! Training on the demo world: MLE learns, the adversarial stage moves D and stays finite, and
 //! a run interrupted and resumed ends bit for bit where an uninterrupted run ends.
 
+use aigen_data::trainlog::LogRecord;
 use aigen_train::trainer::{Event, Observer, Silent, Stage};
 use aigen_train::{Limits, TrainConfig, TrainError, Trainer};
 use std::path::Path;
@@ -20,13 +21,8 @@ fn tiny(mle: u64, adv: u64) -> TrainConfig {
 struct Collect(Vec<serde_json::Value>);
 impl Observer for Collect {
     fn event(&mut self, e: Event) {
-        if let Event::Step {
-            stage: Stage::Adversarial,
-            record,
-            ..
-        } = e
-        {
-            self.0.push(record.clone());
+        if let Event::Record(record @ LogRecord::AdversarialStep(_)) = e {
+            self.0.push(serde_json::to_value(record).unwrap());
         }
     }
 }
@@ -89,9 +85,109 @@ fn log_without_timing(dir: &Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
+/// Every adversarial option away from its default, so the resume test covers them all.
+fn tiny_with_every_fix(mle: u64, adv: u64) -> TrainConfig {
+    let mut c = tiny(mle, adv);
+    let a = &mut c.adversarial;
+    a.straight_through = true;
+    a.rollout_dropout = false;
+    a.exclude_capped = true;
+    a.max_rollout_tokens = 20;
+    a.d_accuracy_band = [0.55, 0.9];
+    a.d_extra_updates = 1;
+    a.lr_generator_warmup_steps = 3;
+    a.adam_beta1 = Some(0.5);
+    a.real_label = 0.9;
+    a.mismatched_negatives = 0.5;
+    a.feature_matching = 0.1;
+    a.samples_per_item = 2;
+    a.loss = aigen_train::config::AdversarialLoss::Relativistic;
+    a.rollout_temperature = 0.7;
+    a.eval_every = 3;
+    c.discriminator.pooling = aigen_train::config::Pooling::Text;
+    c.discriminator.minibatch_features = 4;
+    c
+}
+
 #[test]
 fn resume_is_bit_exact() {
-    let config = tiny(14, 8);
+    for config in [tiny(14, 8), tiny_with_every_fix(14, 8)] {
+        resume_is_bit_exact_with(config);
+    }
+}
+
+/// An adversarial variant started from a trained model directory skips MLE, evaluates its
+/// starting point first (equal to the model's own score), and resumes bit for bit.
+#[test]
+fn adversarial_init_from_a_model_directory() {
+    let mle = tempfile::tempdir().unwrap();
+    let mut base = tiny(40, 0);
+    base.adversarial.enabled = false;
+    let mut t = Trainer::new(base.clone(), mle.path(), false).unwrap();
+    t.run(&mut Silent, Limits::default()).unwrap();
+    let mle_cider = t.state.best_cider;
+
+    let mut config = tiny_with_every_fix(0, 6);
+    config.adversarial.init_from = Some(mle.path().join("best"));
+    let straight = tempfile::tempdir().unwrap();
+    let mut t = Trainer::new(config.clone(), straight.path(), false).unwrap();
+    assert_eq!(t.state.stage, Stage::Adversarial);
+    t.run(&mut Silent, Limits::default()).unwrap();
+    let log = log_without_timing(straight.path());
+    assert_eq!(log[0]["event"], "eval");
+    assert_eq!(log[0]["step"], 0);
+    assert_eq!(log[0]["val_CIDEr"].as_f64().unwrap(), mle_cider);
+    let steps: Vec<_> = log
+        .iter()
+        .filter(|r| r["event"] == "adversarial_step")
+        .collect();
+    assert_eq!(steps.len(), 6);
+    for r in &steps {
+        for key in [
+            "d_acc_real",
+            "d_fake_hard",
+            "fake_len_p50",
+            "entropy_rollout",
+            "d_mismatched",
+        ] {
+            assert!(r[key].is_number(), "{key} missing in {r}");
+        }
+    }
+    assert!(steps
+        .iter()
+        .any(|r| r["grad_norm_ce"].is_number() && r["grad_norm_adv"].is_number()));
+    // Resumed in the middle: the same bytes.
+    let resumed = tempfile::tempdir().unwrap();
+    for (resume, stop) in [(false, Some(2)), (true, None)] {
+        let mut t = Trainer::new(config.clone(), resumed.path(), resume).unwrap();
+        t.run(
+            &mut Silent,
+            Limits {
+                stop_at_global_step: stop,
+            },
+        )
+        .unwrap();
+    }
+    assert!(
+        read(&straight.path().join("final/model.safetensors"))
+            == read(&resumed.path().join("final/model.safetensors"))
+    );
+    assert_eq!(log, log_without_timing(resumed.path()));
+
+    // A model trained with another prompt is refused, naming the key.
+    let mut other = config.clone();
+    other.prefix.max_objects = 5;
+    let e = Trainer::new(other, tempfile::tempdir().unwrap().path(), false)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("adversarial.init_from") && e.contains("prefix"),
+        "{e}"
+    );
+}
+
+fn resume_is_bit_exact_with(config: TrainConfig) {
     let straight = tempfile::tempdir().unwrap();
     Trainer::new(config.clone(), straight.path(), false)
         .unwrap()

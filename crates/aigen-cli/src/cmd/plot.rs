@@ -1,6 +1,9 @@
-//! `aigen plot <run-dir>`: the run's `log.jsonl` as three figures drawn with `plotters`, each in
+//! `aigen plot <run-dir>`: the run's `log.jsonl` as four figures drawn with `plotters`, each in
 //! PNG and/or SVG: `mle` (loss, learning rate, gradient norm), `adversarial` (L_D and L_G,
-//! D(real) and D(fake)) and `validation` (CIDEr-D; BLEU-4, METEOR, ROUGE-L; Div-1, Div-2).
+//! D(real) and D(fake)), `validation` (CIDEr-D; BLEU-4, METEOR, ROUGE-L; Div-1, Div-2; length;
+//! unigrams) and `adversarial-diagnostics` (what the discriminator may be reading: accuracy,
+//! softness, length, confidence, entropy, the two gradient terms). Field names are those of
+//! the typed records in `aigen_data::trainlog` (a test holds them together).
 //! The x axis is the global step (`order`), so MLE and adversarial evaluations share one axis.
 //! Text is drawn with DejaVu Sans compiled into the binary (no system fonts, no fontconfig).
 
@@ -78,6 +81,65 @@ const GROUPS: &[Group] = &[
                 ],
             ),
             ("diversity", &[("val_div1", "Div-1"), ("val_div2", "Div-2")]),
+            ("mean length (words)", &[("val_mean_length", "length")]),
+            ("distinct unigrams", &[("val_unigrams", "unigrams")]),
+        ],
+    ),
+    (
+        "adversarial-diagnostics",
+        &[
+            (
+                "D accuracy",
+                &[("d_acc_real", "on reals"), ("d_acc_fake", "on fakes")],
+            ),
+            (
+                "D on the same fakes: as fed vs as hard ids (a gap = D reads softness)",
+                &[("d_fake_soft", "as fed"), ("d_fake_hard", "hard ids")],
+            ),
+            (
+                "length in tokens (p10, p50, p90)",
+                &[
+                    ("fake_len_p10", "fake p10"),
+                    ("fake_len_p50", "fake p50"),
+                    ("fake_len_p90", "fake p90"),
+                    ("real_len_p50", "real p50"),
+                    ("real_len_p90", "real p90"),
+                ],
+            ),
+            (
+                "share at the rollout cap",
+                &[
+                    ("fake_capped", "fakes capped"),
+                    ("real_over_cap", "reals longer"),
+                ],
+            ),
+            (
+                "D(fake) by fake length",
+                &[
+                    ("d_fake_len_1", "<= 12"),
+                    ("d_fake_len_2", "13-24"),
+                    ("d_fake_len_3", "25-36"),
+                    ("d_fake_len_4", "> 36"),
+                ],
+            ),
+            (
+                "relaxed samples",
+                &[
+                    ("fake_max_prob", "max probability"),
+                    ("fake_eos_mass", "EOS mass before end"),
+                ],
+            ),
+            (
+                "generator entropy (nats)",
+                &[
+                    ("entropy_rollout", "rollout"),
+                    ("entropy_teacher", "teacher-forced"),
+                ],
+            ),
+            (
+                "generator gradient norms",
+                &[("grad_norm_adv", "adversarial"), ("grad_norm_ce", "CE")],
+            ),
         ],
     ),
 ];
@@ -365,5 +427,28 @@ mod tests {
         assert_eq!(cider.lines[1].label, "CIDEr-D (adversarial)");
         assert_eq!(cider.lines[1].points, [(12.0, 0.2)]);
         assert_eq!(figs[1].1.len(), 1, "no L_D/L_G logged: only the D panel");
+    }
+
+    #[test]
+    fn every_plotted_field_is_a_field_of_the_log_records() {
+        use aigen_data::trainlog::{AdversarialStep, EvalRecord, MleStep};
+        let mut known = std::collections::HashSet::new();
+        for v in [
+            serde_json::to_value(MleStep::default()).unwrap(),
+            serde_json::to_value(AdversarialStep::default()).unwrap(),
+            serde_json::to_value(EvalRecord::default()).unwrap(),
+        ] {
+            known.extend(v.as_object().unwrap().keys().cloned());
+        }
+        for (stem, panels) in GROUPS {
+            for (caption, fields) in *panels {
+                for (field, _) in *fields {
+                    assert!(
+                        known.contains(*field),
+                        "{stem}/{caption}: `{field}` is logged by no record"
+                    );
+                }
+            }
+        }
     }
 }

@@ -1,8 +1,9 @@
 //! `aigen train`: MLE pretraining then adversarial fine-tuning, resumable.
 
 use crate::Outcome;
+use aigen_data::trainlog::LogRecord;
 use aigen_train::config::{DatasetKind, Setting};
-use aigen_train::trainer::{Event, Observer, Stage};
+use aigen_train::trainer::{Event, Observer};
 use aigen_train::{Limits, TrainConfig, Trainer};
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -142,37 +143,32 @@ impl Observer for Progress {
                 bar.set_position(done);
                 self.bar = Some(bar);
             }
-            Event::Step {
-                stage,
-                step,
-                record,
-            } => {
+            Event::Record(LogRecord::MleStep(r)) => {
                 if let Some(b) = &self.bar {
-                    b.set_position(step);
-                    let msg = match stage {
-                        Stage::Mle => {
-                            format!("loss {:.3}", record["loss"].as_f64().unwrap_or(f64::NAN))
-                        }
-                        _ => format!(
-                            "D(real) {:.2} D(fake) {:.2}",
-                            record["d_real"].as_f64().unwrap_or(f64::NAN),
-                            record["d_fake"].as_f64().unwrap_or(f64::NAN)
-                        ),
-                    };
-                    b.set_message(msg);
+                    b.set_position(r.step);
+                    b.set_message(format!("loss {:.3}", r.loss));
                 }
             }
-            Event::Eval {
-                stage,
-                step,
-                record,
-            } => {
+            Event::Record(LogRecord::AdversarialStep(r)) => {
+                if let Some(b) = &self.bar {
+                    b.set_position(r.step);
+                    b.set_message(format!(
+                        "D(real) {:.2} D(fake) {:.2} fake len {:.0}",
+                        r.d_real, r.d_fake, r.fake_len_p50
+                    ));
+                }
+            }
+            Event::Record(LogRecord::Eval(r)) => {
+                let na = f64::NAN;
                 let line = format!(
-                    "eval {stage:?} step {step}: CIDEr {:.3}  BLEU-4 {:.3}  Div-2 {:.3}  e.g. \"{}\"",
-                    record["val_CIDEr"].as_f64().unwrap_or(f64::NAN),
-                    record["val_Bleu_4"].as_f64().unwrap_or(f64::NAN),
-                    record["val_div2"].as_f64().unwrap_or(f64::NAN),
-                    record["samples"][0].as_str().unwrap_or("")
+                    "eval {} step {}: CIDEr {:.3}  BLEU-4 {:.3}  Div-2 {:.3}  length {:.1}  e.g. \"{}\"",
+                    r.stage,
+                    r.step,
+                    r.cider.unwrap_or(na),
+                    r.bleu_4.unwrap_or(na),
+                    r.val_div2,
+                    r.val_mean_length,
+                    r.samples.first().map_or("", String::as_str)
                 );
                 match &self.bar {
                     Some(b) => b.println(line),

@@ -1,0 +1,277 @@
+//! Moving between stages and to and from disk: the model directories (`best/`, `final/`), the
+//! resumable checkpoints (weights, Adam moments, counters), the MLE -> adversarial hand-over
+//! and `adversarial.init_from`.
+
+use super::{Stage, Trainer};
+use crate::config::TrainConfig;
+use crate::error::{Result, TrainError};
+use crate::optim::Adam;
+use aigen_model::discriminator::Discriminator;
+use aigen_model::generator::Generator;
+use aigen_model::model_dir;
+use aigen_model::tokenize::TextTokenizer;
+use aigen_model::weights;
+use serde_json::json;
+use std::path::{Path, PathBuf};
+
+/// Both optimisers with the betas of `stage` (the adversarial stage may set its own beta1).
+pub(super) fn optimisers(
+    config: &TrainConfig,
+    stage: Stage,
+    generator: &Generator,
+    discriminator: &Discriminator,
+) -> (Adam, Adam) {
+    let m = &config.mle;
+    let beta1 = match stage {
+        Stage::Mle => m.beta1,
+        _ => config.adversarial.adam_beta1.unwrap_or(m.beta1),
+    };
+    (
+        Adam::new(&generator.vs, beta1, m.beta2, m.eps, m.weight_decay),
+        Adam::new(&discriminator.vs, beta1, m.beta2, m.eps, 0.0),
+    )
+}
+
+/// A trained model directory the adversarial stage starts from (`adversarial.init_from`).
+pub(super) struct InitModel {
+    dir: PathBuf,
+}
+
+impl InitModel {
+    /// Checks the directory against the configuration: it must hold a generator and a
+    /// tokenizer, and where it records its training configuration, the prompt and the model
+    /// sizes must be the ones configured (the prompt is rebuilt from this configuration).
+    pub(super) fn open(config: &TrainConfig) -> Result<Option<InitModel>> {
+        let Some(dir) = &config.adversarial.init_from else {
+            return Ok(None);
+        };
+        let bad = |message: String| TrainError::Config {
+            path: dir.clone(),
+            key: "adversarial.init_from".into(),
+            message,
+        };
+        for file in [
+            model_dir::WEIGHTS,
+            model_dir::GENERATOR_CONFIG,
+            model_dir::TOKENIZER,
+        ] {
+            if !dir.join(file).is_file() {
+                return Err(bad(format!(
+                    "not a model directory: {file} is missing from {}",
+                    dir.display()
+                )));
+            }
+        }
+        let trained = dir.join("train_config.toml");
+        if trained.is_file() {
+            let theirs = TrainConfig::from_toml_file(&trained)?;
+            let checks: [(&str, bool); 4] = [
+                ("data.dataset", theirs.data.dataset == config.data.dataset),
+                ("prefix", theirs.prefix == config.prefix),
+                (
+                    "generator",
+                    (
+                        theirs.generator.layers,
+                        theirs.generator.hidden,
+                        theirs.generator.heads,
+                        theirs.generator.positions,
+                    ) == (
+                        config.generator.layers,
+                        config.generator.hidden,
+                        config.generator.heads,
+                        config.generator.positions,
+                    ),
+                ),
+                ("tokenizer", theirs.tokenizer == config.tokenizer),
+            ];
+            for (key, same) in checks {
+                if !same {
+                    return Err(bad(format!(
+                        "the model was trained with another `{key}` than this configuration's (see {})",
+                        trained.display()
+                    )));
+                }
+            }
+        }
+        Ok(Some(InitModel { dir: dir.clone() }))
+    }
+
+    pub(super) fn tokenizer(&self) -> Result<TextTokenizer> {
+        Ok(TextTokenizer::from_json(
+            &self.dir.join(model_dir::TOKENIZER),
+        )?)
+    }
+}
+
+impl Trainer {
+    /// A fresh run with `adversarial.init_from`: the model's generator weights, the stage set
+    /// to adversarial with fresh optimisers.
+    pub(super) fn start_from(&mut self, init: &InitModel) -> Result<()> {
+        let loaded = model_dir::load_generator(&init.dir, self.device)?;
+        let (ours, theirs) = (&self.generator.config, &loaded.config);
+        for (field, same) in [
+            ("vocab_size", ours.gpt2.vocab_size == theirs.gpt2.vocab_size),
+            ("n_layer", ours.gpt2.n_layer == theirs.gpt2.n_layer),
+            ("n_embd", ours.gpt2.n_embd == theirs.gpt2.n_embd),
+            ("n_head", ours.gpt2.n_head == theirs.gpt2.n_head),
+            (
+                "n_positions",
+                ours.gpt2.n_positions == theirs.gpt2.n_positions,
+            ),
+            ("prefix", ours.prefix == theirs.prefix),
+            ("eos_token_id", ours.eos_token_id == theirs.eos_token_id),
+        ] {
+            if !same {
+                return Err(TrainError::Config {
+                    path: init.dir.join(model_dir::GENERATOR_CONFIG),
+                    key: "adversarial.init_from".into(),
+                    message: format!("the model's `{field}` differs from this configuration's"),
+                });
+            }
+        }
+        {
+            let _guard = tch::no_grad_guard();
+            self.generator
+                .vs
+                .copy(&loaded.vs)
+                .map_err(TrainError::torch("loading adversarial.init_from"))?;
+        }
+        self.begin_adversarial();
+        Ok(())
+    }
+
+    /// Ends MLE: the adversarial stage starts from the best MLE weights with fresh Adam moments.
+    pub(super) fn enter_adversarial(&mut self) -> Result<()> {
+        let best = self.run.root.join("best");
+        if best.join(model_dir::WEIGHTS).exists() {
+            let loaded = model_dir::load_generator(&best, self.device)?;
+            let _guard = tch::no_grad_guard();
+            self.generator
+                .vs
+                .copy(&loaded.vs)
+                .map_err(TrainError::torch("loading the best MLE weights"))?;
+        }
+        let a = &self.config.adversarial;
+        if a.enabled && a.steps > 0 {
+            self.begin_adversarial();
+        } else {
+            self.state.stage = Stage::Done;
+            self.state.step = 0;
+            self.save_model("final")?;
+        }
+        Ok(())
+    }
+
+    fn begin_adversarial(&mut self) {
+        let (g, d) = optimisers(
+            &self.config,
+            Stage::Adversarial,
+            &self.generator,
+            &self.discriminator,
+        );
+        self.opt_g = g;
+        self.opt_d = d;
+        self.state.stage = Stage::Adversarial;
+        self.state.step = 0;
+        self.state.adversarial_start_evaluated = false;
+    }
+
+    /// Writes `<run>/<name>/`: the generator (with tokenizer and config) and `discriminator/`.
+    pub fn save_model(&self, name: &str) -> Result<PathBuf> {
+        let tmp = self.run.root.join(format!("{name}.tmp"));
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp).map_err(TrainError::io(&tmp))?;
+        }
+        model_dir::save_generator(&self.generator, &tmp)?;
+        model_dir::save_discriminator(&self.discriminator, &tmp.join("discriminator"))?;
+        self.data.tokenizer.save(&tmp.join(model_dir::TOKENIZER))?;
+        aigen_data::json::write_atomic(
+            &tmp.join("train_config.toml"),
+            self.state.config_toml.as_bytes(),
+        )?;
+        let meta = json!({ "global_step": self.state.global_step, "stage": self.state.stage, "best_cider": self.state.best_cider });
+        aigen_data::json::write_atomic(&tmp.join("aigen_run.json"), meta.to_string().as_bytes())?;
+        self.run.publish_model(&tmp, name)
+    }
+
+    /// Writes a complete checkpoint (weights, Adam moments, counters, config).
+    pub fn save_checkpoint(&mut self) -> Result<()> {
+        self.state.adam_g_step = self.opt_g.step;
+        self.state.adam_d_step = self.opt_d.step;
+        let name = format!("{}-{:08}", self.state.stage.name(), self.state.step);
+        let tmp = self.run.checkpoints().join(format!("{name}.tmp"));
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp).map_err(TrainError::io(&tmp))?;
+        }
+        std::fs::create_dir_all(&tmp).map_err(TrainError::io(&tmp))?;
+        weights::save(
+            &tmp.join("generator.safetensors"),
+            &weights::named_vars(&self.generator.vs),
+        )?;
+        weights::save(
+            &tmp.join("discriminator.safetensors"),
+            &weights::named_vars(&self.discriminator.vs),
+        )?;
+        weights::save(&tmp.join("adam_generator.safetensors"), &self.opt_g.state())?;
+        weights::save(
+            &tmp.join("adam_discriminator.safetensors"),
+            &self.opt_d.state(),
+        )?;
+        let state = serde_json::to_string_pretty(&self.state).expect("state serialises");
+        aigen_data::json::write_atomic(&tmp.join("state.json"), state.as_bytes())?;
+        self.run.publish_checkpoint(&tmp, &name, 2)?;
+        Ok(())
+    }
+
+    pub(super) fn load_checkpoint(&mut self, dir: &Path) -> Result<()> {
+        let state_path = dir.join("state.json");
+        let state: super::TrainState =
+            serde_json::from_value(aigen_data::json::read_json(&state_path)?).map_err(|e| {
+                TrainError::Checkpoint {
+                    path: state_path.clone(),
+                    message: e.to_string(),
+                }
+            })?;
+        if state.config_toml != self.state.config_toml {
+            return Err(TrainError::Checkpoint {
+                path: dir.to_owned(),
+                message: "it was written with another configuration (compare its state.json `config_toml` with the config given)".into(),
+            });
+        }
+        let (g, d) = optimisers(
+            &self.config,
+            state.stage,
+            &self.generator,
+            &self.discriminator,
+        );
+        self.opt_g = g;
+        self.opt_d = d;
+        let _guard = tch::no_grad_guard();
+        for (file, vs) in [
+            ("generator.safetensors", &self.generator.vs),
+            ("discriminator.safetensors", &self.discriminator.vs),
+        ] {
+            weights::load(
+                vs,
+                &dir.join(file),
+                |k| weights::KeyUse::Var(k.to_string()),
+                |_| false,
+            )?;
+        }
+        let g = weights::read_all(&dir.join("adam_generator.safetensors"), self.device)?;
+        self.opt_g.load_state(
+            &dir.join("adam_generator.safetensors"),
+            state.adam_g_step,
+            &g,
+        )?;
+        let d = weights::read_all(&dir.join("adam_discriminator.safetensors"), self.device)?;
+        self.opt_d.load_state(
+            &dir.join("adam_discriminator.safetensors"),
+            state.adam_d_step,
+            &d,
+        )?;
+        self.run.truncate_log_after(state.global_step)?;
+        self.state = state;
+        Ok(())
+    }
+}

@@ -1,0 +1,410 @@
+//! AIGeN's training, stage by stage (paper §3.3):
+//!
+//! 1. MLE ([`mle`]): teacher-forced masked cross-entropy on the instruction tokens, Adam,
+//!    warm-up and decay, gradient clipping; every `eval.every` steps the validation split is
+//!    greedy-decoded and scored, and the best model by CIDEr-D is kept (optionally stopping
+//!    early).
+//! 2. Adversarial ([`adversarial`]), from the best MLE weights or `adversarial.init_from`: per
+//!    step a Gumbel-softmax rollout ([`rollout`]), a discriminator update on real (and
+//!    mismatched) instructions against the detached fakes, and, after the discriminator's
+//!    warm-up, a generator update through a fresh rollout, `L_G = adv + lambda * CE`
+//!    ([`losses`]). Each step logs what D may be reading ([`aigen_data::trainlog`]).
+//!
+//! Everything random is a pure function of `(seed, stage, step)` ([`seeding`]): the batch (a
+//! per-epoch permutation), dropout (libtorch reseeded per step), and the Gumbel noise (a ChaCha
+//! stream per step). With the checkpointed weights, Adam moments and counters
+//! ([`checkpoint`]) this makes N steps equal to k steps + resume + N-k steps, bit for bit on the
+//! CPU.
+
+mod adversarial;
+mod checkpoint;
+mod evaluate;
+pub mod losses;
+mod mle;
+mod rollout;
+pub mod seeding;
+
+use crate::config::TrainConfig;
+use crate::dataset::{self, Example, TrainingData};
+use crate::error::{Result, TrainError};
+use crate::optim::Adam;
+use crate::run::RunDir;
+use aigen_data::trainlog::LogRecord;
+use aigen_model::batch::{PrefixBatch, PrefixTensors, TextBatch, TrajectoryInput};
+use aigen_model::config::{BertConfig, Gpt2Config};
+use aigen_model::discriminator::{Discriminator, DiscriminatorConfig};
+use aigen_model::generator::{Generator, GeneratorConfig};
+use aigen_model::prefix::PrefixConfig;
+use aigen_model::tokenize::TextTokenizer;
+pub use losses::masked_cross_entropy;
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+pub use seeding::mix;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::path::Path;
+use tch::Device;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stage {
+    Mle,
+    Adversarial,
+    Done,
+}
+
+impl Stage {
+    fn tag(self) -> u64 {
+        match self {
+            Stage::Mle => 1,
+            Stage::Adversarial => 2,
+            Stage::Done => 3,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Mle => "mle",
+            Stage::Adversarial => "adversarial",
+            Stage::Done => "done",
+        }
+    }
+}
+
+/// The counters a checkpoint holds besides tensors.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainState {
+    pub stage: Stage,
+    /// Steps done in the current stage.
+    pub step: u64,
+    /// Steps done in all stages (the `order` of log lines).
+    pub global_step: u64,
+    /// Best validation CIDEr-D so far (-1 before the first evaluation).
+    pub best_cider: f64,
+    pub best_global_step: u64,
+    pub evals_since_best: usize,
+    pub adam_g_step: i64,
+    pub adam_d_step: i64,
+    /// Whether the adversarial stage has evaluated its starting point.
+    #[serde(default)]
+    pub adversarial_start_evaluated: bool,
+    /// The resolved configuration the run was started with.
+    pub config_toml: String,
+}
+
+/// What the trainer tells its observer (the CLI draws a progress bar from it).
+pub enum Event<'a> {
+    StageStart {
+        stage: Stage,
+        total: u64,
+        done: u64,
+    },
+    /// A step or evaluation record, as written to `log.jsonl` (MLE steps: every one, though
+    /// the log keeps every tenth).
+    Record(&'a LogRecord),
+    Message(&'a str),
+}
+
+pub trait Observer {
+    fn event(&mut self, event: Event);
+}
+
+/// An observer that ignores everything (tests, scripts).
+pub struct Silent;
+impl Observer for Silent {
+    fn event(&mut self, _: Event) {}
+}
+
+/// Stop after this many global steps (for tests and time-boxed runs); `None` runs to the end.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Limits {
+    pub stop_at_global_step: Option<u64>,
+}
+
+pub struct Trainer {
+    pub config: TrainConfig,
+    pub data: TrainingData,
+    pub generator: Generator,
+    pub discriminator: Discriminator,
+    pub state: TrainState,
+    pub run: RunDir,
+    opt_g: Adam,
+    opt_d: Adam,
+    train_tokens: Vec<String>,
+    device: Device,
+    perms: HashMap<(u64, u64), Vec<usize>>,
+}
+
+fn generator_config(c: &TrainConfig, vocab: i64, visual_width: i64, eos: i64) -> GeneratorConfig {
+    let g = &c.generator;
+    let mut gpt2 = Gpt2Config::sized(vocab, g.positions, g.hidden, g.layers, g.heads);
+    gpt2.resid_pdrop = g.dropout;
+    gpt2.embd_pdrop = g.dropout;
+    gpt2.attn_pdrop = g.dropout;
+    GeneratorConfig {
+        gpt2,
+        prefix: prefix_config(c, visual_width),
+        bos_token_id: eos,
+        eos_token_id: eos,
+    }
+}
+
+fn prefix_config(c: &TrainConfig, visual_width: i64) -> PrefixConfig {
+    PrefixConfig {
+        visual_width: visual_width.max(1),
+        use_visual: c.prefix.use_visual,
+        use_objects: c.prefix.use_objects,
+        use_geometry: c.prefix.use_geometry,
+    }
+}
+
+fn discriminator_config(
+    c: &TrainConfig,
+    vocab: i64,
+    visual_width: i64,
+    bos: i64,
+) -> Result<DiscriminatorConfig> {
+    let d = &c.discriminator;
+    let mut bert = match &d.init_from {
+        Some(dir) => {
+            let mut b: BertConfig = aigen_model::config::read_json(&dir.join("config.json"))?;
+            b.vocab_size = vocab;
+            b
+        }
+        None => BertConfig::sized(vocab, d.hidden, d.layers, d.heads, d.intermediate),
+    };
+    if d.init_from.is_none() {
+        bert.max_position_embeddings = d.positions;
+        bert.hidden_dropout_prob = d.dropout;
+        bert.attention_probs_dropout_prob = d.dropout;
+    }
+    Ok(DiscriminatorConfig {
+        bert,
+        prefix: prefix_config(c, visual_width),
+        bos_token_id: bos,
+        pooling: d.pooling,
+        minibatch_features: d.minibatch_features,
+    })
+}
+
+impl Trainer {
+    /// Prepares a run in `run_dir`. With `resume`, continues from its newest checkpoint (whose
+    /// configuration must equal `config`); without, the directory must hold no checkpoint.
+    /// With `adversarial.init_from`, the generator and its tokenizer come from that model
+    /// directory and the run starts in the adversarial stage.
+    pub fn new(config: TrainConfig, run_dir: &Path, resume: bool) -> Result<Trainer> {
+        if config.threads > 0 {
+            tch::set_num_threads(config.threads as i32);
+        }
+        let init = checkpoint::InitModel::open(&config)?;
+        let run = RunDir::new(run_dir)?;
+        let checkpoint = run.latest_checkpoint()?;
+        if checkpoint.is_some() && !resume {
+            return Err(TrainError::Checkpoint {
+                path: run_dir.to_owned(),
+                message: "the run directory already holds checkpoints: pass --resume, or use a new directory".into(),
+            });
+        }
+        let config_toml = config.to_toml();
+        let tokenizer_path = run.root.join("tokenizer.json");
+        let tokenizer = match (&checkpoint, tokenizer_path.exists(), &init) {
+            (Some(_), true, _) => Some(TextTokenizer::from_json(&tokenizer_path)?),
+            (_, _, Some(init)) => Some(init.tokenizer()?),
+            _ => None,
+        };
+        let data = dataset::load(&config, tokenizer)?;
+        if data.train.is_empty() {
+            return Err(TrainError::Dataset(format!(
+                "{}: no training examples",
+                data.train_file
+            )));
+        }
+        let vocab = data.tokenizer.vocab_size() as i64;
+        let eos = data
+            .tokenizer
+            .token_id(aigen_model::tokenize::GPT2_END_OF_TEXT)
+            .ok_or_else(|| {
+                TrainError::Dataset("the tokenizer has no <|endoftext|> token".into())
+            })?;
+        let device = config.tch_device();
+        let vw = data.conditioning.visual_width() as i64;
+        let rng_guard = aigen_model::torch_rng_lock();
+        tch::manual_seed(mix(config.seed, &[0xA11CE]) as i64);
+        let generator = Generator::new(&generator_config(&config, vocab, vw, eos), device)?;
+        let mut discriminator =
+            Discriminator::new(&discriminator_config(&config, vocab, vw, eos)?, device)?;
+        if let Some(dir) = &config.discriminator.init_from {
+            discriminator.init_from_bert(dir)?;
+        }
+        drop(rng_guard);
+        let (opt_g, opt_d) =
+            checkpoint::optimisers(&config, Stage::Mle, &generator, &discriminator);
+        let train_tokens = aigen_metrics::tokenize::ptb::tokenize_call(&data.train_sentences);
+        let state = TrainState {
+            stage: Stage::Mle,
+            step: 0,
+            global_step: 0,
+            best_cider: -1.0,
+            best_global_step: 0,
+            evals_since_best: 0,
+            adam_g_step: 0,
+            adam_d_step: 0,
+            adversarial_start_evaluated: false,
+            config_toml,
+        };
+        let mut t = Trainer {
+            config,
+            data,
+            generator,
+            discriminator,
+            state,
+            run,
+            opt_g,
+            opt_d,
+            train_tokens,
+            device,
+            perms: HashMap::new(),
+        };
+        match checkpoint {
+            Some(dir) => t.load_checkpoint(&dir)?,
+            None => {
+                t.data.tokenizer.save(&tokenizer_path)?;
+                aigen_data::json::write_atomic(
+                    &t.run.root.join("config.toml"),
+                    t.state.config_toml.as_bytes(),
+                )?;
+                if let Some(init) = &init {
+                    t.start_from(init)?;
+                }
+            }
+        }
+        Ok(t)
+    }
+
+    /// Runs the remaining stages.
+    pub fn run(&mut self, observer: &mut dyn Observer, limits: Limits) -> Result<()> {
+        loop {
+            if self.stop_now(limits) {
+                self.save_checkpoint()?;
+                return Ok(());
+            }
+            match self.state.stage {
+                Stage::Mle => self.mle(observer, limits)?,
+                Stage::Adversarial => self.adversarial(observer, limits)?,
+                Stage::Done => return Ok(()),
+            }
+        }
+    }
+
+    fn stop_now(&self, limits: Limits) -> bool {
+        limits
+            .stop_at_global_step
+            .is_some_and(|s| self.state.global_step >= s)
+    }
+
+    /// Indices of the batch for `step` of `stage`: a per-epoch permutation of the examples.
+    fn batch_indices(&mut self, stage: Stage, step: u64, batch: usize) -> Vec<usize> {
+        let n = self.data.train.len();
+        let seed = self.config.seed;
+        (0..batch as u64)
+            .map(|i| {
+                let pos = step * batch as u64 + i;
+                let epoch = pos / n as u64;
+                let perm = self.perms.entry((stage.tag(), epoch)).or_insert_with(|| {
+                    let mut p: Vec<usize> = (0..n).collect();
+                    p.shuffle(&mut ChaCha8Rng::seed_from_u64(mix(
+                        seed,
+                        &[stage.tag(), epoch, 0xDA7A],
+                    )));
+                    p
+                });
+                perm[(pos % n as u64) as usize]
+            })
+            .collect()
+    }
+
+    fn prefix(&self, inputs: &[TrajectoryInput], config: &PrefixConfig) -> Result<PrefixTensors> {
+        let vocab = self.generator.config.gpt2.vocab_size;
+        Ok(PrefixBatch::new(inputs, config, vocab)?.to_device(self.device))
+    }
+
+    fn examples(&self, idx: &[usize]) -> Vec<Example> {
+        idx.iter().map(|&i| self.data.train[i].clone()).collect()
+    }
+
+    fn text_batch(&self, targets: &[Vec<i64>]) -> Result<TextBatch> {
+        Ok(TextBatch::new(
+            targets,
+            self.generator.config.eos_token_id,
+            self.generator.config.gpt2.vocab_size,
+            self.config.mle.max_instruction_tokens,
+            self.device,
+        )?)
+    }
+
+    fn check_finite(&self, what: &str, value: f64) -> Result<()> {
+        if value.is_finite() {
+            return Ok(());
+        }
+        let checkpoint = self
+            .run
+            .latest_checkpoint()
+            .ok()
+            .flatten()
+            .unwrap_or_else(|| self.run.checkpoints());
+        Err(TrainError::NotFinite {
+            stage: self.state.stage.name().into(),
+            step: self.state.step,
+            what: what.into(),
+            value,
+            checkpoint,
+        })
+    }
+
+    /// Writes a record to `log.jsonl` (when `keep`) and shows it to the observer.
+    fn record(&mut self, observer: &mut dyn Observer, record: LogRecord, keep: bool) -> Result<()> {
+        if keep {
+            self.run.log(&record)?;
+        }
+        observer.event(Event::Record(&record));
+        Ok(())
+    }
+
+    /// The tail every step shares: evaluation when due (keeping the best model by CIDEr-D),
+    /// and the periodic checkpoint (the stage's end writes its own).
+    fn after_step(
+        &mut self,
+        observer: &mut dyn Observer,
+        eval_every: u64,
+        last: bool,
+    ) -> Result<()> {
+        if self.state.step.is_multiple_of(eval_every) || last {
+            self.evaluate_and_keep_best(observer)?;
+        }
+        if !last
+            && self
+                .state
+                .step
+                .is_multiple_of(self.config.eval.checkpoint_every)
+        {
+            self.save_checkpoint()?;
+        }
+        Ok(())
+    }
+
+    /// Evaluates, and saves `best/` when CIDEr-D improved; returns whether it did.
+    fn evaluate_and_keep_best(&mut self, observer: &mut dyn Observer) -> Result<bool> {
+        let cider = self.evaluate_and_log(observer)?;
+        if cider > self.state.best_cider {
+            self.state.best_cider = cider;
+            self.state.best_global_step = self.state.global_step;
+            self.state.evals_since_best = 0;
+            self.save_model("best")?;
+            Ok(true)
+        } else {
+            self.state.evals_since_best += 1;
+            Ok(false)
+        }
+    }
+}
