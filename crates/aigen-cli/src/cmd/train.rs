@@ -207,12 +207,26 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         },
     )?;
     drop(progress);
-    eprintln!(
-        "best validation CIDEr {:.4} at step {}; models in {}/best and {}/final",
-        trainer.state.best_cider,
-        trainer.state.best_global_step,
-        args.out.display(),
-        args.out.display()
-    );
+    let models: Vec<String> = ["best", "final"]
+        .iter()
+        .map(|m| args.out.join(m))
+        .filter(|d| d.join("model.safetensors").exists())
+        .map(|d| d.display().to_string())
+        .collect();
+    let models = match models.is_empty() {
+        true => format!(
+            "no model yet: stopped at step {} (continue with --resume)",
+            trainer.state.global_step
+        ),
+        false => format!("models in {}", models.join(" and ")),
+    };
+    if trainer.state.best_cider >= 0.0 {
+        eprintln!(
+            "best validation CIDEr {:.4} at step {}; {models}",
+            trainer.state.best_cider, trainer.state.best_global_step
+        );
+    } else {
+        eprintln!("{models}");
+    }
     Ok(Outcome::Ok)
 }
