@@ -148,6 +148,19 @@ impl ObjectTable {
             .map(|o| o.name.as_str())
     }
 
+    /// Reads an object source by its shape: a directory of per-viewpoint REVERIE files
+    /// ([`Self::load_reverie_dir`]), Mask2Former-style detections ending in `.jsonl`
+    /// ([`Self::load_detections_jsonl`]), else REVERIE's merged `BBoxes.json`.
+    pub fn load(path: &Path) -> Result<ObjectTable> {
+        if path.is_dir() {
+            Self::load_reverie_dir(path)
+        } else if path.extension().is_some_and(|e| e == "jsonl") {
+            Self::load_detections_jsonl(path)
+        } else {
+            Self::load_reverie_merged(path)
+        }
+    }
+
     /// Reads REVERIE's merged `BBoxes.json`: `{"<scan>_<vp>": {objId: {name, visible_pos, bbox2d}}}`.
     pub fn load_reverie_merged(path: &Path) -> Result<ObjectTable> {
         let value = json::read_json(path)?;

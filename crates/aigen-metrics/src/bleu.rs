@@ -19,16 +19,35 @@ fn root(k: usize) -> f64 {
     std::hint::black_box(1.0 / (k as f64 + 1.0))
 }
 
+/// The corpus statistics behind corpus BLEU, named as `bleu_scorer.py` prints them with
+/// `verbose=1` (`testlen`, `reflen`, `guess`, `correct`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct BleuTotals {
+    pub test_len: usize,
+    /// Sum of each item's closest reference length.
+    pub ref_len: usize,
+    /// Candidate n-grams, n = 1..4.
+    pub guess: [usize; 4],
+    /// Clipped matching n-grams, n = 1..4.
+    pub correct: [usize; 4],
+}
+
 /// BLEU-1..BLEU-4 (index 0..3), corpus and per item.
-// Index loops mirror the reference's parallel per-n arrays.
-#[allow(clippy::needless_range_loop)]
 pub fn bleu(items: &[TokenizedItem]) -> [MetricScore; 4] {
+    bleu_counted(&count_items(items, 4)).0
+}
+
+/// [`bleu`] and the corpus statistics it came from.
+pub fn bleu_with_totals(items: &[TokenizedItem]) -> ([MetricScore; 4], BleuTotals) {
     bleu_counted(&count_items(items, 4))
 }
 
-/// [`bleu`] from n-gram counts (n = 1..4) shared with CIDEr-D.
+/// [`bleu_with_totals`] from n-gram counts (n = 1..4) shared with CIDEr-D.
+// Index loops mirror the reference's parallel per-n arrays.
 #[allow(clippy::needless_range_loop)]
-pub(crate) fn bleu_counted(counted: &[(NgramCounts, Vec<NgramCounts>)]) -> [MetricScore; 4] {
+pub(crate) fn bleu_counted(
+    counted: &[(NgramCounts, Vec<NgramCounts>)],
+) -> ([MetricScore; 4], BleuTotals) {
     struct ItemStats {
         test_len: usize,
         ref_len: usize,
@@ -110,8 +129,14 @@ pub(crate) fn bleu_counted(counted: &[(NgramCounts, Vec<NgramCounts>)]) -> [Metr
             corpus[k] *= (1.0 - 1.0 / ratio).exp();
         }
     }
+    let totals = BleuTotals {
+        test_len: total_test,
+        ref_len: total_ref,
+        guess: total_guess,
+        correct: total_correct,
+    };
     let [p0, p1, p2, p3] = per_item;
-    [
+    let scores = [
         MetricScore {
             corpus: corpus[0],
             per_item: p0,
@@ -128,7 +153,8 @@ pub(crate) fn bleu_counted(counted: &[(NgramCounts, Vec<NgramCounts>)]) -> [Metr
             corpus: corpus[3],
             per_item: p3,
         },
-    ]
+    ];
+    (scores, totals)
 }
 
 #[cfg(test)]
@@ -151,5 +177,18 @@ mod tests {
         let items = vec![TokenizedItem::new("a b c", vec!["a b c d", "a b"])];
         let s = bleu(&items);
         assert!((s[0].corpus - 1.0).abs() < 1e-8);
+    }
+
+    #[test]
+    fn totals_are_the_summed_statistics() {
+        let items = vec![
+            TokenizedItem::new("a b c", vec!["a b c d", "a b"]),
+            TokenizedItem::new("x y", vec!["x z"]),
+        ];
+        let (_, t) = bleu_with_totals(&items);
+        assert_eq!(t.test_len, 5);
+        assert_eq!(t.ref_len, 2 + 2);
+        assert_eq!(t.guess, [5, 3, 1, 0]);
+        assert_eq!(t.correct, [4, 2, 1, 0]);
     }
 }

@@ -178,7 +178,7 @@ pub fn evaluate_with(
     for m in &options.metrics {
         match m {
             Metric::Bleu => {
-                for (k, s) in bleu::bleu_counted(&counted).into_iter().enumerate() {
+                for (k, s) in bleu::bleu_counted(&counted).0.into_iter().enumerate() {
                     metrics.insert(format!("Bleu_{}", k + 1), Outcome::native(s));
                 }
             }

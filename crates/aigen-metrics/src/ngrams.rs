@@ -18,8 +18,15 @@ impl<'a> Vocabulary<'a> {
 
     /// Word ids of a sentence split on whitespace like Python's `str.split()`.
     pub fn sentence(&mut self, sentence: &'a str) -> Vec<u32> {
-        sentence.split_whitespace().map(|w| self.id(w)).collect()
+        python_split(sentence).map(|w| self.id(w)).collect()
     }
+}
+
+/// Python's `str.split()`: Rust's Unicode whitespace plus the four ASCII separators
+/// U+001C..U+001F, which Python also splits on (a caller may pass untokenized text).
+pub fn python_split(s: &str) -> impl Iterator<Item = &str> {
+    s.split(|c: char| c.is_whitespace() || ('\u{1c}'..='\u{1f}').contains(&c))
+        .filter(|w| !w.is_empty())
 }
 
 /// Each item's candidate and references as word ids. Interning is sequential (one shared
@@ -103,4 +110,15 @@ pub fn count_items(
             )
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn splits_like_python() {
+        // Python: "a\x1cb\u3000c  d\x85e".split() == ['a', 'b', 'c', 'd', 'e']
+        let words: Vec<&str> = super::python_split(" a\u{1c}b\u{3000}c  d\u{85}e ").collect();
+        assert_eq!(words, ["a", "b", "c", "d", "e"]);
+        assert_eq!(super::python_split("").count(), 0);
+    }
 }

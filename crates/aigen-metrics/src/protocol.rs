@@ -5,7 +5,7 @@
 use crate::error::{MetricsError, Result};
 use crate::tokenize::tokenize_call;
 use crate::TokenizedItem;
-use aigen_data::annotations::{load_episodes, Grouping};
+use aigen_data::annotations::{episodes_from_value, Grouping};
 use serde_json::Value;
 use std::collections::HashMap;
 use std::path::Path;
@@ -41,11 +41,6 @@ pub(crate) fn read_text(path: &Path) -> Result<String> {
         path: path.to_path_buf(),
         offset: e.utf8_error().valid_up_to(),
     })
-}
-
-pub(crate) fn read_json(path: &Path) -> Result<Value> {
-    let text = read_text(path)?;
-    serde_json::from_str(&text).map_err(|e| json_err(path, e))
 }
 
 fn json_err(path: &Path, e: serde_json::Error) -> MetricsError {
@@ -86,9 +81,8 @@ impl<'de> serde::Deserialize<'de> for OrderedObject {
 }
 
 /// The entries of a top-level object in file order (duplicate keys are an error).
-fn ordered_entries(path: &Path) -> Result<Vec<(String, Value)>> {
-    let text = read_text(path)?;
-    let OrderedObject(entries) = serde_json::from_str(&text).map_err(|e| json_err(path, e))?;
+fn ordered_entries(path: &Path, text: &str) -> Result<Vec<(String, Value)>> {
+    let OrderedObject(entries) = serde_json::from_str(text).map_err(|e| json_err(path, e))?;
     let mut seen = std::collections::HashSet::new();
     for (k, _) in &entries {
         if !seen.insert(k.as_str()) {
@@ -113,10 +107,15 @@ fn format_err(path: &Path, record: impl Into<String>, message: impl Into<String>
 /// `grouping`, default per dataset: R2R by `path_id`, REVERIE by `id`) or from a JSON object
 /// `{id: [reference, ...]}`.
 pub fn load_references(path: &Path, grouping: Option<Grouping>) -> Result<References> {
-    let value = read_json(path)?;
+    parse_references(path, &read_text(path)?, grouping)
+}
+
+/// [`load_references`] from JSON text already in memory; `path` names it in errors.
+pub fn parse_references(path: &Path, text: &str, grouping: Option<Grouping>) -> Result<References> {
+    let value: Value = serde_json::from_str(text).map_err(|e| json_err(path, e))?;
     match &value {
         Value::Array(_) => {
-            let episodes = load_episodes(path)?;
+            let episodes = episodes_from_value(path, &value)?;
             let mut keys: Vec<String> = Vec::new();
             let mut texts: Vec<Vec<String>> = Vec::new();
             let mut index: HashMap<String, usize> = HashMap::new();
@@ -140,7 +139,7 @@ pub fn load_references(path: &Path, grouping: Option<Grouping>) -> Result<Refere
         Value::Object(_) => {
             let mut keys = Vec::new();
             let mut texts = Vec::new();
-            for (k, v) in &ordered_entries(path)? {
+            for (k, v) in &ordered_entries(path, text)? {
                 let list = v.as_array().ok_or_else(|| {
                     format_err(
                         path,
@@ -188,7 +187,12 @@ fn id_text(v: &Value) -> Option<String> {
 /// instruction id `<item>_<k>` is mapped to `<item>`. Duplicate ids, two candidates for one
 /// item, and ids without references are errors naming the ids.
 pub fn load_candidates(path: &Path, refs: &References) -> Result<Candidates> {
-    let value = read_json(path)?;
+    parse_candidates(path, &read_text(path)?, refs)
+}
+
+/// [`load_candidates`] from JSON text already in memory; `path` names it in errors.
+pub fn parse_candidates(path: &Path, text: &str, refs: &References) -> Result<Candidates> {
+    let value: Value = serde_json::from_str(text).map_err(|e| json_err(path, e))?;
     let mut raw: Vec<(String, String)> = Vec::new();
     match &value {
         Value::Array(list) => {
@@ -213,7 +217,7 @@ pub fn load_candidates(path: &Path, refs: &References) -> Result<Candidates> {
                         format!("field `{id_field}` must be a string or an integer"),
                     )
                 })?;
-                let text = obj
+                let candidate = obj
                     .get("instruction")
                     .ok_or_else(|| {
                         format_err(
@@ -230,15 +234,15 @@ pub fn load_candidates(path: &Path, refs: &References) -> Result<Candidates> {
                             "field `instruction` must be a string",
                         )
                     })?;
-                raw.push((id, text.to_string()));
+                raw.push((id, candidate.to_string()));
             }
         }
         Value::Object(_) => {
-            for (id, v) in &ordered_entries(path)? {
-                let text = v
+            for (id, v) in &ordered_entries(path, text)? {
+                let candidate = v
                     .as_str()
                     .ok_or_else(|| format_err(path, format!("id `{id}`"), "expected a string"))?;
-                raw.push((id.clone(), text.to_string()));
+                raw.push((id.clone(), candidate.to_string()));
             }
         }
         _ => {
@@ -367,14 +371,18 @@ pub fn tokenize_set(set: &MatchedSet) -> Vec<TokenizedItem> {
 /// Plain sentences from a file: an annotation list (all instructions), a JSON list of strings,
 /// a JSON object of strings or lists of strings, or otherwise one sentence per line.
 pub fn load_sentences(path: &Path) -> Result<Vec<String>> {
-    let text = read_text(path)?;
-    let Ok(value) = serde_json::from_str::<Value>(&text) else {
+    parse_sentences(path, &read_text(path)?)
+}
+
+/// [`load_sentences`] from text already in memory; `path` names it in errors.
+pub fn parse_sentences(path: &Path, text: &str) -> Result<Vec<String>> {
+    let Ok(value) = serde_json::from_str::<Value>(text) else {
         return Ok(text.lines().map(str::to_string).collect());
     };
     let mut out = Vec::new();
     match &value {
         Value::Array(list) if list.iter().all(Value::is_object) => {
-            for ep in load_episodes(path)? {
+            for ep in episodes_from_value(path, &value)? {
                 out.extend(ep.instructions);
             }
         }

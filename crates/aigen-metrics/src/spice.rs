@@ -37,6 +37,29 @@ pub fn locate_jar(explicit: Option<&Path>) -> Result<PathBuf, String> {
 /// Runs the jar on the items (candidates and references as given) and reads `All.f` per item;
 /// the corpus score is the mean of the item scores, as in pycocoevalcap's `spice.py`.
 pub fn spice_with_jar(jar: &Path, items: &[TokenizedItem]) -> Result<MetricScore, String> {
+    let per_item = spice_score_sets_with_jar(jar, items)?
+        .iter()
+        .map(|scores| match scores {
+            serde_json::Value::Null => Ok(f64::NAN),
+            s => s["All"]["f"]
+                .as_f64()
+                .ok_or_else(|| "SPICE output without scores.All.f".to_string()),
+        })
+        .collect::<Result<Vec<f64>, String>>()?;
+    Ok(MetricScore {
+        corpus: crate::numpy::mean(&per_item),
+        per_item,
+    })
+}
+
+/// Runs the jar and returns each item's whole `scores` object (`All`, `Object`, `Relation`,
+/// ... each with `pr`, `re`, `f`, `fn`, `numImages`, `fp`, `tp`), in item order: what
+/// pycocoevalcap's `Spice.compute_score` hands back per image. An item missing from the jar's
+/// output is `null`.
+pub fn spice_score_sets_with_jar(
+    jar: &Path,
+    items: &[TokenizedItem],
+) -> Result<Vec<serde_json::Value>, String> {
     let dir = tempdir()?;
     let input: Vec<serde_json::Value> = items
         .iter()
@@ -71,21 +94,15 @@ pub fn spice_with_jar(jar: &Path, items: &[TokenizedItem]) -> Result<MetricScore
     let value: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| format!("SPICE output: {e}"))?;
     let list = value.as_array().ok_or("SPICE output is not a list")?;
-    let mut per_item = vec![f64::NAN; items.len()];
+    let mut per_item = vec![serde_json::Value::Null; items.len()];
     for rec in list {
         let id = rec["image_id"]
             .as_u64()
             .ok_or("SPICE output without image_id")? as usize;
-        let f = rec["scores"]["All"]["f"]
-            .as_f64()
-            .ok_or("SPICE output without scores.All.f")?;
-        *per_item.get_mut(id).ok_or("SPICE output id out of range")? = f;
+        *per_item.get_mut(id).ok_or("SPICE output id out of range")? = rec["scores"].clone();
     }
     let _ = std::fs::remove_dir_all(&dir);
-    Ok(MetricScore {
-        corpus: crate::numpy::mean(&per_item),
-        per_item,
-    })
+    Ok(per_item)
 }
 
 fn tempdir() -> Result<PathBuf, String> {

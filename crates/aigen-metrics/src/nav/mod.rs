@@ -240,6 +240,18 @@ pub struct NavReport {
     pub per_item: Vec<NavItem>,
 }
 
+/// The JSON report of `aigen nav-eval --json` (and `aigen.nav.evaluate` in Python), fields in
+/// this order: the split and predictions as named by the caller, the summary, and the items
+/// when asked for.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct NavJsonReport<'a> {
+    pub split: String,
+    pub predictions: String,
+    pub summary: &'a NavSummary,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub per_item: Option<&'a [NavItem]>,
+}
+
 /// A split ready to score result files against: episodes indexed by instruction id, REVERIE
 /// targets resolved to their goal viewpoints.
 pub struct NavEvaluator<'a> {
