@@ -598,13 +598,15 @@ impl Lexer<'_> {
         }
         if self.at(end).is_some_and(is_apostrophe) {
             let last = self.chars[end - 1];
-            if end - i >= 2
-                && matches!(last, 'n' | 'N')
+            if matches!(last, 'n' | 'N')
                 && matches!(self.at(end + 1), Some('t' | 'T'))
                 && !self.at(end + 2).is_some_and(is_letter)
             {
-                let head = self.text(i, end - 1);
-                self.emit(head);
+                // `don't` -> `do n't`; a bare `n't` (already split text) stays one token.
+                if end - i >= 2 {
+                    let head = self.text(i, end - 1);
+                    self.emit(head);
+                }
                 let t = format!("{}'{}", last, self.chars[end + 1]);
                 self.emit(t);
                 return end + 2;
@@ -848,6 +850,7 @@ mod tests {
             tok("Don't go, I can't. You cannot!"),
             "do n't go i ca n't you can not"
         );
+        assert_eq!(tok("do n't go , ca N'T stop"), "do n't go ca n't stop");
         assert_eq!(
             tok("it's the rooms' door; gonna"),
             "it 's the rooms door gon na"
