@@ -29,28 +29,47 @@ fn as_dict<'a, 'py>(value: &'a Bound<'py, PyAny>, what: &str) -> PyResult<&'a Bo
         .map_err(|_| bad(format!("{what} must be a dict, got {}", type_name(value))))
 }
 
+/// An id of the caller's dict, repr'd only when an error names it (formatting 5,000 ids that
+/// no message uses would cost as much as scoring them).
+struct Id<'a, 'py>(&'a Bound<'py, PyAny>);
+
+impl Id<'_, '_> {
+    fn show(&self) -> String {
+        self.0
+            .repr()
+            .map(|r| r.to_string())
+            .unwrap_or_else(|_| "?".to_string())
+    }
+
+    /// A `ValueError` "id <id>: <field> <problem>", `field` built from the id's repr.
+    fn error(&self, field: impl Fn(&str) -> String, problem: &str) -> PyErr {
+        let id = self.show();
+        bad(format!("id {id}: {} {problem}", field(&id)))
+    }
+}
+
 /// A list, or a `ValueError` naming the id and the field and saying what it must hold.
 fn as_list<'a, 'py>(
     value: &'a Bound<'py, PyAny>,
-    id: &str,
-    field: &str,
+    id: &Id,
+    field: impl Fn(&str) -> String,
     holding: &str,
 ) -> PyResult<&'a Bound<'py, PyList>> {
     value.cast::<PyList>().map_err(|_| {
-        bad(format!(
-            "id {id}: {field} must be a list of {holding}, got {}",
-            type_name(value)
-        ))
+        id.error(
+            field,
+            &format!("must be a list of {holding}, got {}", type_name(value)),
+        )
     })
 }
 
-/// A string, or a `ValueError` naming the id (`id`, already repr'd) and the field.
-fn text(value: &Bound<'_, PyAny>, id: &str, field: &str) -> PyResult<String> {
+/// A string, or a `ValueError` naming the id and the field.
+fn text(value: &Bound<'_, PyAny>, id: &Id, field: impl Fn(&str) -> String) -> PyResult<String> {
     if !value.is_instance_of::<PyString>() {
-        return Err(bad(format!(
-            "id {id}: {field} must be a string, got {}",
-            type_name(value)
-        )));
+        return Err(id.error(
+            field,
+            &format!("must be a string, got {}", type_name(value)),
+        ));
     }
     value.extract()
 }
@@ -100,29 +119,30 @@ pub(crate) fn items(
     }
     let mut out = Vec::with_capacity(gts.len());
     for (key, refs) in gts.iter() {
-        let id = key.repr()?.to_string();
-        let refs = as_list(&refs, &id, &format!("gts[{id}]"), "reference strings")?;
+        let id = Id(&key);
+        let refs = as_list(&refs, &id, |i| format!("gts[{i}]"), "reference strings")?;
         if refs.is_empty() {
-            return Err(bad(format!(
-                "id {id}: gts[{id}] is empty (every id needs at least one reference)"
-            )));
+            return Err(id.error(
+                |i| format!("gts[{i}]"),
+                "is empty (every id needs at least one reference)",
+            ));
         }
         let references = refs
             .iter()
             .enumerate()
-            .map(|(j, r)| text(&r, &id, &format!("gts[{id}][{j}]")))
+            .map(|(j, r)| text(&r, &id, |i| format!("gts[{i}][{j}]")))
             .collect::<PyResult<Vec<String>>>()?;
         let hypo = res
             .get_item(&key)?
-            .ok_or_else(|| bad(format!("id {id}: missing from res")))?;
-        let hypo = as_list(&hypo, &id, &format!("res[{id}]"), "one candidate string")?;
+            .ok_or_else(|| id.error(|i| format!("res[{i}]"), "is missing"))?;
+        let hypo = as_list(&hypo, &id, |i| format!("res[{i}]"), "one candidate string")?;
         if hypo.len() != 1 {
-            return Err(bad(format!(
-                "id {id}: res[{id}] must hold exactly one candidate, got {}",
-                hypo.len()
-            )));
+            return Err(id.error(
+                |i| format!("res[{i}]"),
+                &format!("must hold exactly one candidate, got {}", hypo.len()),
+            ));
         }
-        let candidate = text(&hypo.get_item(0)?, &id, &format!("res[{id}][0]"))?;
+        let candidate = text(&hypo.get_item(0)?, &id, |i| format!("res[{i}][0]"))?;
         out.push(TokenizedItem {
             candidate,
             references,
@@ -146,21 +166,28 @@ pub(crate) fn ptb_tokenize<'py>(
     let mut counts = Vec::with_capacity(input.len());
     let mut captions = Vec::new();
     for (key, entries) in input.iter() {
-        let id = key.repr()?.to_string();
-        let field = format!("captions_for_image[{id}]");
-        let entries = as_list(&entries, &id, &field, "{'caption': str} dicts")?;
+        let id = Id(&key);
+        let entries = as_list(
+            &entries,
+            &id,
+            |i| format!("captions_for_image[{i}]"),
+            "{'caption': str} dicts",
+        )?;
         for (j, entry) in entries.iter().enumerate() {
-            let field = format!("{field}[{j}]");
+            let field = |i: &str| format!("captions_for_image[{i}][{j}]");
             let entry = entry.cast::<PyDict>().map_err(|_| {
-                bad(format!(
-                    "id {id}: {field} must be a dict with a 'caption' string, got {}",
-                    type_name(&entry)
-                ))
+                id.error(
+                    field,
+                    &format!(
+                        "must be a dict with a 'caption' string, got {}",
+                        type_name(&entry)
+                    ),
+                )
             })?;
             let caption = entry
                 .get_item("caption")?
-                .ok_or_else(|| bad(format!("id {id}: {field} has no 'caption' field")))?;
-            let caption = text(&caption, &id, &format!("{field}['caption']"))?;
+                .ok_or_else(|| id.error(field, "has no 'caption' field"))?;
+            let caption = text(&caption, &id, |i| format!("{}['caption']", field(i)))?;
             captions.push(caption.replace(['\r', '\n'], " "));
         }
         counts.push(entries.len());
