@@ -25,7 +25,8 @@ main() {
     local t0 load0
     t0=$(date +%s)
     load0=$(cut -d' ' -f1-3 /proc/loadavg)
-    local settings=(greedy t0.5 t0.7 t1.0 p0.8 p0.9 p0.95)
+    # FRONTIER_SETTINGS="greedy" gives a model's greedy point alone (to choose which to sweep).
+    local settings=(${FRONTIER_SETTINGS:-greedy t0.5 t0.7 t1.0 p0.8 p0.9 p0.95})
     for s in "${settings[@]}"; do
         local flags
         case $s in

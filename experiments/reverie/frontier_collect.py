@@ -103,7 +103,7 @@ def table(files):
         name = Path(f).parent.name
         for r in p["points"]:
             print(f"| {name} | {r['setting']} | {fmt(r['cider'], r['cider_std'])} | {fmt(r['val_length'], None, 1)} | "
-                  f"{fmt(100 * r['novel'], None, 1)}% | {fmt(r['unigrams'], None, 0)} | {fmt(r['bigrams'], None, 0)} | "
+                  f"{100 * r['novel']:.1f}% | {fmt(r['unigrams'], None, 0)} | {fmt(r['bigrams'], None, 0)} | "
                   f"{fmt(r['div1'])} | {fmt(r['div2'], r['div2_std'])} | {fmt(r['self_bleu4'])} |")
 
 

@@ -24,21 +24,23 @@ def load(p):
 
 
 def envelope(points):
-    """Upper envelope of (div2, cider), as a function of div2 (flat beyond the ends)."""
-    pts = sorted((p["div2"], p["cider"]) for p in points)
+    """The baseline's Pareto frontier (no other point has both more Div-2 and more CIDEr-D) as a
+    function of Div-2, linear between its points and flat beyond its ends; with the larger seed
+    std of the two points it falls between."""
+    pts = sorted((p["div2"], p["cider"], p["cider_std"] or 0.0) for p in points)
     hull = []
-    for x, y in pts:
+    for x, y, e in pts:
         while hull and hull[-1][1] <= y:
             hull.pop()
-        hull.append((x, y))
-    # `hull` is now decreasing in cider as div2 grows: a staircase frontier; interpolate it.
+        hull.append((x, y, e))
+
     def f(x):
         if x <= hull[0][0]:
-            return hull[0][1]
-        for (x0, y0), (x1, y1) in zip(hull, hull[1:]):
+            return hull[0][1], hull[0][2]
+        for (x0, y0, e0), (x1, y1, e1) in zip(hull, hull[1:]):
             if x0 <= x <= x1:
-                return y0 + (y1 - y0) * (x - x0) / (x1 - x0)
-        return hull[-1][1]
+                return y0 + (y1 - y0) * (x - x0) / (x1 - x0), max(e0, e1)
+        return hull[-1][1], hull[-1][2]
     return f
 
 
@@ -68,13 +70,15 @@ def main(stem, base, *others):
     for ext in ("png", "svg"):
         fig.savefig(f"{stem}.{ext}", dpi=110)
     f = envelope(models[0]["points"])
-    print("| model | decoding | Div-2 | CIDEr-D | baseline curve | above (+) / below (-) | 2 x seed std |")
+    print("| model | decoding | Div-2 | CIDEr-D | baseline curve there | above (+) / below (-) | 2 x seed std (point; pooled with the curve's) |")
     print("|---|---|---:|---:|---:|---:|---:|")
     for m in models[1:]:
         for p in sorted(m["points"], key=lambda p: ORDER.index(p["setting"])):
-            ref = f(p["div2"])
+            ref, ref_std = f(p["div2"])
+            own = p["cider_std"] or 0.0
+            pooled = (own ** 2 + ref_std ** 2) ** 0.5
             print(f"| {m['name']} | {p['setting']} | {p['div2']:.4f} | {p['cider']:.3f} | {ref:.3f} | "
-                  f"{p['cider'] - ref:+.3f} | {2 * (p['cider_std'] or 0):.3f} |")
+                  f"{p['cider'] - ref:+.3f} | {2 * own:.3f}; {2 * pooled:.3f} |")
 
 
 if __name__ == "__main__":

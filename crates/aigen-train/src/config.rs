@@ -212,6 +212,10 @@ pub struct AdversarialConfig {
     pub straight_through: bool,
     /// Weight of the cross-entropy term kept in `L_G = -log D(G(x), x) + lambda * CE`.
     pub lambda_ce: f64,
+    /// Weight of the adversarial term in `L_G` (0 = the CE-only control: the same steps,
+    /// batches and optimiser with no signal from D).
+    #[serde(default = "one")]
+    pub lambda_adv: f64,
     /// Longest generated rollout (tokens, EOS included).
     pub max_rollout_tokens: usize,
     pub grad_clip: f64,
@@ -386,6 +390,7 @@ impl TrainConfig {
                 gumbel_temperature_end: 0.5,
                 straight_through: false,
                 lambda_ce: 1.0,
+                lambda_adv: 1.0,
                 max_rollout_tokens: 48,
                 grad_clip: 1.0,
                 init_from: None,
@@ -630,6 +635,7 @@ impl TrainConfig {
         }
         for (key, value) in [
             ("adversarial.lambda_ce", a.lambda_ce),
+            ("adversarial.lambda_adv", a.lambda_adv),
             ("adversarial.mismatched_negatives", a.mismatched_negatives),
             ("adversarial.feature_matching", a.feature_matching),
             ("adversarial.grad_clip", a.grad_clip),

@@ -98,6 +98,7 @@ fn tiny_with_every_fix(mle: u64, adv: u64) -> TrainConfig {
     a.lr_generator_warmup_steps = 3;
     a.adam_beta1 = Some(0.5);
     a.real_label = 0.9;
+    a.lambda_adv = 0.8;
     a.mismatched_negatives = 0.5;
     a.feature_matching = 0.1;
     a.samples_per_item = 2;

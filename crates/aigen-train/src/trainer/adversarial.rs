@@ -432,14 +432,15 @@ impl Trainer {
                 false,
             )?
         };
-        let mut adv = generator_adversarial_loss(
+        let adv_term = generator_adversarial_loss(
             cfg.loss,
             &judged.logits,
             &w_fake,
             &real.logits,
             &batch.real_weight,
         );
-        let adv_value = adv.double_value(&[]);
+        let adv_value = adv_term.double_value(&[]);
+        let mut adv = adv_term * cfg.lambda_adv;
         if cfg.feature_matching > 0.0 {
             let fm = feature_matching(&real.pooled, &judged.pooled);
             record.feature_matching = Some(fm.double_value(&[]));
