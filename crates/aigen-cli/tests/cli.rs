@@ -624,7 +624,7 @@ fn beam_n_best_is_reranked_by_the_critic() {
     assert!(err.contains("--beam-width 4"), "{err}");
 }
 
-/// `aigen plot` on a real (tiny) training run: the three figures in PNG and SVG, with the size
+/// `aigen plot` on a real (tiny) training run: the four figures in PNG and SVG, with the size
 /// each figure's panel count gives, ink in several colours (lines and text), and every series.
 #[cfg(feature = "model")]
 #[test]
@@ -661,8 +661,17 @@ fn plot_writes_png_and_svg_figures_of_a_training_run() {
         ("adversarial", 2, &["L_D", "L_G", "D(real)", "D(fake)"][..]),
         (
             "validation",
-            3,
-            &["CIDEr-D", "BLEU-4", "ROUGE-L", "Div-1", "Div-2"][..],
+            5,
+            &[
+                "CIDEr-D", "BLEU-4", "ROUGE-L", "Div-1", "Div-2", "length", "unigrams",
+            ][..],
+        ),
+        (
+            "adversarial-diagnostics",
+            8,
+            &[
+                "on reals", "on fakes", "as fed", "hard ids", "fake p50", "rollout", "CE",
+            ][..],
         ),
     ];
     for (name, panels, legends) in figures {
@@ -727,10 +736,15 @@ fn plot_writes_png_and_svg_figures_of_a_training_run() {
             .map(|e| e.unwrap().file_name().into_string().unwrap())
             .collect();
         names.sort();
-        assert_eq!(
-            names,
-            ["adversarial", "mle", "validation"].map(|n| format!("{n}.{only}"))
-        );
+        let mut expected = [
+            "adversarial",
+            "adversarial-diagnostics",
+            "mle",
+            "validation",
+        ]
+        .map(|n| format!("{n}.{only}"));
+        expected.sort();
+        assert_eq!(names, expected);
     }
 }
 
