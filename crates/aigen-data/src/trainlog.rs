@@ -78,7 +78,8 @@ pub struct AdversarialStep {
     pub d_acc_real: f64,
     pub d_acc_fake: f64,
     /// Mean `D` (no dropout) on the fakes as fed, and on the same fakes given as hard ids: a
-    /// hard value well above the soft one means D reads softness, not language.
+    /// hard value well above the soft one means D reads softness, not language (with
+    /// straight-through rollouts the fed rows are one-hot, and the two are logged equal).
     pub d_fake_soft: f64,
     pub d_fake_hard: f64,
     /// Mean `D` on mismatched pairs (another item's real instruction), when they are used.

@@ -321,3 +321,31 @@ impl Discriminator {
         )
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Identical items are close (1 per kernel), distant ones not (0); a lone item has
+    /// nothing to compare with.
+    #[test]
+    fn minibatch_closeness_sees_alike_items() {
+        let pooled = Tensor::from_slice(&[
+            1.0f32, 0.0, 0.0, 0.0, //
+            1.0, 0.0, 0.0, 0.0, //
+            50.0, -50.0, 50.0, -50.0,
+        ])
+        .view([3, 4]);
+        let w = Tensor::arange(4 * 2 * MINIBATCH_KERNEL_DIMS, (Kind::Float, Device::Cpu))
+            .view([4, 2 * MINIBATCH_KERNEL_DIMS])
+            / 64.0;
+        let c = minibatch_closeness(&pooled, &w);
+        assert_eq!(c.size(), [3, 2]);
+        let v: Vec<f32> = Vec::try_from(&c.view([-1])).unwrap();
+        for (got, want) in v.iter().zip([0.5f32, 0.5, 0.5, 0.5, 0.0, 0.0]) {
+            assert!((got - want).abs() < 1e-6, "{v:?}");
+        }
+        let lone = minibatch_closeness(&pooled.narrow(0, 0, 1), &w);
+        assert_eq!(lone, Tensor::zeros([1, 2], (Kind::Float, Device::Cpu)));
+    }
+}

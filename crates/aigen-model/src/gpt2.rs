@@ -260,17 +260,8 @@ impl Gpt2Model {
         Tensor::embedding(&self.wte, ids, -1, false, false)
     }
 
-    /// Final hidden states (after `ln_f`).
-    ///
-    /// # Shapes
-    /// `embeds: (B, T, H)`, `position_ids: (B, T)`, `attention_mask: (B, T)` -> `(B, T, H)`.
-    /// With a cache holding `past` positions, the new tokens are positions `past .. past + T`.
-    pub fn forward(
-        &self,
-        input: &Gpt2Input,
-        cache: Option<&mut KvCache>,
-        train: bool,
-    ) -> Result<Tensor> {
+    /// Shapes of an input: `embeds (B, T, n_embd)`, `position_ids (B, T)`, mask `(B, T)`.
+    fn check_input(&self, input: &Gpt2Input) -> Result<(i64, i64)> {
         let (b, t, h) = input.embeds.size3().map_err(|_| {
             ModelError::input(
                 "embeds",
@@ -301,6 +292,21 @@ impl Gpt2Model {
                 ));
             }
         }
+        Ok((b, t))
+    }
+
+    /// Final hidden states (after `ln_f`).
+    ///
+    /// # Shapes
+    /// `embeds: (B, T, H)`, `position_ids: (B, T)`, `attention_mask: (B, T)` -> `(B, T, H)`.
+    /// With a cache holding `past` positions, the new tokens are positions `past .. past + T`.
+    pub fn forward(
+        &self,
+        input: &Gpt2Input,
+        cache: Option<&mut KvCache>,
+        train: bool,
+    ) -> Result<Tensor> {
+        let (b, t) = self.check_input(input)?;
         let positions = Tensor::embedding(&self.wpe, input.position_ids, -1, false, false);
         let mut x = (input.embeds + positions).dropout(self.config.embd_pdrop, train);
         match cache {
@@ -341,12 +347,15 @@ impl Gpt2Model {
         cache: &mut GrowingCache,
         train: bool,
     ) -> Result<Tensor> {
-        let (b, t, _) = input.embeds.size3().map_err(|_| {
-            ModelError::input(
-                "embeds",
-                format!("expected (B, T, H), got {:?}", input.embeds.size()),
-            )
-        })?;
+        let (b, t) = self.check_input(input)?;
+        if let Some(Some((keys, _))) = cache.layers.first() {
+            if keys.size()[0] != b {
+                return Err(ModelError::input(
+                    "growing_cache",
+                    format!("batch {} != input batch {b}", keys.size()[0]),
+                ));
+            }
+        }
         let past = cache.len;
         if past + t > self.config.n_positions {
             return Err(ModelError::input(

@@ -98,7 +98,7 @@ impl RunDir {
 
     /// Appends one record to `log.jsonl` (flushed, so a killed run keeps every logged line).
     pub fn log(&self, record: &aigen_data::trainlog::LogRecord) -> Result<()> {
-        let record = serde_json::to_value(record).expect("log records serialise");
+        let record = serde_json::to_string(record).expect("log records serialise");
         let path = self.root.join("log.jsonl");
         let mut f = std::fs::OpenOptions::new()
             .create(true)

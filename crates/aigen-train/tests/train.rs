@@ -158,17 +158,7 @@ fn adversarial_init_from_a_model_directory() {
         .iter()
         .any(|r| r["grad_norm_ce"].is_number() && r["grad_norm_adv"].is_number()));
     // Resumed in the middle: the same bytes.
-    let resumed = tempfile::tempdir().unwrap();
-    for (resume, stop) in [(false, Some(2)), (true, None)] {
-        let mut t = Trainer::new(config.clone(), resumed.path(), resume).unwrap();
-        t.run(
-            &mut Silent,
-            Limits {
-                stop_at_global_step: stop,
-            },
-        )
-        .unwrap();
-    }
+    let resumed = train_in_pieces(&config, &[Some(2), None]);
     assert!(
         read(&straight.path().join("final/model.safetensors"))
             == read(&resumed.path().join("final/model.safetensors"))
@@ -188,17 +178,12 @@ fn adversarial_init_from_a_model_directory() {
     );
 }
 
-fn resume_is_bit_exact_with(config: TrainConfig) {
-    let straight = tempfile::tempdir().unwrap();
-    Trainer::new(config.clone(), straight.path(), false)
-        .unwrap()
-        .run(&mut Silent, Limits::default())
-        .unwrap();
-
-    let resumed = tempfile::tempdir().unwrap();
-    // Stop inside MLE, resume, stop inside the adversarial stage, resume to the end.
-    for (resume, stop) in [(false, Some(9)), (true, Some(17)), (true, None)] {
-        let mut t = Trainer::new(config.clone(), resumed.path(), resume).unwrap();
+/// A run in a fresh directory, stopped at each global step of `stops` and resumed (`None`: to
+/// the end).
+fn train_in_pieces(config: &TrainConfig, stops: &[Option<u64>]) -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    for (i, &stop) in stops.iter().enumerate() {
+        let mut t = Trainer::new(config.clone(), dir.path(), i > 0).unwrap();
         t.run(
             &mut Silent,
             Limits {
@@ -207,6 +192,18 @@ fn resume_is_bit_exact_with(config: TrainConfig) {
         )
         .unwrap();
     }
+    dir
+}
+
+fn resume_is_bit_exact_with(config: TrainConfig) {
+    let straight = tempfile::tempdir().unwrap();
+    Trainer::new(config.clone(), straight.path(), false)
+        .unwrap()
+        .run(&mut Silent, Limits::default())
+        .unwrap();
+
+    // Stop inside MLE, resume, stop inside the adversarial stage, resume to the end.
+    let resumed = train_in_pieces(&config, &[Some(9), Some(17), None]);
     for file in [
         "final/model.safetensors",
         "final/discriminator/model.safetensors",

@@ -51,15 +51,7 @@ pub fn bboxes_path(explicit: Option<&Path>, data_root: Option<&Path>) -> Option<
     })
 }
 
-/// Reads an object source by its shape: a directory of per-viewpoint REVERIE files,
-/// Mask2Former-style detections (`.jsonl`), or REVERIE's merged `BBoxes.json`.
+/// Reads an object source by its shape ([`ObjectTable::load`]).
 pub fn load_objects(path: &Path) -> anyhow::Result<ObjectTable> {
-    let table = if path.is_dir() {
-        ObjectTable::load_reverie_dir(path)
-    } else if path.extension().is_some_and(|e| e == "jsonl") {
-        ObjectTable::load_detections_jsonl(path)
-    } else {
-        ObjectTable::load_reverie_merged(path)
-    };
-    table.with_context(|| format!("reading objects {}", path.display()))
+    ObjectTable::load(path).with_context(|| format!("reading objects {}", path.display()))
 }

@@ -4,7 +4,7 @@
 use crate::Outcome;
 use aigen_data::annotations::load_episodes;
 use aigen_data::{Dataset, GraphSet};
-use aigen_metrics::nav::{load_predictions, NavEvaluator, NavItem, NavReport, NavSummary, Unit};
+use aigen_metrics::nav::{load_predictions, NavEvaluator, NavJsonReport, NavReport, Unit};
 use anyhow::bail;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -33,16 +33,6 @@ pub struct Args {
     /// Print (and write to the JSON) the scores of every instruction.
     #[arg(long)]
     pub per_item: bool,
-}
-
-/// What `--json` writes, fields in this order.
-#[derive(serde::Serialize)]
-struct JsonReport<'a> {
-    split: String,
-    predictions: String,
-    summary: &'a NavSummary,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    per_item: Option<&'a [NavItem]>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
@@ -84,7 +74,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         tracing::warn!("{n} of {} item(s) have no `pred_objid` (RGS 0)", s.items);
     }
     if let Some(out) = &args.json {
-        let value = JsonReport {
+        let value = NavJsonReport {
             split: args.split.display().to_string(),
             predictions: args.predictions.display().to_string(),
             summary: &report.summary,

@@ -19,13 +19,13 @@ use std::time::Instant;
 use tch::{Kind, Tensor};
 
 /// One step's examples as tensors: reals once per item, fakes `samples_per_item` times.
+/// Generator and discriminator read the same prefix (both configured by the trainer's
+/// `prefix_config`), so it is built once.
 struct AdvBatch {
-    /// Generator prefixes, `B` rows (CE) and `B k` rows (rollouts, item-major).
-    g_prefix: PrefixTensors,
-    g_prefix_k: PrefixTensors,
-    /// Discriminator prefixes, `B` and `B k` rows.
-    d_prefix: PrefixTensors,
-    d_prefix_k: PrefixTensors,
+    /// `B` rows: the reals' trajectories.
+    prefix: PrefixTensors,
+    /// `B k` rows (item-major) for the rollouts when `samples_per_item > 1`.
+    repeated: Option<PrefixTensors>,
     real: TextBatch,
     /// `(B)` float: 0 for reals longer than the rollout cap when `exclude_capped`.
     real_weight: Tensor,
@@ -33,6 +33,13 @@ struct AdvBatch {
     /// holds no other trajectory).
     mismatched: Option<(TextBatch, Tensor)>,
     real_lengths: Vec<usize>,
+}
+
+impl AdvBatch {
+    /// The prefix of the fakes: one row per rollout.
+    fn fakes(&self) -> &PrefixTensors {
+        self.repeated.as_ref().unwrap_or(&self.prefix)
+    }
 }
 
 /// The trajectory an example's instruction belongs to (`<episode>_<k>` ids share it).
@@ -151,15 +158,17 @@ impl Trainer {
         let idx = self.batch_indices(Stage::Adversarial, step, cfg.batch_size);
         let ex = self.examples(&idx);
         let inputs: Vec<TrajectoryInput> = ex.iter().map(|e| e.input.clone()).collect();
-        let k = cfg.samples_per_item;
-        let inputs_k: Vec<TrajectoryInput> = inputs
-            .iter()
-            .flat_map(|i| std::iter::repeat_n(i.clone(), k))
-            .collect();
-        let (gp, dp) = (
-            self.generator.config.prefix.clone(),
-            self.discriminator.config.prefix.clone(),
-        );
+        let config = self.generator.config.prefix.clone();
+        let repeated = match cfg.samples_per_item {
+            1 => None,
+            k => {
+                let inputs_k: Vec<TrajectoryInput> = inputs
+                    .iter()
+                    .flat_map(|i| std::iter::repeat_n(i.clone(), k))
+                    .collect();
+                Some(self.prefix(&inputs_k, &config)?)
+            }
+        };
         let targets: Vec<Vec<i64>> = ex.iter().map(|e| e.target.clone()).collect();
         let real = self.text_batch(&targets)?;
         let real_lengths: Vec<usize> = real.lengths.iter().map(|&l| l as usize).collect();
@@ -191,10 +200,8 @@ impl Trainer {
             None
         };
         Ok(AdvBatch {
-            g_prefix: self.prefix(&inputs, &gp)?,
-            g_prefix_k: self.prefix(&inputs_k, &gp)?,
-            d_prefix: self.prefix(&inputs, &dp)?,
-            d_prefix_k: self.prefix(&inputs_k, &dp)?,
+            prefix: self.prefix(&inputs, &config)?,
+            repeated,
             real,
             real_weight: Tensor::from_slice(&real_weight).to_device(self.device),
             mismatched,
@@ -241,7 +248,7 @@ impl Trainer {
             let _guard = tch::no_grad_guard();
             rollout(
                 &self.generator,
-                &batch.g_prefix_k,
+                batch.fakes(),
                 &self.rollout_options(cfg, gumbel, false),
                 rng,
             )?
@@ -255,12 +262,12 @@ impl Trainer {
                 ids: &batch.real.targets,
                 mask: &batch.real.mask,
             };
-            let z_real = self.discriminator.logits(&batch.d_prefix, real_ids, true)?;
+            let z_real = self.discriminator.logits(&batch.prefix, real_ids, true)?;
             let soft = Instruction::Soft {
                 probs: &fake.tokens.detach(),
                 mask: &fake.mask,
             };
-            let z_fake = self.discriminator.logits(&batch.d_prefix_k, soft, true)?;
+            let z_fake = self.discriminator.logits(batch.fakes(), soft, true)?;
             let mut loss = discriminator_loss(
                 cfg.loss,
                 &z_real,
@@ -275,7 +282,7 @@ impl Trainer {
                     ids: &text.targets,
                     mask: &text.mask,
                 };
-                let z = self.discriminator.logits(&batch.d_prefix, ids, true)?;
+                let z = self.discriminator.logits(&batch.prefix, ids, true)?;
                 loss += weighted_mean(&bce(&z, 0.0), w) * cfg.mismatched_negatives;
                 z_mism = Some(z);
             }
@@ -322,7 +329,7 @@ impl Trainer {
         let d = &self.discriminator;
         let soft = d
             .logits(
-                &batch.d_prefix_k,
+                batch.fakes(),
                 Instruction::Soft {
                     probs: &fake.tokens,
                     mask: &fake.mask,
@@ -330,16 +337,21 @@ impl Trainer {
                 false,
             )?
             .sigmoid();
-        let hard = d
-            .logits(
-                &batch.d_prefix_k,
+        // Straight-through fakes are fed as their one-hot rows (to rounding): the hard-id pass
+        // would repeat the soft one.
+        let hard = if cfg.straight_through {
+            soft.shallow_clone()
+        } else {
+            d.logits(
+                batch.fakes(),
                 Instruction::Ids {
                     ids: &fake.hard,
                     mask: &fake.mask,
                 },
                 false,
             )?
-            .sigmoid();
+            .sigmoid()
+        };
         record.d_fake_soft = mean_of(&soft);
         record.d_fake_hard = mean_of(&hard);
         let soft = floats(&soft, "D(fake)")?;
@@ -408,13 +420,13 @@ impl Trainer {
         self.opt_d.zero_grad();
         let fake = rollout(
             &self.generator,
-            &batch.g_prefix_k,
+            batch.fakes(),
             &self.rollout_options(cfg, gumbel, cfg.rollout_dropout),
             rng,
         )?;
         let w_fake = self.fake_weight(cfg, &fake);
         let judged = self.discriminator.judge(
-            &batch.d_prefix_k,
+            batch.fakes(),
             Instruction::Soft {
                 probs: &fake.tokens,
                 mask: &fake.mask,
@@ -424,7 +436,7 @@ impl Trainer {
         let real = {
             let _guard = tch::no_grad_guard();
             self.discriminator.judge(
-                &batch.d_prefix,
+                &batch.prefix,
                 Instruction::Ids {
                     ids: &batch.real.targets,
                     mask: &batch.real.mask,
@@ -448,7 +460,7 @@ impl Trainer {
         }
         let logits = self
             .generator
-            .teacher_forced_logits(&batch.g_prefix, &batch.real, true)?;
+            .teacher_forced_logits(&batch.prefix, &batch.real, true)?;
         let ce = masked_cross_entropy(&logits, &batch.real.targets, &batch.real.mask);
         let ce_value = ce.double_value(&[]);
         let g_loss_value = adv.double_value(&[]) + cfg.lambda_ce * ce_value;
@@ -459,10 +471,8 @@ impl Trainer {
         (ce * cfg.lambda_ce).backward();
         record.grad_norm_ce = Some(self.opt_g.grad_norm_since(&after_adv));
         self.opt_g.clip_grad_norm(cfg.grad_clip);
-        let lr = seeding::generator_lr(cfg, self.opt_g.step);
-        self.opt_g.step(lr);
+        self.opt_g.step(record.lr_generator);
         self.opt_d.zero_grad();
-        record.lr_generator = lr;
         record.g_loss = Some(g_loss_value);
         record.g_adv = Some(adv_value);
         record.ce = Some(ce_value);

@@ -65,23 +65,10 @@ impl InitModel {
         let trained = dir.join("train_config.toml");
         if trained.is_file() {
             let theirs = TrainConfig::from_toml_file(&trained)?;
-            let checks: [(&str, bool); 4] = [
+            // Sizes are compared with the generator's own config in `start_from`.
+            let checks = [
                 ("data.dataset", theirs.data.dataset == config.data.dataset),
                 ("prefix", theirs.prefix == config.prefix),
-                (
-                    "generator",
-                    (
-                        theirs.generator.layers,
-                        theirs.generator.hidden,
-                        theirs.generator.heads,
-                        theirs.generator.positions,
-                    ) == (
-                        config.generator.layers,
-                        config.generator.hidden,
-                        config.generator.heads,
-                        config.generator.positions,
-                    ),
-                ),
                 ("tokenizer", theirs.tokenizer == config.tokenizer),
             ];
             for (key, same) in checks {
@@ -258,18 +245,21 @@ impl Trainer {
                 |_| false,
             )?;
         }
-        let g = weights::read_all(&dir.join("adam_generator.safetensors"), self.device)?;
-        self.opt_g.load_state(
-            &dir.join("adam_generator.safetensors"),
-            state.adam_g_step,
-            &g,
-        )?;
-        let d = weights::read_all(&dir.join("adam_discriminator.safetensors"), self.device)?;
-        self.opt_d.load_state(
-            &dir.join("adam_discriminator.safetensors"),
-            state.adam_d_step,
-            &d,
-        )?;
+        for (file, opt, step) in [
+            (
+                "adam_generator.safetensors",
+                &mut self.opt_g,
+                state.adam_g_step,
+            ),
+            (
+                "adam_discriminator.safetensors",
+                &mut self.opt_d,
+                state.adam_d_step,
+            ),
+        ] {
+            let path = dir.join(file);
+            opt.load_state(&path, step, &weights::read_all(&path, self.device)?)?;
+        }
         self.run.truncate_log_after(state.global_step)?;
         self.state = state;
         Ok(())

@@ -122,3 +122,107 @@ pub(super) fn rollout(
         entropy: entropy / positions.max(1) as f64,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use aigen_model::batch::{PrefixBatch, StepGeometry, TrajectoryInput};
+    use aigen_model::config::Gpt2Config;
+    use aigen_model::generator::GeneratorConfig;
+    use aigen_model::prefix::PrefixConfig;
+    use rand::SeedableRng;
+
+    const V: i64 = 12;
+    const EOS: i64 = V - 1;
+
+    fn run(straight_through: bool, seed: u64) -> Rollout {
+        let config = GeneratorConfig {
+            gpt2: Gpt2Config::sized(V, 64, 16, 1, 2),
+            prefix: PrefixConfig {
+                visual_width: 1,
+                use_visual: false,
+                use_objects: true,
+                use_geometry: true,
+            },
+            bos_token_id: EOS,
+            eos_token_id: EOS,
+        };
+        let generator = {
+            let _rng = aigen_model::torch_rng_lock();
+            tch::manual_seed(5);
+            Generator::new(&config, tch::Device::Cpu).unwrap()
+        };
+        // Trajectories of different lengths, so the prefixes are left-padded.
+        let inputs: Vec<TrajectoryInput> = (0..8)
+            .map(|i| TrajectoryInput {
+                visual: Vec::new(),
+                geometry: (0..1 + i % 3)
+                    .map(|s| StepGeometry {
+                        turn_rad: s as f32 * 0.3,
+                        elevation_change_rad: 0.0,
+                        distance_m: 2.0,
+                        level: 0.0,
+                    })
+                    .collect(),
+                object_tokens: vec![1 + (i as i64) % 5],
+            })
+            .collect();
+        let prefix = PrefixBatch::new(&inputs, &config.prefix, V)
+            .unwrap()
+            .to_device(tch::Device::Cpu);
+        let options = RolloutOptions {
+            gumbel: GumbelSoftmax {
+                temperature: 1.0,
+                straight_through,
+            },
+            temperature: 1.0,
+            max_tokens: 6,
+            eos: EOS,
+            train: false,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let _guard = tch::no_grad_guard();
+        rollout(&generator, &prefix, &options, &mut rng).unwrap()
+    }
+
+    /// Masks, lengths and caps agree with the hard tokens: a row ends at its first EOS (kept),
+    /// or is capped with no EOS at all; the same noise gives the same rollout.
+    #[test]
+    fn rollout_rows_end_at_their_first_eos_or_the_cap() {
+        for straight_through in [false, true] {
+            let r = run(straight_through, 3);
+            let (b, t) = (r.mask.size()[0], r.mask.size()[1]);
+            assert_eq!(r.tokens.size(), [b, t, V]);
+            assert!(t <= 6);
+            let hard: Vec<Vec<i64>> = (0..b)
+                .map(|i| Vec::try_from(&r.hard.get(i)).unwrap())
+                .collect();
+            let mask: Vec<Vec<i64>> = (0..b)
+                .map(|i| Vec::try_from(&r.mask.get(i)).unwrap())
+                .collect();
+            let (mut capped, mut ended) = (0, 0);
+            for row in 0..b as usize {
+                let len = r.lengths[row];
+                assert_eq!(mask[row].iter().sum::<i64>() as usize, len);
+                assert!(mask[row][..len].iter().all(|&m| m == 1));
+                let first_eos = hard[row].iter().position(|&x| x == EOS);
+                if r.capped[row] {
+                    capped += 1;
+                    assert_eq!((len, first_eos), (6, None), "row {row}: {:?}", hard[row]);
+                } else {
+                    ended += 1;
+                    assert_eq!(first_eos, Some(len - 1), "row {row}: {:?}", hard[row]);
+                }
+            }
+            assert!(capped > 0 && ended > 0, "{capped} capped, {ended} ended");
+            assert!((0.0..=1.0).contains(&r.eos_mass) && r.max_prob > 0.0 && r.entropy > 0.0);
+            if straight_through {
+                let top = r.tokens.amax(-1, false);
+                assert!((top - 1.0).abs().max().double_value(&[]) < 1e-6);
+            }
+            let again = run(straight_through, 3);
+            assert_eq!(r.hard, again.hard);
+            assert_eq!(r.tokens, again.tokens);
+        }
+    }
+}
