@@ -37,10 +37,19 @@ pub fn save_generator(generator: &Generator, dir: &Path) -> Result<()> {
     weights::save(&dir.join(WEIGHTS), &weights::named_vars(&generator.vs))
 }
 
+/// Builds a model whose random initialisation the loaded weights then replace. The
+/// initialisation still draws from libtorch's global generator, so it holds
+/// [`crate::torch_rng_lock`]: a load in one thread (a trainer entering its adversarial stage)
+/// must not draw between another thread's seeding and its dropout.
+fn new_under_rng_lock<T>(build: impl FnOnce() -> Result<T>) -> Result<T> {
+    let _rng = crate::torch_rng_lock();
+    build()
+}
+
 /// Loads a generator directory strictly (every variable present, nothing extra).
 pub fn load_generator(dir: &Path, device: Device) -> Result<Generator> {
     let config: GeneratorConfig = read_json(&dir.join(GENERATOR_CONFIG))?;
-    let generator = Generator::new(&config, device)?;
+    let generator = new_under_rng_lock(|| Generator::new(&config, device))?;
     weights::load(
         &generator.vs,
         &dir.join(WEIGHTS),
@@ -58,7 +67,7 @@ pub fn save_discriminator(discriminator: &Discriminator, dir: &Path) -> Result<(
 
 pub fn load_discriminator(dir: &Path, device: Device) -> Result<Discriminator> {
     let config: DiscriminatorConfig = read_json(&dir.join(DISCRIMINATOR_CONFIG))?;
-    let discriminator = Discriminator::new(&config, device)?;
+    let discriminator = new_under_rng_lock(|| Discriminator::new(&config, device))?;
     weights::load(
         &discriminator.vs,
         &dir.join(WEIGHTS),
