@@ -15,6 +15,8 @@ pub enum LogRecord {
     MleStep(MleStep),
     AdversarialStep(Box<AdversarialStep>),
     Eval(Box<EvalRecord>),
+    FollowerStep(FollowerStep),
+    FollowerEval(Box<FollowerEval>),
 }
 
 impl LogRecord {
@@ -39,8 +41,58 @@ impl LogRecord {
             LogRecord::MleStep(r) => r.order,
             LogRecord::AdversarialStep(r) => r.order,
             LogRecord::Eval(r) => r.order,
+            LogRecord::FollowerStep(r) => r.order,
+            LogRecord::FollowerEval(r) => r.order,
         }
     }
+}
+
+/// A follower's training step (`aigen follower train`), logged every 10 steps and at the last.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct FollowerStep {
+    pub order: u64,
+    /// `teacher` (teacher forcing) or `student` (the agent's own actions, DAgger-style labels).
+    pub stage: String,
+    pub step: u64,
+    /// `nav_loss + grounding_weight * ground_loss`.
+    pub loss: f64,
+    /// Mean cross-entropy of the decisions against the next hop of the shortest path.
+    pub nav_loss: f64,
+    /// Mean cross-entropy of the object choice where the target is visible at the stop.
+    pub ground_loss: f64,
+    /// Share of decisions equal to the teacher's.
+    pub accuracy: f64,
+    /// Decisions made in the batch.
+    pub decisions: u64,
+    /// Share of the batch's items drawn from the generated (augmentation) instructions.
+    pub augmented_share: f64,
+    pub lr: f64,
+    pub grad_norm: f64,
+    pub steps_per_s: f64,
+}
+
+/// A follower evaluation on one split: navigation metrics of its greedy trajectories
+/// (fractions 0-1 and metres, as `aigen nav-eval` reports them).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct FollowerEval {
+    pub order: u64,
+    pub stage: String,
+    pub step: u64,
+    pub split: String,
+    pub items: u64,
+    pub sr: f64,
+    pub spl: f64,
+    pub osr: f64,
+    pub tl: f64,
+    pub ne: Option<f64>,
+    pub rgs: Option<f64>,
+    pub rgspl: Option<f64>,
+    /// Whether this split chooses the best model, and whether this evaluation is the new best.
+    pub selects: bool,
+    pub best: bool,
+    pub seconds: f64,
 }
 
 /// Logged every 10 MLE steps (and at the last).

@@ -8,6 +8,7 @@ pub mod config;
 pub mod decode;
 pub mod discriminator;
 pub mod error;
+pub mod follower;
 pub mod generator;
 pub mod gpt2;
 pub mod gumbel;

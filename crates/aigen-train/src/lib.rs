@@ -5,6 +5,7 @@
 pub mod config;
 pub mod dataset;
 pub mod error;
+pub mod follower;
 pub mod generate;
 pub mod optim;
 pub mod run;

@@ -1,0 +1,564 @@
+//! The follower's training configuration: TOML with `deny_unknown_fields`, starting from a
+//! preset (`cpu`, `demo`) whose values the file's keys override, exactly as the speaker's
+//! configuration does ([`crate::config`]).
+
+use crate::config::Decay;
+use crate::error::{Result, TrainError};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FollowerTrainConfig {
+    #[serde(default)]
+    pub preset: Option<String>,
+    /// Seeds initialisation, data order, dropout and the student's sampled actions.
+    pub seed: u64,
+    /// `cpu` or `cuda:N`.
+    pub device: String,
+    /// libtorch intra-op threads (0 = libtorch's default).
+    pub threads: usize,
+    pub data: FollowerData,
+    pub tokenizer: FollowerTokenizer,
+    pub model: FollowerModel,
+    pub train: FollowerOptim,
+    pub eval: FollowerEvalConfig,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FollowerDataset {
+    /// The embedded synthetic demo world (REVERIE-like; nothing to read).
+    Demo,
+    R2r,
+    Reverie,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FollowerData {
+    pub dataset: FollowerDataset,
+    /// Data root laid out like `../shared/data` (`AIGEN_DATA` when absent).
+    #[serde(default)]
+    pub root: Option<PathBuf>,
+    /// Human-annotated training files relative to the root (default per dataset); an empty
+    /// list trains on the generated instructions alone.
+    #[serde(default)]
+    pub train: Option<Vec<String>>,
+    /// Validation splits relative to the root (default val_seen, val_unseen); the first one
+    /// chooses the best model (by SPL).
+    #[serde(default)]
+    pub val: Option<Vec<String>>,
+    /// Generated instructions (`aigen generate` JSON lines) to train on beside the human ones.
+    #[serde(default)]
+    pub augment: Vec<PathBuf>,
+    /// Use only the first N generated records (0 = all of them).
+    #[serde(default)]
+    pub augment_limit: usize,
+    /// Share of each batch drawn from the generated instructions (0 = none, 1 = only them).
+    #[serde(default)]
+    pub augment_ratio: f64,
+    /// Panorama image features (TSV, HDF5, safetensors) for `model.use_images`.
+    #[serde(default)]
+    pub features: Option<PathBuf>,
+    /// Object boxes (REVERIE `BBoxes.json`); default `<root>/REVERIE/BBoxes.json`.
+    #[serde(default)]
+    pub objects: Option<PathBuf>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, tag = "kind", rename_all = "snake_case")]
+pub enum FollowerTokenizer {
+    /// A byte-level BPE trained on the (lower-cased) human training instructions and the object
+    /// names.
+    Bpe {
+        vocab_size: usize,
+        min_frequency: u64,
+    },
+    /// An existing `tokenizer.json` (a speaker's, or a BERT directory's).
+    File { path: PathBuf },
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, tag = "kind", rename_all = "snake_case")]
+pub enum FollowerEncoder {
+    /// A small BERT-architecture encoder trained from scratch.
+    Own {
+        layers: i64,
+        hidden: i64,
+        heads: i64,
+        ffn: i64,
+        positions: i64,
+    },
+    /// A pretrained Hugging Face BERT directory (`config.json`, `model.safetensors`,
+    /// `tokenizer.json`), e.g. MiniLM; its tokenizer replaces `[tokenizer]`.
+    Bert { dir: PathBuf },
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FollowerModel {
+    pub encoder: FollowerEncoder,
+    pub hidden: i64,
+    pub heads: i64,
+    pub dropout: f64,
+    /// Decisions before a forced stop.
+    pub max_steps: usize,
+    /// Read image features of the candidates' views (needs `data.features`).
+    #[serde(default)]
+    pub use_images: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Feedback {
+    /// Sample the student's action from its policy (EnvDrop's `sample`).
+    Sample,
+    /// Take the student's most likely action.
+    Argmax,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FollowerOptim {
+    pub batch_size: usize,
+    pub lr: f64,
+    pub warmup_steps: u64,
+    pub decay: Decay,
+    pub min_lr_ratio: f64,
+    pub weight_decay: f64,
+    pub grad_clip: f64,
+    /// Steps of teacher forcing (the agent walks the shortest path).
+    pub teacher_steps: u64,
+    /// Steps of student forcing after them (the agent walks its own actions; each decision is
+    /// labelled with the next hop of the shortest path from where it is).
+    pub student_steps: u64,
+    pub feedback: Feedback,
+    /// Weight of the object-grounding loss (REVERIE).
+    pub grounding_weight: f64,
+    /// Checkpoint every N steps (0 = only at evaluations and the end).
+    pub checkpoint_every: u64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FollowerEvalConfig {
+    /// Evaluate every N steps (and at the end).
+    pub every: u64,
+    /// Stop after this many evaluations without a better selection SPL (0 = never).
+    pub patience: usize,
+    /// Cap on instructions per validation split (0 = all).
+    pub limit: usize,
+    pub batch_size: usize,
+}
+
+impl FollowerTrainConfig {
+    pub const PRESETS: [&'static str; 2] = ["cpu", "demo"];
+
+    pub fn preset(name: &str) -> Option<FollowerTrainConfig> {
+        let cpu = FollowerTrainConfig {
+            preset: Some("cpu".into()),
+            seed: 0,
+            device: "cpu".into(),
+            threads: 0,
+            data: FollowerData {
+                dataset: FollowerDataset::Reverie,
+                root: None,
+                train: None,
+                val: None,
+                augment: Vec::new(),
+                augment_limit: 0,
+                augment_ratio: 0.0,
+                features: None,
+                objects: None,
+            },
+            tokenizer: FollowerTokenizer::Bpe {
+                vocab_size: 2000,
+                min_frequency: 2,
+            },
+            model: FollowerModel {
+                encoder: FollowerEncoder::Own {
+                    layers: 2,
+                    hidden: 128,
+                    heads: 4,
+                    ffn: 512,
+                    positions: 256,
+                },
+                hidden: 128,
+                heads: 4,
+                dropout: 0.1,
+                max_steps: 15,
+                use_images: false,
+            },
+            train: FollowerOptim {
+                batch_size: 64,
+                lr: 1e-3,
+                warmup_steps: 100,
+                decay: Decay::Linear,
+                min_lr_ratio: 0.1,
+                weight_decay: 0.0,
+                grad_clip: 5.0,
+                teacher_steps: 1000,
+                student_steps: 2000,
+                feedback: Feedback::Sample,
+                grounding_weight: 1.0,
+                checkpoint_every: 500,
+            },
+            eval: FollowerEvalConfig {
+                every: 250,
+                patience: 0,
+                limit: 0,
+                batch_size: 128,
+            },
+        };
+        match name {
+            "cpu" => Some(cpu),
+            "demo" => Some(FollowerTrainConfig {
+                preset: Some("demo".into()),
+                data: FollowerData {
+                    dataset: FollowerDataset::Demo,
+                    ..cpu.data.clone()
+                },
+                tokenizer: FollowerTokenizer::Bpe {
+                    vocab_size: 400,
+                    min_frequency: 1,
+                },
+                model: FollowerModel {
+                    encoder: FollowerEncoder::Own {
+                        layers: 1,
+                        hidden: 32,
+                        heads: 2,
+                        ffn: 64,
+                        positions: 64,
+                    },
+                    hidden: 32,
+                    heads: 2,
+                    dropout: 0.1,
+                    max_steps: 10,
+                    use_images: false,
+                },
+                train: FollowerOptim {
+                    batch_size: 8,
+                    warmup_steps: 5,
+                    teacher_steps: 20,
+                    student_steps: 20,
+                    checkpoint_every: 10,
+                    ..cpu.train.clone()
+                },
+                eval: FollowerEvalConfig {
+                    every: 10,
+                    patience: 0,
+                    limit: 0,
+                    batch_size: 16,
+                },
+                ..cpu.clone()
+            }),
+            _ => None,
+        }
+    }
+
+    pub fn from_toml_file(path: &Path) -> Result<FollowerTrainConfig> {
+        let text = std::fs::read_to_string(path).map_err(TrainError::io(path))?;
+        Self::from_toml_str(path, &text)
+    }
+
+    /// Parses `text` over its preset; unknown keys, wrong types and bad values are errors
+    /// naming the key (a TOML syntax error gives its line).
+    pub fn from_toml_str(path: &Path, text: &str) -> Result<FollowerTrainConfig> {
+        let cfg_err = |key: String, message: String| TrainError::Config {
+            path: path.to_owned(),
+            key,
+            message,
+        };
+        let user: toml::Table = toml::from_str(text)
+            .map_err(|e| cfg_err("<file>".into(), e.to_string().trim().to_owned()))?;
+        let merged = match user.get("preset") {
+            Some(toml::Value::String(name)) => {
+                let preset = Self::preset(name).ok_or_else(|| {
+                    cfg_err(
+                        "preset".into(),
+                        format!(
+                            "unknown preset `{name}` (one of {})",
+                            Self::PRESETS.join(", ")
+                        ),
+                    )
+                })?;
+                let mut base = toml::Table::try_from(&preset)
+                    .map_err(|e| cfg_err("preset".into(), e.to_string()))?;
+                merge(&mut base, user);
+                base
+            }
+            Some(_) => return Err(cfg_err("preset".into(), "expected a string".into())),
+            None => user,
+        };
+        let config: FollowerTrainConfig =
+            serde_path_to_error::deserialize(toml::Value::Table(merged))
+                .map_err(|e| cfg_err(e.path().to_string(), e.into_inner().to_string()))?;
+        config.validate(path)?;
+        Ok(config)
+    }
+
+    /// Range checks serde cannot express, each naming its key.
+    pub fn validate(&self, path: &Path) -> Result<()> {
+        let bad = |key: &str, message: String| -> Result<()> {
+            Err(TrainError::Config {
+                path: path.to_owned(),
+                key: key.into(),
+                message,
+            })
+        };
+        let finite_pos = |v: f64| v.is_finite() && v > 0.0;
+        if self.device != "cpu"
+            && self.device != "cuda"
+            && !self
+                .device
+                .strip_prefix("cuda:")
+                .is_some_and(|n| n.parse::<usize>().is_ok())
+        {
+            return bad(
+                "device",
+                format!("`{}`: expected `cpu`, `cuda` or `cuda:N`", self.device),
+            );
+        }
+        if !(0.0..=1.0).contains(&self.data.augment_ratio) {
+            return bad(
+                "data.augment_ratio",
+                format!("{} is outside [0, 1]", self.data.augment_ratio),
+            );
+        }
+        if self.data.augment_ratio > 0.0 && self.data.augment.is_empty() {
+            return bad(
+                "data.augment_ratio",
+                "is above 0 but data.augment names no file".into(),
+            );
+        }
+        if !self.data.augment.is_empty() && self.data.augment_ratio == 0.0 {
+            return bad(
+                "data.augment",
+                "names files but data.augment_ratio is 0 (they would never be drawn)".into(),
+            );
+        }
+        if self.data.train.as_ref().is_some_and(|t| t.is_empty()) && self.data.augment_ratio < 1.0 {
+            return bad(
+                "data.train",
+                "is empty: set data.augment_ratio = 1 to train on generated instructions alone"
+                    .into(),
+            );
+        }
+        if self.data.val.as_ref().is_some_and(|v| v.is_empty()) {
+            return bad(
+                "data.val",
+                "needs at least one split (the first chooses the best model)".into(),
+            );
+        }
+        if self.model.use_images && self.data.features.is_none() {
+            return bad("model.use_images", "needs data.features".into());
+        }
+        if let FollowerEncoder::Own {
+            layers,
+            hidden,
+            heads,
+            ffn,
+            positions,
+        } = self.model.encoder
+        {
+            for (key, v) in [
+                ("layers", layers),
+                ("hidden", hidden),
+                ("heads", heads),
+                ("ffn", ffn),
+                ("positions", positions),
+            ] {
+                if v <= 0 {
+                    return bad(
+                        &format!("model.encoder.{key}"),
+                        format!("{v} must be positive"),
+                    );
+                }
+            }
+            if hidden % heads != 0 {
+                return bad(
+                    "model.encoder.hidden",
+                    format!("{hidden} is not a multiple of model.encoder.heads = {heads}"),
+                );
+            }
+        }
+        if self.model.hidden <= 0
+            || self.model.heads <= 0
+            || self.model.hidden % self.model.heads != 0
+        {
+            return bad(
+                "model.hidden",
+                format!(
+                    "{} must be a positive multiple of model.heads = {}",
+                    self.model.hidden, self.model.heads
+                ),
+            );
+        }
+        if !(0.0..1.0).contains(&self.model.dropout) {
+            return bad(
+                "model.dropout",
+                format!("{} is outside [0, 1)", self.model.dropout),
+            );
+        }
+        if self.model.max_steps == 0 {
+            return bad("model.max_steps", "must be positive".into());
+        }
+        if self.train.batch_size == 0 {
+            return bad("train.batch_size", "must be positive".into());
+        }
+        if !finite_pos(self.train.lr) {
+            return bad(
+                "train.lr",
+                format!("{} must be a positive number", self.train.lr),
+            );
+        }
+        if !(0.0..=1.0).contains(&self.train.min_lr_ratio) {
+            return bad(
+                "train.min_lr_ratio",
+                format!("{} is outside [0, 1]", self.train.min_lr_ratio),
+            );
+        }
+        if !(self.train.weight_decay.is_finite() && self.train.weight_decay >= 0.0) {
+            return bad(
+                "train.weight_decay",
+                format!("{} must be >= 0", self.train.weight_decay),
+            );
+        }
+        if !(self.train.grad_clip.is_finite() && self.train.grad_clip >= 0.0) {
+            return bad(
+                "train.grad_clip",
+                format!("{} must be >= 0 (0 = off)", self.train.grad_clip),
+            );
+        }
+        if !(self.train.grounding_weight.is_finite() && self.train.grounding_weight >= 0.0) {
+            return bad(
+                "train.grounding_weight",
+                format!("{} must be >= 0", self.train.grounding_weight),
+            );
+        }
+        if self.train.teacher_steps + self.train.student_steps == 0 {
+            return bad(
+                "train.teacher_steps",
+                "teacher_steps + student_steps is 0: nothing to train".into(),
+            );
+        }
+        if self.eval.every == 0 {
+            return bad("eval.every", "must be positive".into());
+        }
+        if self.eval.batch_size == 0 {
+            return bad("eval.batch_size", "must be positive".into());
+        }
+        Ok(())
+    }
+
+    pub fn total_steps(&self) -> u64 {
+        self.train.teacher_steps + self.train.student_steps
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("configs serialise to TOML")
+    }
+
+    pub fn tch_device(&self) -> tch::Device {
+        match self.device.as_str() {
+            "cpu" => tch::Device::Cpu,
+            "cuda" => tch::Device::Cuda(0),
+            d => tch::Device::Cuda(d.trim_start_matches("cuda:").parse().unwrap_or(0)),
+        }
+    }
+
+    /// The first key whose value differs between two configurations (for `--resume`).
+    pub fn first_difference(&self, other: &FollowerTrainConfig) -> Option<String> {
+        let a = toml::Value::try_from(self).ok()?;
+        let b = toml::Value::try_from(other).ok()?;
+        first_difference("", &a, &b)
+    }
+}
+
+/// Deep merge: tables merge key by key, everything else is replaced.
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+/// The dotted key of the first differing value (tables compared key by key, sorted).
+fn first_difference(prefix: &str, a: &toml::Value, b: &toml::Value) -> Option<String> {
+    match (a, b) {
+        (toml::Value::Table(x), toml::Value::Table(y)) => {
+            let mut keys: Vec<&String> = x.keys().chain(y.keys()).collect();
+            keys.sort();
+            keys.dedup();
+            keys.into_iter().find_map(|k| {
+                let key = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                match (x.get(k), y.get(k)) {
+                    (Some(p), Some(q)) => first_difference(&key, p, q),
+                    _ => Some(key),
+                }
+            })
+        }
+        _ if a == b => None,
+        _ => Some(if prefix.is_empty() {
+            "<file>".into()
+        } else {
+            prefix.into()
+        }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<FollowerTrainConfig> {
+        FollowerTrainConfig::from_toml_str(Path::new("f.toml"), text)
+    }
+
+    #[test]
+    fn presets_parse_and_override() {
+        let c = parse("preset = \"cpu\"\nseed = 3\n[train]\nbatch_size = 32\n").unwrap();
+        assert_eq!(c.seed, 3);
+        assert_eq!(c.train.batch_size, 32);
+        assert_eq!(c.train.lr, 1e-3);
+        let back = parse(&c.to_toml()).unwrap();
+        assert_eq!(back, c);
+        assert!(parse("preset = \"demo\"").is_ok());
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        let key = |text: &str| match parse(text) {
+            Err(TrainError::Config { key, .. }) => key,
+            other => panic!("{text}: {other:?}"),
+        };
+        assert_eq!(key("preset = \"cpu\"\n[train]\nlr = nan\n"), "train.lr");
+        assert_eq!(key("preset = \"cpu\"\n[train]\nbogus = 1\n"), "train");
+        assert_eq!(key("preset = \"cpu\"\ndevice = \"cuda:x\"\n"), "device");
+        assert_eq!(
+            key("preset = \"cpu\"\n[data]\naugment_ratio = 0.5\n"),
+            "data.augment_ratio"
+        );
+        assert_eq!(
+            key("preset = \"cpu\"\n[model.encoder]\nheads = 3\n"),
+            "model.encoder.hidden"
+        );
+        assert_eq!(key("preset = \"nope\""), "preset");
+        let msg = parse("preset = \"cpu\"\n[train\n").unwrap_err().to_string();
+        assert!(msg.contains("line 2"), "{msg}");
+        let a = FollowerTrainConfig::preset("cpu").unwrap();
+        let mut b = a.clone();
+        b.train.lr = 5e-4;
+        assert_eq!(a.first_difference(&b).as_deref(), Some("train.lr"));
+        assert_eq!(a.first_difference(&a), None);
+    }
+}

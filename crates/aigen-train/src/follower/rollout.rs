@@ -1,0 +1,407 @@
+//! One batch of episodes walked by the follower: per decision, the candidates of every row
+//! still walking are gathered from the environment, scored, labelled with the teacher's
+//! choice (the next hop of a shortest path from where the row *is*), and one is taken: the
+//! teacher's (teacher forcing), the follower's own (student forcing: sampled or argmax), or
+//! the argmax without labels (inference). At the end each row points at one object.
+
+use super::config::Feedback;
+use super::data::FollowItem;
+use super::env::{angle_features, NavEnv, Viewpoint, STOP_FEATURES};
+use crate::error::{Result, TrainError};
+use aigen_model::follower::{select_rows, Follower, Seen, ANGLE_FEATURES};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use tch::{Device, Kind, Tensor};
+
+/// How the walking row chooses its next move.
+pub enum Policy<'r> {
+    Teacher,
+    Student {
+        feedback: Feedback,
+        rng: &'r mut ChaCha8Rng,
+    },
+    Greedy,
+}
+
+/// A walked batch.
+pub struct Walked {
+    /// `nav + grounding_weight * ground`, when losses were asked for.
+    pub loss: Option<Tensor>,
+    pub nav_loss: f64,
+    pub ground_loss: f64,
+    /// Share of decisions whose argmax equals the teacher's choice (0 without labels).
+    pub accuracy: f64,
+    pub decisions: usize,
+    /// Per row: `(node, heading)` from the start to the stop.
+    pub paths: Vec<Vec<(usize, f64)>>,
+    /// Per row: the object pointed at, when grounding and objects are there.
+    pub objects: Vec<Option<String>>,
+}
+
+/// What a rollout computes besides the walk.
+pub struct RolloutOptions {
+    /// Build the loss graph (training); needs every item's goal.
+    pub losses: bool,
+    /// Point at an object at the stop (REVERIE).
+    pub grounding: bool,
+    pub grounding_weight: f64,
+    pub train: bool,
+}
+
+fn i64_tensor(v: &[i64], shape: &[i64], device: Device) -> Tensor {
+    Tensor::from_slice(v).view(shape).to_device(device)
+}
+
+fn f32_tensor(v: &[f32], shape: &[i64], device: Device) -> Tensor {
+    Tensor::from_slice(v).view(shape).to_device(device)
+}
+
+/// Batches things seen from viewpoints: row `r`'s entries are `(angles, name tokens, image)`.
+fn batch_seen(
+    rows: &[Vec<([f32; ANGLE_FEATURES], &[i64], Option<Vec<f32>>)>],
+    image_width: usize,
+    device: Device,
+) -> Seen {
+    let b = rows.len();
+    let n = rows.iter().map(Vec::len).max().unwrap_or(0).max(1);
+    let k = rows
+        .iter()
+        .flat_map(|r| r.iter().map(|e| e.1.len()))
+        .max()
+        .unwrap_or(0)
+        .max(1);
+    let mut angles = vec![0f32; b * n * ANGLE_FEATURES];
+    let mut names = vec![0i64; b * n * k];
+    let mut name_mask = vec![0f32; b * n * k];
+    let mut valid = vec![false; b * n];
+    let mut images = vec![
+        0f32;
+        if image_width > 0 {
+            b * n * image_width
+        } else {
+            0
+        }
+    ];
+    for (r, entries) in rows.iter().enumerate() {
+        for (j, (a, toks, img)) in entries.iter().enumerate() {
+            let at = r * n + j;
+            angles[at * ANGLE_FEATURES..(at + 1) * ANGLE_FEATURES].copy_from_slice(a);
+            for (t, &id) in toks.iter().enumerate() {
+                names[at * k + t] = id;
+                name_mask[at * k + t] = 1.0;
+            }
+            valid[at] = true;
+            if let Some(img) = img {
+                images[at * image_width..(at + 1) * image_width].copy_from_slice(img);
+            }
+        }
+    }
+    let (b, n, k) = (b as i64, n as i64, k as i64);
+    Seen {
+        angles: f32_tensor(&angles, &[b, n, ANGLE_FEATURES as i64], device),
+        names: i64_tensor(&names, &[b, n, k], device),
+        name_mask: f32_tensor(&name_mask, &[b, n, k], device),
+        valid: Tensor::from_slice(&valid).view([b, n]).to_device(device),
+        images: (image_width > 0).then(|| f32_tensor(&images, &[b, n, image_width as i64], device)),
+    }
+}
+
+/// Image rows for a viewpoint's choices: STOP = the panorama's mean, a neighbour = its view.
+fn view_images(
+    env: &NavEnv,
+    scan: &str,
+    vp: &aigen_data::ViewpointId,
+    vpinfo: &Viewpoint,
+) -> Result<Vec<Vec<f32>>> {
+    let store = env.features.as_ref().ok_or_else(|| {
+        TrainError::Dataset("the follower reads images but no feature file is open".into())
+    })?;
+    let f = store.get(&aigen_data::ScanId(scan.to_owned()), vp)?;
+    let dim = f.dim();
+    let mut mean = vec![0f32; dim];
+    for v in 0..36 {
+        for (m, x) in mean.iter_mut().zip(f.view(v).unwrap_or(&[])) {
+            *m += x / 36.0;
+        }
+    }
+    let mut out = vec![mean];
+    for c in &vpinfo.candidates {
+        out.push(f.view(c.view).unwrap_or(&[]).to_vec());
+    }
+    Ok(out)
+}
+
+fn argmax(row: &[f32]) -> usize {
+    let mut best = 0;
+    for (i, &v) in row.iter().enumerate() {
+        if v > row[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+/// Walks `items` from their starts.
+pub fn rollout(
+    follower: &Follower,
+    env: &NavEnv,
+    items: &[&FollowItem],
+    mut policy: Policy,
+    options: &RolloutOptions,
+) -> Result<Walked> {
+    let device = follower.device();
+    let b = items.len();
+    let max_steps = follower.config.max_steps as usize;
+    let image_width = follower.config.image_width as usize;
+    let l = items
+        .iter()
+        .map(|i| i.tokens.len())
+        .max()
+        .unwrap_or(1)
+        .max(1);
+    let mut ids = vec![0i64; b * l];
+    let mut mask = vec![0i64; b * l];
+    for (r, it) in items.iter().enumerate() {
+        for (t, &id) in it.tokens.iter().enumerate() {
+            ids[r * l + t] = id;
+            mask[r * l + t] = 1;
+        }
+    }
+    let shape = [b as i64, l as i64];
+    let enc = follower.encode(
+        &i64_tensor(&ids, &shape, device),
+        &i64_tensor(&mask, &shape, device),
+        options.train,
+    )?;
+    let (mut state, mut prev) = follower.initial(&enc);
+    let mut reading = state.zeros_like();
+    let scans: Vec<&super::env::ScanEnv> = items
+        .iter()
+        .map(|it| env.scan(&it.scan, &it.instr_id))
+        .collect::<Result<_>>()?;
+    let mut node: Vec<usize> = items.iter().map(|i| i.start).collect();
+    let mut heading: Vec<f64> = items.iter().map(|i| i.heading).collect();
+    let mut done = vec![false; b];
+    let mut paths: Vec<Vec<(usize, f64)>> = (0..b).map(|r| vec![(node[r], heading[r])]).collect();
+    let mut nav_terms: Vec<Tensor> = Vec::new();
+    let (mut decisions, mut correct) = (0usize, 0usize);
+    for t in 0..max_steps {
+        let active: Vec<usize> = (0..b).filter(|&r| !done[r]).collect();
+        if active.is_empty() {
+            break;
+        }
+        let mut rows = Vec::with_capacity(active.len());
+        let mut targets: Vec<i64> = Vec::with_capacity(active.len());
+        for &r in &active {
+            let it = items[r];
+            let vp = &scans[r].viewpoints[node[r]];
+            let images = if image_width > 0 {
+                let id = &scans[r].graph.nodes()[node[r]].id;
+                Some(view_images(env, &it.scan, id, vp)?)
+            } else {
+                None
+            };
+            let mut entries = Vec::with_capacity(1 + vp.candidates.len());
+            entries.push((
+                STOP_FEATURES,
+                vp.panorama.as_slice(),
+                images.as_ref().map(|i| i[0].clone()),
+            ));
+            for (j, c) in vp.candidates.iter().enumerate() {
+                entries.push((
+                    angle_features(heading[r], c.heading, c.elevation, c.distance_m),
+                    c.names.as_slice(),
+                    images.as_ref().map(|i| i[j + 1].clone()),
+                ));
+            }
+            rows.push(entries);
+            if let Some(goal) = it.goal {
+                let label = match env.next_hop(&it.scan, node[r], goal, &it.instr_id)? {
+                    None => 0,
+                    Some(n) => {
+                        1 + vp
+                            .candidates
+                            .iter()
+                            .position(|c| c.node == n)
+                            .expect("next hop is a neighbour")
+                    }
+                };
+                targets.push(label as i64);
+            }
+        }
+        let labelled = targets.len() == active.len();
+        if options.losses && !labelled {
+            return Err(TrainError::Dataset(
+                "training needs every item's goal".into(),
+            ));
+        }
+        let seen = batch_seen(&rows, image_width, device);
+        let idx = Tensor::from_slice(&active.iter().map(|&r| r as i64).collect::<Vec<_>>())
+            .to_device(device);
+        let enc_a = select_rows(&enc, &idx);
+        let steps = Tensor::full([active.len() as i64], t as i64, (Kind::Int64, device));
+        let out = follower.step(
+            &enc_a,
+            &state.index_select(0, &idx),
+            &prev.index_select(0, &idx),
+            &steps,
+            &seen,
+            options.train,
+        )?;
+        let target_t = labelled.then(|| Tensor::from_slice(&targets).to_device(device));
+        if options.losses {
+            let logp = out.logits.log_softmax(-1, Kind::Float);
+            let nll = -logp
+                .gather(1, &target_t.as_ref().expect("labelled").unsqueeze(1), false)
+                .squeeze_dim(1);
+            nav_terms.push(nll.sum(Kind::Float));
+        }
+        let c = out.logits.size()[1] as usize;
+        let logits: Vec<f32> = Vec::try_from(
+            out.logits
+                .detach()
+                .to_device(Device::Cpu)
+                .to_kind(Kind::Float)
+                .flatten(0, -1),
+        )
+        .map_err(TrainError::torch("follower logits"))?;
+        let greedy: Vec<usize> = (0..active.len())
+            .map(|i| argmax(&logits[i * c..(i + 1) * c]))
+            .collect();
+        if labelled {
+            decisions += active.len();
+            correct += greedy
+                .iter()
+                .zip(&targets)
+                .filter(|(g, t)| **g as i64 == **t)
+                .count();
+        }
+        let actions: Vec<usize> = match &mut policy {
+            Policy::Teacher => targets.iter().map(|&t| t as usize).collect(),
+            Policy::Greedy
+            | Policy::Student {
+                feedback: Feedback::Argmax,
+                ..
+            } => greedy,
+            Policy::Student {
+                feedback: Feedback::Sample,
+                rng,
+            } => {
+                let probs: Vec<f32> = Vec::try_from(
+                    out.logits
+                        .detach()
+                        .softmax(-1, Kind::Float)
+                        .to_device(Device::Cpu)
+                        .flatten(0, -1),
+                )
+                .map_err(TrainError::torch("follower probabilities"))?;
+                (0..active.len())
+                    .map(|i| {
+                        let row = &probs[i * c..(i + 1) * c];
+                        let u: f32 = rng.gen();
+                        let mut acc = 0f32;
+                        let mut pick = greedy[i];
+                        for (j, &p) in row.iter().enumerate() {
+                            acc += p;
+                            if p > 0.0 && u < acc {
+                                pick = j;
+                                break;
+                            }
+                        }
+                        pick
+                    })
+                    .collect()
+            }
+        };
+        let act = Tensor::from_slice(&actions.iter().map(|&a| a as i64).collect::<Vec<_>>())
+            .to_device(device);
+        let h = follower.config.hidden;
+        let chosen = out
+            .candidates
+            .gather(1, &act.view([-1, 1, 1]).expand([-1, 1, h], false), false)
+            .squeeze_dim(1);
+        state = state.index_copy(0, &idx, &out.state);
+        prev = prev.index_copy(0, &idx, &chosen);
+        reading = reading.index_copy(0, &idx, &out.reading);
+        for (i, &r) in active.iter().enumerate() {
+            if actions[i] == 0 {
+                done[r] = true;
+                continue;
+            }
+            let cand = &scans[r].viewpoints[node[r]].candidates[actions[i] - 1];
+            node[r] = cand.node;
+            heading[r] = cand.heading;
+            paths[r].push((node[r], heading[r]));
+        }
+    }
+    // Grounding at the stop.
+    let mut objects: Vec<Option<String>> = vec![None; b];
+    let mut ground_terms: Vec<Tensor> = Vec::new();
+    if options.grounding {
+        let rows: Vec<Vec<([f32; ANGLE_FEATURES], &[i64], Option<Vec<f32>>)>> = (0..b)
+            .map(|r| {
+                scans[r].viewpoints[node[r]]
+                    .objects
+                    .iter()
+                    .map(|o| {
+                        (
+                            angle_features(heading[r], o.heading, o.elevation, 0.0),
+                            o.names.as_slice(),
+                            None,
+                        )
+                    })
+                    .collect()
+            })
+            .collect();
+        if rows.iter().any(|r| !r.is_empty()) {
+            let seen = batch_seen(&rows, 0, device);
+            let logits = follower.ground(&enc, &reading, &seen, options.train)?;
+            let o = logits.size()[1] as usize;
+            let flat: Vec<f32> =
+                Vec::try_from(logits.detach().to_device(Device::Cpu).flatten(0, -1))
+                    .map_err(TrainError::torch("grounding logits"))?;
+            let logp = options.losses.then(|| logits.log_softmax(-1, Kind::Float));
+            for r in 0..b {
+                let objs = &scans[r].viewpoints[node[r]].objects;
+                if objs.is_empty() {
+                    continue;
+                }
+                objects[r] = Some(
+                    objs[argmax(&flat[r * o..r * o + objs.len()])]
+                        .obj_id
+                        .clone(),
+                );
+                if let (Some(lp), Some(target)) = (&logp, &items[r].target) {
+                    if let Some(j) = objs.iter().position(|x| &x.obj_id == target) {
+                        ground_terms.push(-lp.get(r as i64).get(j as i64));
+                    }
+                }
+            }
+        }
+    }
+    let mut walked = Walked {
+        loss: None,
+        nav_loss: 0.0,
+        ground_loss: 0.0,
+        accuracy: if decisions > 0 {
+            correct as f64 / decisions as f64
+        } else {
+            0.0
+        },
+        decisions,
+        paths,
+        objects,
+    };
+    if options.losses && decisions > 0 {
+        let nav = Tensor::stack(&nav_terms, 0).sum(Kind::Float) / decisions as f64;
+        walked.nav_loss = nav.double_value(&[]);
+        let mut loss = nav;
+        if !ground_terms.is_empty() {
+            let g = Tensor::stack(&ground_terms, 0).mean(Kind::Float);
+            walked.ground_loss = g.double_value(&[]);
+            loss = loss + g * options.grounding_weight;
+        }
+        walked.loss = Some(loss);
+    }
+    Ok(walked)
+}

@@ -1,0 +1,828 @@
+//! Imitation learning of the follower: `train.teacher_steps` of teacher forcing, then
+//! `train.student_steps` of student forcing (DAgger-style labels), Adam with warm-up and decay,
+//! greedy evaluation on the validation splits every `eval.every` steps with the metrics of
+//! `aigen nav-eval`, the best model by the first split's SPL.
+//!
+//! Everything random is a function of `(seed, step)`: the batch (per-pool epoch permutations),
+//! dropout (libtorch reseeded per step) and the student's sampled actions (a ChaCha stream per
+//! step); with the checkpointed weights, Adam moments and counters, N steps equal k steps +
+//! resume + N-k steps bit for bit on the CPU.
+
+use super::config::{FollowerDataset, FollowerEncoder, FollowerTokenizer, FollowerTrainConfig};
+use super::data::{
+    follower_text, generated_scans, items_from_episodes, items_from_generated, FollowItem,
+};
+use super::env::NavEnv;
+use super::infer::{predict, to_predictions, FollowerModelDir, FollowerTask};
+use super::rollout::{rollout, Policy, RolloutOptions};
+use crate::error::{Result, TrainError};
+use crate::optim::{learning_rate, Adam};
+use crate::run::RunDir;
+use crate::trainer::mix;
+use aigen_data::annotations::{episodes_from_value, load_episodes};
+use aigen_data::demo::{DemoConfig, DemoWorld};
+use aigen_data::features::{open_store, OpenOptions};
+use aigen_data::objects::{display_name, ObjectTable};
+use aigen_data::trainlog::{FollowerEval, FollowerStep, LogRecord};
+use aigen_data::{Episode, GraphSet, NavGraph, ScanId};
+use aigen_metrics::nav::{NavEvaluator, NavSummary, ObjectViewpoints};
+use aigen_model::config::BertConfig;
+use aigen_model::follower::{Follower, FollowerConfig};
+use aigen_model::tokenize::TextTokenizer;
+use aigen_model::weights;
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeSet, HashMap};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// One validation split: its episodes (what `aigen nav-eval` scores against) and items.
+pub struct ValSplit {
+    pub name: String,
+    pub path: PathBuf,
+    pub episodes: Vec<Episode>,
+    pub items: Vec<FollowItem>,
+}
+
+/// Everything a follower run reads, resolved.
+pub struct FollowerData {
+    pub tokenizer: TextTokenizer,
+    pub env: NavEnv,
+    pub human: Vec<FollowItem>,
+    pub generated: Vec<FollowItem>,
+    pub val: Vec<ValSplit>,
+    pub obj2vps: ObjectViewpoints,
+    /// Graphs for scoring (loaded lazily by the evaluator).
+    pub graphs: GraphSet,
+    pub task: FollowerTask,
+}
+
+/// The data root: `data.root`, else `AIGEN_DATA`.
+pub fn data_root(config: &FollowerTrainConfig) -> Result<PathBuf> {
+    config
+        .data
+        .root
+        .clone()
+        .or_else(|| std::env::var_os("AIGEN_DATA").map(PathBuf::from))
+        .ok_or_else(|| TrainError::Dataset("data.root is not set and AIGEN_DATA is not set".into()))
+}
+
+/// The encoder configuration a training configuration asks for.
+pub fn encoder_config(config: &FollowerTrainConfig, vocab: usize) -> Result<BertConfig> {
+    match &config.model.encoder {
+        FollowerEncoder::Own {
+            layers,
+            hidden,
+            heads,
+            ffn,
+            positions,
+        } => {
+            let v = serde_json::json!({
+                "vocab_size": vocab, "hidden_size": hidden, "num_hidden_layers": layers,
+                "num_attention_heads": heads, "intermediate_size": ffn,
+                "hidden_dropout_prob": config.model.dropout,
+                "attention_probs_dropout_prob": config.model.dropout,
+                "max_position_embeddings": positions,
+            });
+            serde_json::from_value(v)
+                .map_err(|e| TrainError::Dataset(format!("encoder config: {e}")))
+        }
+        FollowerEncoder::Bert { dir } => {
+            Ok(aigen_model::config::read_json(&dir.join("config.json"))?)
+        }
+    }
+}
+
+fn build_tokenizer(
+    config: &FollowerTrainConfig,
+    human: &[Episode],
+    objects: Option<&ObjectTable>,
+) -> Result<TextTokenizer> {
+    if let FollowerEncoder::Bert { dir } = &config.model.encoder {
+        return Ok(TextTokenizer::from_json(&dir.join("tokenizer.json"))?);
+    }
+    match &config.tokenizer {
+        FollowerTokenizer::File { path } => Ok(TextTokenizer::from_json(path)?),
+        FollowerTokenizer::Bpe {
+            vocab_size,
+            min_frequency,
+        } => {
+            let mut lines: Vec<String> = human
+                .iter()
+                .flat_map(|e| e.instructions.iter().map(|t| follower_text(t)))
+                .collect();
+            if let Some(o) = objects {
+                let names: BTreeSet<String> = o
+                    .iter()
+                    .flat_map(|(_, objs)| objs.iter().map(|x| display_name(&x.name).to_lowercase()))
+                    .collect();
+                lines.extend(names);
+            }
+            if lines.is_empty() {
+                return Err(TrainError::Dataset(
+                    "no human training instructions to train the BPE on: give [tokenizer] kind = \"file\"".into(),
+                ));
+            }
+            Ok(TextTokenizer::train_bpe(
+                lines.iter(),
+                *vocab_size,
+                *min_frequency,
+            )?)
+        }
+    }
+}
+
+/// Loads what `config.data` names; `tokenizer` (a resumed run's) replaces building one.
+pub fn load_data(
+    config: &FollowerTrainConfig,
+    tokenizer: Option<TextTokenizer>,
+) -> Result<FollowerData> {
+    struct Split {
+        name: String,
+        path: PathBuf,
+        episodes: Vec<Episode>,
+    }
+    let (train, val, objects, graphs_source): (
+        Vec<Split>,
+        Vec<Split>,
+        Option<ObjectTable>,
+        Option<PathBuf>,
+    );
+    let mut demo_graphs: Option<(Vec<NavGraph>, Vec<NavGraph>)> = None;
+    let dataset;
+    match config.data.dataset {
+        FollowerDataset::Demo => {
+            let world = DemoWorld::generate(DemoConfig::default());
+            let split = |name: &str| -> Result<Split> {
+                let v = world.reverie.get(name).ok_or_else(|| {
+                    TrainError::Dataset(format!("the demo world has no split `{name}`"))
+                })?;
+                let path = PathBuf::from(format!("<demo>/REVERIE_{name}.json"));
+                Ok(Split {
+                    name: name.to_owned(),
+                    episodes: episodes_from_value(&path, v)?,
+                    path,
+                })
+            };
+            let t = config
+                .data
+                .train
+                .clone()
+                .unwrap_or_else(|| vec!["train".into()]);
+            let v = config
+                .data
+                .val
+                .clone()
+                .unwrap_or_else(|| vec!["val_seen".into(), "val_unseen".into()]);
+            train = t.iter().map(|n| split(n)).collect::<Result<_>>()?;
+            val = v.iter().map(|n| split(n)).collect::<Result<_>>()?;
+            objects = Some(world.objects.clone());
+            demo_graphs = Some((world.graphs(), world.graphs()));
+            graphs_source = None;
+            dataset = aigen_data::Dataset::Reverie;
+        }
+        kind => {
+            let root = data_root(config)?;
+            let (dt, dv): (&[&str], &[&str]) = match kind {
+                FollowerDataset::Reverie => (
+                    &["REVERIE/data_v2/REVERIE_train.json"],
+                    &[
+                        "REVERIE/data_v2/REVERIE_val_seen.json",
+                        "REVERIE/data_v2/REVERIE_val_unseen.json",
+                    ],
+                ),
+                _ => (
+                    &["R2R/R2R_train.json"],
+                    &["R2R/R2R_val_seen.json", "R2R/R2R_val_unseen.json"],
+                ),
+            };
+            let names = |given: &Option<Vec<String>>, default: &[&str]| -> Vec<String> {
+                given
+                    .clone()
+                    .unwrap_or_else(|| default.iter().map(|s| s.to_string()).collect())
+            };
+            let load = |name: &String| -> Result<Split> {
+                let path = root.join(name);
+                Ok(Split {
+                    name: name.clone(),
+                    episodes: load_episodes(&path)?,
+                    path,
+                })
+            };
+            train = names(&config.data.train, dt)
+                .iter()
+                .map(load)
+                .collect::<Result<_>>()?;
+            val = names(&config.data.val, dv)
+                .iter()
+                .map(load)
+                .collect::<Result<_>>()?;
+            let boxes = config
+                .data
+                .objects
+                .clone()
+                .unwrap_or_else(|| root.join("REVERIE/BBoxes.json"));
+            objects = if boxes.exists() {
+                Some(ObjectTable::load(&boxes)?)
+            } else if kind == FollowerDataset::Reverie || config.data.objects.is_some() {
+                return Err(TrainError::Dataset(format!(
+                    "{}: object boxes not found (the follower reads object names, and REVERIE scores need them)",
+                    boxes.display()
+                )));
+            } else {
+                None
+            };
+            graphs_source = Some(root.join("Matterport3D/connectivity"));
+            dataset = if kind == FollowerDataset::Reverie {
+                aigen_data::Dataset::Reverie
+            } else {
+                aigen_data::Dataset::R2r
+            };
+        }
+    }
+    for s in train.iter().chain(&val) {
+        if let Some(e) = s.episodes.iter().find(|e| e.dataset != dataset) {
+            return Err(TrainError::Dataset(format!(
+                "{} record {}: a {} record in a {} run",
+                s.path.display(),
+                e.item_id,
+                e.dataset.name(),
+                dataset.name()
+            )));
+        }
+    }
+    let mut scans: BTreeSet<String> = train
+        .iter()
+        .chain(&val)
+        .flat_map(|s| s.episodes.iter().map(|e| e.scan.0.clone()))
+        .collect();
+    for a in &config.data.augment {
+        scans.extend(generated_scans(a, config.data.augment_limit)?);
+    }
+    let (graphs, eval_graphs) = match (demo_graphs, &graphs_source) {
+        (Some((a, b)), _) => (a, GraphSet::from_graphs("<demo>", b)),
+        (None, Some(dir)) => (load_graphs(dir, &scans)?, GraphSet::new(dir.clone())),
+        (None, None) => (Vec::new(), GraphSet::from_graphs("<none>", Vec::new())),
+    };
+    let human_eps: Vec<Episode> = train
+        .iter()
+        .flat_map(|s| s.episodes.iter().cloned())
+        .collect();
+    let tokenizer = match tokenizer {
+        Some(t) => t,
+        None => build_tokenizer(config, &human_eps, objects.as_ref())?,
+    };
+    let features = match (&config.data.features, config.model.use_images) {
+        (Some(p), true) => Some(open_store(p, &OpenOptions::default())?),
+        _ => None,
+    };
+    let env = NavEnv::build(graphs, objects.as_ref(), &tokenizer, features)?;
+    let max_tokens =
+        encoder_config(config, tokenizer.vocab_size())?.max_position_embeddings as usize;
+    let mut human = Vec::new();
+    for s in &train {
+        human.extend(items_from_episodes(
+            &s.path,
+            &s.episodes,
+            &env,
+            &tokenizer,
+            max_tokens,
+            true,
+        )?);
+    }
+    let mut generated = Vec::new();
+    for a in &config.data.augment {
+        generated.extend(items_from_generated(
+            a,
+            config.data.augment_limit,
+            &env,
+            &tokenizer,
+            max_tokens,
+        )?);
+    }
+    if human.is_empty() && config.data.augment_ratio < 1.0 {
+        return Err(TrainError::Dataset("no human training instructions".into()));
+    }
+    let mut vals = Vec::new();
+    for mut s in val {
+        if config.eval.limit > 0 {
+            s.episodes.truncate(config.eval.limit);
+        }
+        let items = items_from_episodes(&s.path, &s.episodes, &env, &tokenizer, max_tokens, true)?;
+        vals.push(ValSplit {
+            name: s.name,
+            path: s.path,
+            episodes: s.episodes,
+            items,
+        });
+    }
+    let obj2vps = objects
+        .as_ref()
+        .map(ObjectTable::object_viewpoints)
+        .unwrap_or_default();
+    Ok(FollowerData {
+        tokenizer,
+        env,
+        human,
+        generated,
+        val: vals,
+        obj2vps,
+        graphs: eval_graphs,
+        task: FollowerTask {
+            dataset: config.data.dataset,
+            grounding: dataset == aigen_data::Dataset::Reverie,
+            use_images: config.model.use_images,
+        },
+    })
+}
+
+/// Loads the named scans' graphs from a connectivity directory.
+pub fn load_graphs(dir: &Path, scans: &BTreeSet<String>) -> Result<Vec<NavGraph>> {
+    scans
+        .iter()
+        .map(|s| Ok(NavGraph::load(dir, &ScanId(s.clone()))?))
+        .collect()
+}
+
+/// The counters a checkpoint holds besides tensors.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FollowerState {
+    pub step: u64,
+    /// Best SPL on the first validation split (-1 before any evaluation).
+    pub best_spl: f64,
+    pub best_step: u64,
+    pub evals_since_best: usize,
+    pub stopped_early: bool,
+    pub adam_step: i64,
+    pub config_toml: String,
+}
+
+/// What the trainer tells its observer (the CLI draws a progress bar from it).
+pub trait FollowerObserver {
+    fn start(&mut self, total: u64, done: u64);
+    fn record(&mut self, record: &LogRecord);
+    fn message(&mut self, message: &str);
+}
+
+pub struct SilentFollower;
+impl FollowerObserver for SilentFollower {
+    fn start(&mut self, _: u64, _: u64) {}
+    fn record(&mut self, _: &LogRecord) {}
+    fn message(&mut self, _: &str) {}
+}
+
+pub struct FollowerTrainer {
+    pub config: FollowerTrainConfig,
+    pub data: FollowerData,
+    pub follower: Follower,
+    pub state: FollowerState,
+    pub run: RunDir,
+    opt: Adam,
+    perms: HashMap<(u64, u64), Vec<usize>>,
+    window: (Instant, u64),
+}
+
+impl FollowerTrainer {
+    /// Prepares a run in `run_dir`; with `resume`, continues from its newest checkpoint,
+    /// whose configuration must equal `config` (a difference is refused naming the key).
+    pub fn new(
+        config: FollowerTrainConfig,
+        run_dir: &Path,
+        resume: bool,
+    ) -> Result<FollowerTrainer> {
+        if config.threads > 0 {
+            tch::set_num_threads(config.threads as i32);
+        }
+        let run = RunDir::new(run_dir)?;
+        let checkpoint = run.latest_checkpoint()?;
+        if checkpoint.is_some() && !resume {
+            return Err(TrainError::Checkpoint {
+                path: run_dir.to_owned(),
+                message: "the run directory already holds checkpoints: pass --resume, or use a new directory".into(),
+            });
+        }
+        let config_toml = config.to_toml();
+        let tokenizer_path = run.root.join("tokenizer.json");
+        let tokenizer = match &checkpoint {
+            Some(_) if tokenizer_path.exists() => Some(TextTokenizer::from_json(&tokenizer_path)?),
+            _ => None,
+        };
+        let data = load_data(&config, tokenizer)?;
+        let model_config = FollowerConfig {
+            encoder: encoder_config(&config, data.tokenizer.vocab_size())?,
+            hidden: config.model.hidden,
+            heads: config.model.heads,
+            image_width: if config.model.use_images {
+                data.env
+                    .features
+                    .as_ref()
+                    .map(|f| f.dim() as i64)
+                    .unwrap_or(0)
+            } else {
+                0
+            },
+            max_steps: config.model.max_steps as i64,
+            dropout: config.model.dropout,
+        };
+        if model_config.encoder.vocab_size < data.tokenizer.vocab_size() as i64 {
+            return Err(TrainError::Dataset(format!(
+                "the tokenizer has {} entries, the encoder's vocab_size is {}",
+                data.tokenizer.vocab_size(),
+                model_config.encoder.vocab_size
+            )));
+        }
+        let device = config.tch_device();
+        let follower = {
+            let _rng = aigen_model::torch_rng_lock();
+            tch::manual_seed(mix(config.seed, &[0xF011]) as i64);
+            let mut f = Follower::new(&model_config, device)?;
+            if let FollowerEncoder::Bert { dir } = &config.model.encoder {
+                let (enc, _) = aigen_model::hf::BertEncoder::from_hf_dir(dir, device)?;
+                f.load_encoder(&enc)?;
+            }
+            f
+        };
+        let opt = Adam::new(&follower.vs, 0.9, 0.999, 1e-8, config.train.weight_decay);
+        let mut t = FollowerTrainer {
+            state: FollowerState {
+                step: 0,
+                best_spl: -1.0,
+                best_step: 0,
+                evals_since_best: 0,
+                stopped_early: false,
+                adam_step: 0,
+                config_toml,
+            },
+            config,
+            data,
+            follower,
+            run,
+            opt,
+            perms: HashMap::new(),
+            window: (Instant::now(), 0),
+        };
+        match checkpoint {
+            Some(dir) => t.load_checkpoint(&dir)?,
+            None => {
+                t.data.tokenizer.save(&tokenizer_path)?;
+                aigen_data::json::write_atomic(
+                    &t.run.root.join("config.toml"),
+                    t.state.config_toml.as_bytes(),
+                )?;
+            }
+        }
+        Ok(t)
+    }
+
+    /// Trains to the end (or to `stop_at` steps, leaving a checkpoint to resume from).
+    pub fn run(&mut self, observer: &mut dyn FollowerObserver, stop_at: Option<u64>) -> Result<()> {
+        let total = self.config.total_steps();
+        observer.start(total, self.state.step);
+        self.window = (Instant::now(), self.state.step);
+        while self.state.step < total && !self.state.stopped_early {
+            if stop_at.is_some_and(|s| self.state.step >= s) {
+                self.save_checkpoint()?;
+                return Ok(());
+            }
+            self.train_step(observer)?;
+            self.state.step += 1;
+            let step = self.state.step;
+            if step % self.config.eval.every == 0 || step == total {
+                self.evaluate(observer)?;
+                self.save_checkpoint()?;
+            } else if self.config.train.checkpoint_every > 0
+                && step % self.config.train.checkpoint_every == 0
+            {
+                self.save_checkpoint()?;
+            }
+        }
+        self.save_model("final")?;
+        if !self.run.root.join("best").exists() {
+            self.save_model("best")?;
+        }
+        Ok(())
+    }
+
+    fn pool_sizes(&self) -> (usize, usize) {
+        let b = self.config.train.batch_size;
+        let aug = if self.data.generated.is_empty() {
+            0
+        } else {
+            ((self.config.data.augment_ratio * b as f64).round() as usize).min(b)
+        };
+        (b - aug, aug)
+    }
+
+    fn perm(&mut self, pool: u64, epoch: u64, len: usize) -> &Vec<usize> {
+        let seed = self.config.seed;
+        self.perms.retain(|&(p, e), _| p != pool || e + 1 >= epoch);
+        self.perms.entry((pool, epoch)).or_insert_with(|| {
+            let mut v: Vec<usize> = (0..len).collect();
+            v.shuffle(&mut ChaCha8Rng::seed_from_u64(mix(
+                seed,
+                &[0xBA7C, pool, epoch],
+            )));
+            v
+        })
+    }
+
+    /// The batch of `step`: `(pool, index)` pairs, a pure function of the seed and the step.
+    fn draw(&mut self, step: u64) -> Vec<(u64, usize)> {
+        let (nh, na) = self.pool_sizes();
+        let mut out = Vec::with_capacity(nh + na);
+        for (pool, n, len) in [
+            (0u64, nh, self.data.human.len()),
+            (1, na, self.data.generated.len()),
+        ] {
+            for i in 0..n {
+                let g = step * n as u64 + i as u64;
+                let (epoch, pos) = (g / len as u64, (g % len as u64) as usize);
+                let idx = self.perm(pool, epoch, len)[pos];
+                out.push((pool, idx));
+            }
+        }
+        out
+    }
+
+    fn train_step(&mut self, observer: &mut dyn FollowerObserver) -> Result<()> {
+        let step = self.state.step;
+        let cfg = &self.config;
+        let teacher = step < cfg.train.teacher_steps;
+        let draws = self.draw(step);
+        let items: Vec<&FollowItem> = draws
+            .iter()
+            .map(|&(pool, i)| {
+                if pool == 0 {
+                    &self.data.human[i]
+                } else {
+                    &self.data.generated[i]
+                }
+            })
+            .collect();
+        let cfg = &self.config;
+        let options = RolloutOptions {
+            losses: true,
+            grounding: self.data.task.grounding,
+            grounding_weight: cfg.train.grounding_weight,
+            train: true,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(mix(cfg.seed, &[0x5A3D, step]));
+        let walked = {
+            let _rng = aigen_model::torch_rng_lock();
+            tch::manual_seed(mix(cfg.seed, &[0xD0, step]) as i64);
+            let policy = if teacher {
+                Policy::Teacher
+            } else {
+                Policy::Student {
+                    feedback: cfg.train.feedback,
+                    rng: &mut rng,
+                }
+            };
+            let walked = rollout(&self.follower, &self.data.env, &items, policy, &options)?;
+            if let Some(loss) = &walked.loss {
+                // Every parameter gets a gradient, zero where this batch did not reach it (no
+                // grounding term, say): Adam then updates the same set of parameters whether or
+                // not the run was resumed, where an undefined gradient would skip one.
+                let anchor = self
+                    .follower
+                    .vs
+                    .trainable_variables()
+                    .iter()
+                    .fold(loss.zeros_like(), |acc, p| {
+                        acc + p.sum(tch::Kind::Float) * 0.0
+                    });
+                let loss = loss + anchor;
+                let value = loss.double_value(&[]);
+                if !value.is_finite() {
+                    return Err(TrainError::NotFinite {
+                        stage: "follower".into(),
+                        step,
+                        what: "loss".into(),
+                        value,
+                        checkpoint: self.run.checkpoints(),
+                    });
+                }
+                self.opt.zero_grad();
+                loss.backward();
+            }
+            walked
+        };
+        let grad_norm = self.opt.clip_grad_norm(cfg.train.grad_clip);
+        let lr = learning_rate(
+            step,
+            cfg.train.lr,
+            cfg.train.warmup_steps,
+            cfg.total_steps(),
+            cfg.train.decay,
+            cfg.train.min_lr_ratio,
+        );
+        if walked.loss.is_some() {
+            self.opt.step(lr);
+        }
+        let done = step + 1;
+        if done % 10 == 0 || done == cfg.total_steps() {
+            let (t0, s0) = self.window;
+            let secs = t0.elapsed().as_secs_f64().max(1e-9);
+            let record = LogRecord::FollowerStep(FollowerStep {
+                order: done,
+                stage: if teacher { "teacher" } else { "student" }.into(),
+                step: done,
+                loss: walked.nav_loss + cfg.train.grounding_weight * walked.ground_loss,
+                nav_loss: walked.nav_loss,
+                ground_loss: walked.ground_loss,
+                accuracy: walked.accuracy,
+                decisions: walked.decisions as u64,
+                augmented_share: draws.iter().filter(|d| d.0 == 1).count() as f64
+                    / draws.len().max(1) as f64,
+                lr,
+                grad_norm,
+                steps_per_s: (done - s0) as f64 / secs,
+            });
+            self.run.log(&record)?;
+            observer.record(&record);
+            self.window = (Instant::now(), done);
+        }
+        Ok(())
+    }
+
+    /// Greedy trajectories on every validation split, scored as `aigen nav-eval` scores them.
+    pub fn evaluate(&mut self, observer: &mut dyn FollowerObserver) -> Result<()> {
+        let step = self.state.step;
+        for i in 0..self.data.val.len() {
+            let t0 = Instant::now();
+            let split = &self.data.val[i];
+            let summary = score_items(
+                &self.follower,
+                &self.data.env,
+                self.data.task.grounding,
+                &split.path,
+                &split.episodes,
+                &split.items,
+                self.config.eval.batch_size,
+                &self.data.obj2vps,
+                &mut self.data.graphs,
+            )?;
+            let selects = i == 0;
+            let best = selects && summary.spl > self.state.best_spl;
+            let name = self.data.val[i].name.clone();
+            let record = LogRecord::FollowerEval(Box::new(eval_record(
+                step,
+                &name,
+                &summary,
+                selects,
+                best,
+                t0.elapsed().as_secs_f64(),
+            )));
+            self.run.log(&record)?;
+            observer.record(&record);
+            if selects {
+                if best {
+                    self.state.best_spl = summary.spl;
+                    self.state.best_step = step;
+                    self.state.evals_since_best = 0;
+                    self.save_model("best")?;
+                } else {
+                    self.state.evals_since_best += 1;
+                    let p = self.config.eval.patience;
+                    if p > 0 && self.state.evals_since_best >= p {
+                        self.state.stopped_early = true;
+                        observer.message(&format!(
+                            "no better {name} SPL in {p} evaluations: stopping at step {step} (best {:.4} at step {})",
+                            self.state.best_spl, self.state.best_step
+                        ));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes `<run>/<name>/`: a model directory for `aigen follower run` and `aigen eval`.
+    pub fn save_model(&self, name: &str) -> Result<PathBuf> {
+        let tmp = self.run.root.join(format!("{name}.tmp"));
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp).map_err(TrainError::io(&tmp))?;
+        }
+        FollowerModelDir::save(
+            &tmp,
+            &self.follower,
+            &self.data.tokenizer,
+            &self.data.task,
+            &self.state.config_toml,
+            self.state.step,
+        )?;
+        self.run.publish_model(&tmp, name)
+    }
+
+    pub fn save_checkpoint(&mut self) -> Result<()> {
+        self.state.adam_step = self.opt.step;
+        let name = format!("follower-{:08}", self.state.step);
+        let tmp = self.run.checkpoints().join(format!("{name}.tmp"));
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp).map_err(TrainError::io(&tmp))?;
+        }
+        std::fs::create_dir_all(&tmp).map_err(TrainError::io(&tmp))?;
+        weights::save(
+            &tmp.join("follower.safetensors"),
+            &weights::named_vars(&self.follower.vs),
+        )?;
+        weights::save(&tmp.join("adam.safetensors"), &self.opt.state())?;
+        let state = serde_json::to_string_pretty(&self.state).expect("state serialises");
+        aigen_data::json::write_atomic(&tmp.join("state.json"), state.as_bytes())?;
+        self.run.publish_checkpoint(&tmp, &name, 2)?;
+        Ok(())
+    }
+
+    fn load_checkpoint(&mut self, dir: &Path) -> Result<()> {
+        let state_path = dir.join("state.json");
+        let state: FollowerState =
+            serde_json::from_value(aigen_data::json::read_json(&state_path)?).map_err(|e| {
+                TrainError::Checkpoint {
+                    path: state_path.clone(),
+                    message: e.to_string(),
+                }
+            })?;
+        if state.config_toml != self.state.config_toml {
+            let old = FollowerTrainConfig::from_toml_str(&state_path, &state.config_toml);
+            let key = old
+                .ok()
+                .and_then(|o| o.first_difference(&self.config))
+                .unwrap_or_else(|| "<file>".into());
+            return Err(TrainError::Checkpoint {
+                path: dir.to_owned(),
+                message: format!("it was written with another configuration: `{key}` differs from the config given"),
+            });
+        }
+        let _guard = tch::no_grad_guard();
+        weights::load(
+            &self.follower.vs,
+            &dir.join("follower.safetensors"),
+            |k| weights::KeyUse::Var(k.to_string()),
+            |_| false,
+        )?;
+        let path = dir.join("adam.safetensors");
+        self.opt.load_state(
+            &path,
+            state.adam_step,
+            &weights::read_all(&path, self.follower.device())?,
+        )?;
+        self.run.truncate_log_after(state.step)?;
+        self.state = state;
+        Ok(())
+    }
+}
+
+fn eval_record(
+    step: u64,
+    split: &str,
+    s: &NavSummary,
+    selects: bool,
+    best: bool,
+    seconds: f64,
+) -> FollowerEval {
+    FollowerEval {
+        order: step,
+        stage: "eval".into(),
+        step,
+        split: split.to_owned(),
+        items: s.items as u64,
+        sr: s.success_rate,
+        spl: s.spl,
+        osr: s.oracle_success_rate,
+        tl: s.trajectory_length_m,
+        ne: s.navigation_error_m,
+        rgs: s.rgs,
+        rgspl: s.rgspl,
+        selects,
+        best,
+        seconds,
+    }
+}
+
+/// Walks `items` greedily and scores the walks against `episodes` (a split).
+#[allow(clippy::too_many_arguments)]
+pub fn score_items(
+    follower: &Follower,
+    env: &NavEnv,
+    grounding: bool,
+    split: &Path,
+    episodes: &[Episode],
+    items: &[FollowItem],
+    batch_size: usize,
+    obj2vps: &ObjectViewpoints,
+    graphs: &mut GraphSet,
+) -> Result<NavSummary> {
+    let paths = predict(follower, env, items, batch_size, grounding)?;
+    let evaluator = NavEvaluator::new(split, episodes, Some(obj2vps))
+        .map_err(|e| TrainError::Dataset(e.to_string()))?;
+    let report = evaluator
+        .evaluate(
+            Path::new("<follower trajectories>"),
+            &to_predictions(&paths),
+            graphs,
+        )
+        .map_err(|e| TrainError::Dataset(e.to_string()))?;
+    Ok(report.summary)
+}

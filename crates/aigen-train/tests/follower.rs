@@ -1,0 +1,240 @@
+//! The follower on the demo world: it learns, it resumes bit for bit, its model directory
+//! round-trips, and bad inputs are refused by name.
+
+use aigen_train::follower::config::FollowerTrainConfig;
+use aigen_train::follower::infer::{predict, predictions_json, FollowerModelDir};
+use aigen_train::follower::trainer::score_items;
+use aigen_train::follower::{FollowerTrainer, SilentFollower};
+use aigen_train::TrainError;
+use std::path::Path;
+
+fn demo(extra: &str) -> FollowerTrainConfig {
+    FollowerTrainConfig::from_toml_str(
+        Path::new("demo.toml"),
+        &format!("preset = \"demo\"\nthreads = 1\n{extra}"),
+    )
+    .unwrap()
+}
+
+fn weights(dir: &Path) -> Vec<u8> {
+    std::fs::read(dir.join("model.safetensors")).unwrap()
+}
+
+#[test]
+fn follower_learns_the_demo_world() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = demo("[train]\nteacher_steps = 150\nstudent_steps = 150\n[eval]\nevery = 100\n");
+    let mut t = FollowerTrainer::new(config, tmp.path(), false).unwrap();
+    let untrained = {
+        let s = &t.data.val[0];
+        score_items(
+            &t.follower,
+            &t.data.env,
+            true,
+            &s.path,
+            &s.episodes,
+            &s.items,
+            32,
+            &t.data.obj2vps,
+            &mut t.data.graphs,
+        )
+        .unwrap()
+    };
+    t.run(&mut SilentFollower, None).unwrap();
+    let model = FollowerModelDir::load(&tmp.path().join("best"), tch::Device::Cpu).unwrap();
+    let s = &t.data.val[0];
+    let trained = score_items(
+        &model.follower,
+        &t.data.env,
+        true,
+        &s.path,
+        &s.episodes,
+        &s.items,
+        32,
+        &t.data.obj2vps,
+        &mut t.data.graphs,
+    )
+    .unwrap();
+    assert!(
+        trained.spl > untrained.spl + 0.1 && trained.success_rate > 0.15,
+        "untrained {untrained:?} trained {trained:?}"
+    );
+    // The log has steps and evaluations of both splits, the best model its SPL.
+    let log = std::fs::read_to_string(tmp.path().join("log.jsonl")).unwrap();
+    assert!(
+        log.contains("\"event\":\"follower_step\"") && log.contains("\"event\":\"follower_eval\"")
+    );
+    assert!(log.contains("\"split\":\"val_unseen\""));
+    // Predictions in the R2R format, read back by the nav-eval reader.
+    let paths = predict(&model.follower, &t.data.env, &s.items, 16, true).unwrap();
+    let file = tmp.path().join("preds.json");
+    std::fs::write(&file, predictions_json(&paths, true).to_string()).unwrap();
+    let back = aigen_metrics::nav::load_predictions(&file).unwrap();
+    assert_eq!(back.len(), s.items.len());
+    assert!(back
+        .iter()
+        .all(|p| p.pred_objid.is_some() || p.viewpoints.len() >= 1));
+}
+
+#[test]
+fn follower_resume_is_bit_exact() {
+    let cfg = "[train]\nteacher_steps = 12\nstudent_steps = 13\ncheckpoint_every = 5\n[eval]\nevery = 10\n";
+    let a = tempfile::tempdir().unwrap();
+    FollowerTrainer::new(demo(cfg), a.path(), false)
+        .unwrap()
+        .run(&mut SilentFollower, None)
+        .unwrap();
+    let b = tempfile::tempdir().unwrap();
+    FollowerTrainer::new(demo(cfg), b.path(), false)
+        .unwrap()
+        .run(&mut SilentFollower, Some(17))
+        .unwrap();
+    assert!(!b.path().join("final").exists());
+    FollowerTrainer::new(demo(cfg), b.path(), true)
+        .unwrap()
+        .run(&mut SilentFollower, None)
+        .unwrap();
+    // Every logged number but the timings is equal, and so are the final weights.
+    let strip = |dir: &Path| -> Vec<serde_json::Value> {
+        std::fs::read_to_string(dir.join("log.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| {
+                let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+                let m = v.as_object_mut().unwrap();
+                m.remove("steps_per_s");
+                m.remove("seconds");
+                v
+            })
+            .collect()
+    };
+    let (la, lb) = (strip(a.path()), strip(b.path()));
+    assert_eq!(la.len(), lb.len());
+    for (x, y) in la.iter().zip(&lb) {
+        assert_eq!(x, y);
+    }
+    assert!(
+        weights(&a.path().join("final")) == weights(&b.path().join("final")),
+        "final weights differ"
+    );
+    // A changed configuration is refused by the key that changed.
+    let other = demo(&format!("{cfg}[model]\ndropout = 0.2\n"));
+    let err = FollowerTrainer::new(other, b.path(), true)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(err.contains("model.dropout"), "{err}");
+    // Without --resume an existing run is refused.
+    assert!(matches!(
+        FollowerTrainer::new(demo(cfg), b.path(), false),
+        Err(TrainError::Checkpoint { .. })
+    ));
+}
+
+#[test]
+fn follower_model_dir_refuses_mismatches() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut t = FollowerTrainer::new(
+        demo("[train]\nteacher_steps = 2\nstudent_steps = 0\n"),
+        tmp.path(),
+        false,
+    )
+    .unwrap();
+    t.run(&mut SilentFollower, None).unwrap();
+    let dir = tmp.path().join("final");
+    assert!(FollowerModelDir::load(&dir, tch::Device::Cpu).is_ok());
+    // Another architecture file: the mismatched tensor is named.
+    let cfg_path = dir.join("aigen_follower.json");
+    let text = std::fs::read_to_string(&cfg_path).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    v["hidden"] = 64.into();
+    v["heads"] = 2.into();
+    std::fs::write(&cfg_path, v.to_string()).unwrap();
+    let err = FollowerModelDir::load(&dir, tch::Device::Cpu)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(err.contains("follower."), "{err}");
+    std::fs::write(&cfg_path, text).unwrap();
+    // A foreign tokenizer.
+    let tok =
+        aigen_model::tokenize::TextTokenizer::train_bpe(["a b c d e f"].iter(), 300, 1).unwrap();
+    tok.save(&dir.join("tokenizer.json")).unwrap();
+    let err = FollowerModelDir::load(&dir, tch::Device::Cpu)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(err.contains("does not match the model"), "{err}");
+}
+
+#[test]
+fn generated_instructions_are_checked() {
+    let tmp = tempfile::tempdir().unwrap();
+    let world = aigen_data::demo::DemoWorld::generate(aigen_data::demo::DemoConfig::default());
+    let train = &world.reverie["train"].as_array().unwrap()[0];
+    let scan = train["scan"].as_str().unwrap();
+    let path: Vec<&str> = train["path"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    let write = |name: &str, line: serde_json::Value| {
+        let p = tmp.path().join(name);
+        std::fs::write(&p, format!("{line}\n")).unwrap();
+        p
+    };
+    let good = serde_json::json!({"id": "g0", "scan": scan, "path": path, "heading": 0.5, "instruction": "go to the kitchen"});
+    let cases = [
+        (
+            "jump.jsonl",
+            {
+                let mut v = good.clone();
+                v["path"] = serde_json::json!([path[0], path[path.len() - 1]]);
+                v
+            },
+            "not connected",
+        ),
+        (
+            "scan.jsonl",
+            {
+                let mut v = good.clone();
+                v["scan"] = "nowhere".into();
+                v
+            },
+            "nowhere",
+        ),
+        (
+            "empty.jsonl",
+            {
+                let mut v = good.clone();
+                v["instruction"] = "   ".into();
+                v
+            },
+            "tokenizes to nothing",
+        ),
+    ];
+    for (name, line, expected) in cases {
+        let file = write(name, line);
+        let cfg = demo(&format!(
+            "[data]\naugment = [\"{}\"]\naugment_ratio = 0.5\n",
+            file.display()
+        ));
+        let run = tmp.path().join(format!("run-{name}"));
+        let err = FollowerTrainer::new(cfg, &run, false)
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(
+            err.contains(expected) && err.contains(name),
+            "{name}: {err}"
+        );
+    }
+    let file = write("good.jsonl", good);
+    let cfg = demo(&format!("[data]\naugment = [\"{}\"]\naugment_ratio = 0.5\n[train]\nteacher_steps = 3\nstudent_steps = 0\n", file.display()));
+    let mut t = FollowerTrainer::new(cfg, &tmp.path().join("run-good"), false).unwrap();
+    assert_eq!(t.data.generated.len(), 1);
+    t.run(&mut SilentFollower, None).unwrap();
+    let log = std::fs::read_to_string(tmp.path().join("run-good/log.jsonl")).unwrap();
+    assert!(log.contains("\"augmented_share\":0.5"), "{log}");
+}
