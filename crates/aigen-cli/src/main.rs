@@ -37,6 +37,10 @@ enum Command {
     /// Train AIGeN: MLE pretraining, then adversarial fine-tuning (resumable).
     #[cfg(feature = "model")]
     Train(cmd::train::Args),
+    /// The follower of the speaker-follower loop: train one, or walk a split with it.
+    #[cfg(feature = "model")]
+    #[command(subcommand)]
+    Follower(cmd::follower::FollowerCommand),
     /// SVG curves of a training run's log.jsonl (losses, D outputs, validation metrics).
     Plot(cmd::plot::Args),
     /// Train a domain BPE tokenizer on an instruction corpus.
@@ -55,6 +59,10 @@ enum Command {
     #[command(subcommand)]
     Features(cmd::features::FeaturesCommand),
     /// Caption metrics (coco-caption numbers, natively) and diversity of generated instructions.
+    #[cfg(feature = "model")]
+    Eval(cmd::eval_follower::Args),
+    /// Caption metrics (coco-caption numbers, natively) and diversity of generated instructions.
+    #[cfg(not(feature = "model"))]
     Eval(cmd::eval::Args),
     /// Score agent trajectories on an R2R or REVERIE split (SR, SPL, nDTW, RGS, ...).
     NavEval(cmd::nav_eval::Args),
@@ -77,6 +85,8 @@ fn main() -> ExitCode {
         Command::Demo(args) => cmd::demo::run(args),
         #[cfg(feature = "model")]
         Command::Train(args) => cmd::train::run(args),
+        #[cfg(feature = "model")]
+        Command::Follower(c) => cmd::follower::run(c),
         Command::Plot(args) => cmd::plot::run(args),
         #[cfg(feature = "model")]
         Command::Tokenizer(c) => cmd::tokenizer::run(c),
@@ -86,6 +96,9 @@ fn main() -> ExitCode {
         Command::Merge(args) => cmd::generate::merge(args),
         Command::Export(args) => cmd::export::run(args),
         Command::Features(c) => cmd::features::run(c),
+        #[cfg(feature = "model")]
+        Command::Eval(args) => cmd::eval_follower::run(args),
+        #[cfg(not(feature = "model"))]
         Command::Eval(args) => cmd::eval::run(args),
         Command::NavEval(args) => cmd::nav_eval::run(args),
         Command::SamplePaths(args) => cmd::sample_paths::run(args),

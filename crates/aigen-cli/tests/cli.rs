@@ -764,3 +764,148 @@ fn plot_rejects_malformed_and_empty_logs() {
     assert!(text(&o.stderr).contains("empty log"), "{}", text(&o.stderr));
     assert!(!dir.path().join("plots").exists());
 }
+
+#[test]
+fn follower_trains_walks_and_scores_instructions_on_the_demo_world() {
+    let dir = tempfile::tempdir().unwrap();
+    let world = dir.path().join("world");
+    let out = aigen(&["demo", "--out", world.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let run = dir.path().join("run");
+    let out = aigen(&[
+        "follower",
+        "train",
+        "--preset",
+        "demo",
+        "--out",
+        run.to_str().unwrap(),
+        "--threads",
+        "1",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("best val_seen SPL"),
+        "{}",
+        text(&out.stderr)
+    );
+    let model = run.join("best");
+    let split = world.join("REVERIE/REVERIE_val_seen.json");
+    let preds = dir.path().join("preds.json");
+    let root = world.to_str().unwrap();
+    let out = aigen(&[
+        "follower",
+        "run",
+        "--model",
+        model.to_str().unwrap(),
+        "--input",
+        split.to_str().unwrap(),
+        "--data-root",
+        root,
+        "--out",
+        preds.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let scores = dir.path().join("nav.json");
+    let out = aigen(&[
+        "nav-eval",
+        preds.to_str().unwrap(),
+        "--split",
+        split.to_str().unwrap(),
+        "--data-root",
+        root,
+        "--json",
+        scores.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let nav: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&scores).unwrap()).unwrap();
+    // The same walks scored inside the trainer and by nav-eval: the log's last val_seen SR
+    // belongs to `final`, and `best` was the best one, so nav-eval's SPL is the best logged.
+    let log = std::fs::read_to_string(run.join("log.jsonl")).unwrap();
+    let best_spl = log
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|v| v["event"] == "follower_eval" && v["best"] == true)
+        .map(|v| v["spl"].as_f64().unwrap())
+        .last()
+        .unwrap();
+    assert_eq!(nav["summary"]["SPL"].as_f64().unwrap(), best_spl);
+    // Navigation-grounded score of "generated" instructions: each item's first human one.
+    let episodes: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&split).unwrap()).unwrap();
+    let gen: serde_json::Map<String, serde_json::Value> = episodes
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| {
+            (
+                e["id"].as_str().unwrap().to_owned(),
+                e["instructions"][0].clone(),
+            )
+        })
+        .collect();
+    let gen_file = dir.path().join("gen.json");
+    std::fs::write(&gen_file, serde_json::Value::Object(gen).to_string()).unwrap();
+    let report = dir.path().join("eval.json");
+    let out = aigen(&[
+        "eval",
+        "--refs",
+        split.to_str().unwrap(),
+        "--preds",
+        gen_file.to_str().unwrap(),
+        "--metrics",
+        "bleu",
+        "--follower",
+        model.to_str().unwrap(),
+        "--data-root",
+        root,
+        "--json",
+        report.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stdout).contains("navigation-grounded score"),
+        "{}",
+        text(&out.stdout)
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let g = &r["follower"];
+    assert_eq!(
+        g["generated"]["items"].as_u64().unwrap() as usize,
+        episodes.as_array().unwrap().len(),
+        "{g}"
+    );
+    assert!(
+        g["human"]["items"].as_u64().unwrap() > g["generated"]["items"].as_u64().unwrap(),
+        "{g}"
+    );
+    // Bad input: a split whose scan has no graph is refused naming the file and the scan.
+    let bad = dir.path().join("bad.json");
+    let mut eps = episodes.clone();
+    eps[0]["scan"] = "no_such_scan".into();
+    std::fs::write(&bad, eps.to_string()).unwrap();
+    let out = aigen(&[
+        "follower",
+        "run",
+        "--model",
+        model.to_str().unwrap(),
+        "--input",
+        bad.to_str().unwrap(),
+        "--data-root",
+        root,
+        "--out",
+        dir.path().join("p2.json").to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("no_such_scan"),
+        "{}",
+        text(&out.stderr)
+    );
+    assert!(!dir.path().join("p2.json").exists());
+    // A follower plotted.
+    let out = aigen(&["plot", run.to_str().unwrap(), "--format", "svg"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(run.join("plots/follower.svg").exists());
+}

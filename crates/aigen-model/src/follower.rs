@@ -22,9 +22,11 @@ use serde::{Deserialize, Serialize};
 use tch::nn::{Path, VarStore};
 use tch::{Device, Kind, Tensor};
 
-/// Direction features of a candidate: `sin Δh, cos Δh, sin e, cos e, metres / 5, is_stop`,
-/// with `Δh` relative to the agent's heading.
-pub const ANGLE_FEATURES: usize = 6;
+/// Features of a seen thing: `sin Δh, cos Δh, sin e, cos e, metres / 5, is_stop` (`Δh`
+/// relative to the agent's heading), then how many of its object-name words the instruction
+/// uses, from here and at the neighbour (each `min(n, 3) / 3`): an exact-word cue that carries
+/// over to unseen buildings, where learned embeddings of rare names do not.
+pub const ANGLE_FEATURES: usize = 8;
 
 /// The follower's architecture; stored as `aigen_follower.json` in a model directory.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -41,6 +43,10 @@ pub struct FollowerConfig {
     pub max_steps: i64,
     /// Dropout on candidate, object and instruction embeddings while training.
     pub dropout: f64,
+    /// Candidates also carry the names listed at the neighbour itself: REVERIE lists objects
+    /// within 3 m of a viewpoint, while a view's image shows what lies beyond, so the
+    /// neighbour's list stands in for the far part of the view.
+    pub lookahead: bool,
 }
 
 impl FollowerConfig {
@@ -129,16 +135,23 @@ impl Scorer {
     }
 }
 
+/// Bags of name tokens, one per seen thing, for `embedding_bag` (mean mode; an empty bag is
+/// a zero vector): `ids: (T,)` int64 all tokens, `offsets: (B * N,)` int64 where each bag starts.
+pub struct Bag {
+    pub ids: Tensor,
+    pub offsets: Tensor,
+}
+
 /// Things seen from a viewpoint, batched: candidates (STOP first) or objects.
 ///
 /// # Shapes
-/// `angles: (B, N, ANGLE_FEATURES)` f32, `names: (B, N, K)` int64 token ids, `name_mask:
-/// (B, N, K)` f32 (1 = real token), `valid: (B, N)` bool, `images: (B, N, F)` f32 when the
-/// follower uses images.
+/// `angles: (B, N, ANGLE_FEATURES)` f32, `names`: the names seen in that direction from
+/// here, `ahead`: the names listed at the neighbour (followers with `lookahead`), `valid:
+/// (B, N)` bool, `images: (B, N, F)` f32 when the follower uses images.
 pub struct Seen {
     pub angles: Tensor,
-    pub names: Tensor,
-    pub name_mask: Tensor,
+    pub names: Bag,
+    pub ahead: Option<Bag>,
     pub valid: Tensor,
     pub images: Option<Tensor>,
 }
@@ -173,6 +186,7 @@ pub struct Follower {
     text_proj: Linear,
     angle_proj: Linear,
     name_proj: Linear,
+    ahead_proj: Option<Linear>,
     image_proj: Option<Linear>,
     cand_ln: LayerNorm,
     obj_angle_proj: Linear,
@@ -205,6 +219,9 @@ impl Follower {
             text_proj: Linear::new(&f / "text_proj", he, h, 0.02),
             angle_proj: Linear::new(&f / "angle_proj", a, h, 0.02),
             name_proj: Linear::new(&f / "name_proj", he, h, 0.02),
+            ahead_proj: config
+                .lookahead
+                .then(|| Linear::new(&f / "ahead_proj", he, h, 0.02)),
             image_proj: (config.image_width > 0)
                 .then(|| Linear::new(&f / "image_proj", config.image_width, h, 0.02)),
             cand_ln: LayerNorm::new(&f / "cand_ln", h, 1e-5),
@@ -286,17 +303,29 @@ impl Follower {
         (state, prev)
     }
 
-    /// Mean of the name-token embeddings of each seen thing, projected: `(B, N, H)`.
+    /// Mean of the name-token embeddings of each bag: `(B, N, He)`.
+    fn bag_mean(&self, bag: &Bag, b: i64, n: i64) -> Tensor {
+        let (mean, _, _, _) = Tensor::embedding_bag::<Tensor>(
+            &self.encoder.word_embeddings,
+            &bag.ids,
+            &bag.offsets,
+            false,
+            1,
+            false,
+            None,
+            false,
+        );
+        mean.view([b, n, -1])
+    }
+
+    /// The projected names of each seen thing: `(B, N, H)`.
     fn names(&self, seen: &Seen) -> Tensor {
-        let (b, n, k) = seen.names.size3().unwrap_or((1, 1, 1));
-        let e = self
-            .encoder
-            .embed_ids(&seen.names.view([b, n * k]))
-            .view([b, n, k, -1]);
-        let m = seen.name_mask.unsqueeze(-1);
-        let mean = (e * &m).sum_dim_intlist(2, false, Kind::Float)
-            / m.sum_dim_intlist(2, false, Kind::Float).clamp_min(1.0);
-        self.name_proj.forward(&mean)
+        let (b, n, _) = seen.angles.size3().unwrap_or((1, 1, 1));
+        let mut x = self.name_proj.forward(&self.bag_mean(&seen.names, b, n));
+        if let (Some(proj), Some(ahead)) = (&self.ahead_proj, &seen.ahead) {
+            x += proj.forward(&self.bag_mean(ahead, b, n));
+        }
+        x
     }
 
     fn check_seen(&self, seen: &Seen, what: &str) -> Result<()> {
@@ -305,6 +334,20 @@ impl Follower {
             return Err(ModelError::input(
                 what,
                 format!("angles must be (B, N, {ANGLE_FEATURES}), got {s:?}"),
+            ));
+        }
+        if self.config.lookahead != seen.ahead.is_some() && what == "candidates" {
+            return Err(ModelError::input(
+                what,
+                format!(
+                    "lookahead names {} for a follower with lookahead = {}",
+                    if seen.ahead.is_some() {
+                        "given"
+                    } else {
+                        "missing"
+                    },
+                    self.config.lookahead
+                ),
             ));
         }
         match (&seen.images, self.config.image_width) {

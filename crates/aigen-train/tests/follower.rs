@@ -238,3 +238,53 @@ fn generated_instructions_are_checked() {
     let log = std::fs::read_to_string(tmp.path().join("run-good/log.jsonl")).unwrap();
     assert!(log.contains("\"augmented_share\":0.5"), "{log}");
 }
+
+#[test]
+fn follower_reads_image_features_when_asked() {
+    use aigen_data::features::write::{tsv_line, ViewGeometry};
+    use aigen_data::features::{FeatureKey, FeatureStore, SyntheticStore};
+    let tmp = tempfile::tempdir().unwrap();
+    let world = aigen_data::demo::DemoWorld::generate(aigen_data::demo::DemoConfig::default());
+    let keys: Vec<FeatureKey> = world
+        .graphs()
+        .iter()
+        .flat_map(|g| {
+            g.nodes()
+                .iter()
+                .map(|n| FeatureKey {
+                    scan: g.scan.clone(),
+                    viewpoint: n.id.clone(),
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let store = SyntheticStore::new(8, 1, keys.clone()).unwrap();
+    let mut text = String::new();
+    for k in &keys {
+        text.push_str(&tsv_line(
+            k,
+            &ViewGeometry::MATTERPORT,
+            &store.get_key(k).unwrap(),
+        ));
+        text.push('\n');
+    }
+    let file = tmp.path().join("features.tsv");
+    std::fs::write(&file, text).unwrap();
+    let cfg = demo(&format!(
+        "[data]\nfeatures = \"{}\"\n[model]\nuse_images = true\n[train]\nteacher_steps = 3\nstudent_steps = 2\n",
+        file.display()
+    ));
+    let run = tmp.path().join("run");
+    let mut t = FollowerTrainer::new(cfg, &run, false).unwrap();
+    assert_eq!(t.follower.config.image_width, 8);
+    t.run(&mut SilentFollower, None).unwrap();
+    let model = FollowerModelDir::load(&run.join("final"), tch::Device::Cpu).unwrap();
+    assert!(model.task.use_images);
+    // Without the feature file such a follower cannot be used.
+    let err = model
+        .env(Path::new("/nonexistent"), &Default::default(), None, None)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(err.contains("image features"), "{err}");
+}

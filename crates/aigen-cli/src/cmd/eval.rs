@@ -17,7 +17,7 @@ use std::path::PathBuf;
 pub struct Args {
     /// References: an R2R/REVERIE annotation file, or a JSON object {id: [references]}.
     #[arg(long)]
-    refs: PathBuf,
+    pub refs: PathBuf,
     /// Predictions: [{"instr_id"|"id"|"path_id": ..., "instruction": ...}] or {id: text}.
     #[arg(long)]
     preds: PathBuf,
@@ -33,7 +33,7 @@ pub struct Args {
     metrics: Vec<Metric>,
     /// Reference grouping: `path_id` or `id` (default: R2R by path_id, REVERIE by id).
     #[arg(long)]
-    grouping: Option<Grouping>,
+    pub grouping: Option<Grouping>,
     /// meteor-1.5.jar (default: AIGEN_METEOR_JAR, else the installed pycocoevalcap's).
     #[arg(long)]
     meteor_jar: Option<PathBuf>,
@@ -54,7 +54,21 @@ pub struct Args {
     json: Option<PathBuf>,
 }
 
+/// `aigen eval` (the `aigen` binary goes through [`run_with`]).
+#[cfg_attr(feature = "model", allow(dead_code))]
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
+    run_with(args, |_, _| Ok(None))
+}
+
+/// [`run`], with `extra` adding a section after the metrics (the `aigen` binary's
+/// navigation-grounded score), whose value the JSON report holds under `follower`.
+pub fn run_with(
+    args: Args,
+    extra: impl FnOnce(
+        &Args,
+        &aigen_metrics::protocol::MatchedSet,
+    ) -> anyhow::Result<Option<serde_json::Value>>,
+) -> anyhow::Result<Outcome> {
     let refs = load_references(&args.refs, args.grouping)?;
     let cands = load_candidates(&args.preds, &refs)?;
     let set = match_sets(&refs, &cands)?;
@@ -136,8 +150,13 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             println!("{key}\t{}", row.join("\t"));
         }
     }
+    let follower = extra(&args, &set)?;
     if let Some(path) = &args.json {
-        let text = serde_json::to_string_pretty(&report)?;
+        let mut value = serde_json::to_value(&report)?;
+        if let Some(f) = &follower {
+            value["follower"] = f.clone();
+        }
+        let text = serde_json::to_string_pretty(&value)?;
         std::fs::write(path, text).with_context(|| format!("{}: cannot write", path.display()))?;
     }
     Ok(Outcome::Ok)

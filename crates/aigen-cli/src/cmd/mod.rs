@@ -6,10 +6,14 @@ pub mod bench;
 pub mod data;
 pub mod demo;
 pub mod eval;
+#[cfg(feature = "model")]
+pub mod eval_follower;
 pub mod export;
 pub mod features;
 #[cfg(feature = "model")]
 pub mod features_extract;
+#[cfg(feature = "model")]
+pub mod follower;
 #[cfg(feature = "model")]
 pub mod generate;
 pub mod nav_eval;

@@ -1,8 +1,9 @@
 //! `aigen plot <run-dir>`: the run's `log.jsonl` as four figures drawn with `plotters`, each in
 //! PNG and/or SVG: `mle` (loss, learning rate, gradient norm), `adversarial` (L_D and L_G,
 //! D(real) and D(fake)), `validation` (CIDEr-D; BLEU-4, METEOR, ROUGE-L; Div-1, Div-2; length;
-//! unigrams) and `adversarial-diagnostics` (what the discriminator may be reading: accuracy,
-//! softness, length, confidence, entropy, the two gradient terms). Field names are those of
+//! unigrams), `adversarial-diagnostics` (what the discriminator may be reading: accuracy,
+//! softness, length, confidence, entropy, the two gradient terms) and, for `aigen follower
+//! train` runs, `follower` (losses, accuracy, SR/SPL/OSR, RGS/RGSPL and TL per split). Field names are those of
 //! the typed records in `aigen_data::trainlog` (a test holds them together).
 //! The x axis is the global step (`order`), so MLE and adversarial evaluations share one axis.
 //! Text is drawn with DejaVu Sans compiled into the binary (no system fonts, no fontconfig).
@@ -140,6 +141,25 @@ const GROUPS: &[Group] = &[
                 "generator gradient norms",
                 &[("grad_norm_adv", "adversarial"), ("grad_norm_ce", "CE")],
             ),
+        ],
+    ),
+    (
+        "follower",
+        &[
+            (
+                "follower losses",
+                &[("nav_loss", "navigation"), ("ground_loss", "grounding")],
+            ),
+            (
+                "decisions equal to the teacher's",
+                &[("accuracy", "accuracy")],
+            ),
+            (
+                "success and SPL",
+                &[("sr", "SR"), ("spl", "SPL"), ("osr", "OSR")],
+            ),
+            ("grounding", &[("rgs", "RGS"), ("rgspl", "RGSPL")]),
+            ("trajectory length (m)", &[("tl", "TL")]),
         ],
     ),
 ];
@@ -431,12 +451,16 @@ mod tests {
 
     #[test]
     fn every_plotted_field_is_a_field_of_the_log_records() {
-        use aigen_data::trainlog::{AdversarialStep, EvalRecord, MleStep};
+        use aigen_data::trainlog::{
+            AdversarialStep, EvalRecord, FollowerEval, FollowerStep, MleStep,
+        };
         let mut known = std::collections::HashSet::new();
         for v in [
             serde_json::to_value(MleStep::default()).unwrap(),
             serde_json::to_value(AdversarialStep::default()).unwrap(),
             serde_json::to_value(EvalRecord::default()).unwrap(),
+            serde_json::to_value(FollowerStep::default()).unwrap(),
+            serde_json::to_value(FollowerEval::default()).unwrap(),
         ] {
             known.extend(v.as_object().unwrap().keys().cloned());
         }

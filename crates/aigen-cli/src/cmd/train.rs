@@ -175,6 +175,7 @@ impl Observer for Progress {
                     None => eprintln!("{line}"),
                 }
             }
+            Event::Record(LogRecord::FollowerStep(_) | LogRecord::FollowerEval(_)) => {}
             Event::Message(m) => eprintln!("{m}"),
         }
     }

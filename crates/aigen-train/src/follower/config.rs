@@ -107,6 +107,9 @@ pub struct FollowerModel {
     /// Read image features of the candidates' views (needs `data.features`).
     #[serde(default)]
     pub use_images: bool,
+    /// Candidates also carry the object names listed at the neighbour (REVERIE lists only
+    /// objects within 3 m; an image would show the far part of the view).
+    pub lookahead: bool,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -134,6 +137,9 @@ pub struct FollowerOptim {
     /// labelled with the next hop of the shortest path from where it is).
     pub student_steps: u64,
     pub feedback: Feedback,
+    /// Share of each student-phase batch that still walks the shortest path (0 = all rows
+    /// walk their own actions).
+    pub student_teacher_share: f64,
     /// Weight of the object-grounding loss (REVERIE).
     pub grounding_weight: f64,
     /// Checkpoint every N steps (0 = only at evaluations and the end).
@@ -154,6 +160,11 @@ pub struct FollowerEvalConfig {
 
 impl FollowerTrainConfig {
     pub const PRESETS: [&'static str; 2] = ["cpu", "demo"];
+
+    /// Presets: `cpu`, REVERIE data_v2 with a 2-layer x 128 encoder, batch 64, 200 steps of
+    /// teacher forcing and 200 of student forcing (about 3 minutes on one core; the
+    /// experiments of issue #16 found no gain from longer teacher forcing, whose val_seen SPL
+    /// peaked at step 400 of 600); `demo`, the embedded demo world in seconds.
 
     pub fn preset(name: &str) -> Option<FollowerTrainConfig> {
         let cpu = FollowerTrainConfig {
@@ -189,6 +200,7 @@ impl FollowerTrainConfig {
                 dropout: 0.1,
                 max_steps: 15,
                 use_images: false,
+                lookahead: true,
             },
             train: FollowerOptim {
                 batch_size: 64,
@@ -198,14 +210,15 @@ impl FollowerTrainConfig {
                 min_lr_ratio: 0.1,
                 weight_decay: 0.0,
                 grad_clip: 5.0,
-                teacher_steps: 1000,
-                student_steps: 2000,
+                teacher_steps: 200,
+                student_steps: 200,
                 feedback: Feedback::Sample,
+                student_teacher_share: 0.5,
                 grounding_weight: 1.0,
                 checkpoint_every: 500,
             },
             eval: FollowerEvalConfig {
-                every: 250,
+                every: 200,
                 patience: 0,
                 limit: 0,
                 batch_size: 128,
@@ -236,6 +249,7 @@ impl FollowerTrainConfig {
                     dropout: 0.1,
                     max_steps: 10,
                     use_images: false,
+                    lookahead: true,
                 },
                 train: FollowerOptim {
                     batch_size: 8,
@@ -431,6 +445,12 @@ impl FollowerTrainConfig {
                 format!("{} must be >= 0 (0 = off)", self.train.grad_clip),
             );
         }
+        if !(0.0..=1.0).contains(&self.train.student_teacher_share) {
+            return bad(
+                "train.student_teacher_share",
+                format!("{} is outside [0, 1]", self.train.student_teacher_share),
+            );
+        }
         if !(self.train.grounding_weight.is_finite() && self.train.grounding_weight >= 0.0) {
             return bad(
                 "train.grounding_weight",
@@ -542,7 +562,7 @@ mod tests {
             other => panic!("{text}: {other:?}"),
         };
         assert_eq!(key("preset = \"cpu\"\n[train]\nlr = nan\n"), "train.lr");
-        assert_eq!(key("preset = \"cpu\"\n[train]\nbogus = 1\n"), "train");
+        assert_eq!(key("preset = \"cpu\"\n[train]\nbogus = 1\n"), "train.bogus");
         assert_eq!(key("preset = \"cpu\"\ndevice = \"cuda:x\"\n"), "device");
         assert_eq!(
             key("preset = \"cpu\"\n[data]\naugment_ratio = 0.5\n"),

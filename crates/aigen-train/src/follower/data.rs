@@ -25,6 +25,8 @@ pub struct FollowItem {
     /// REVERIE's target object id.
     pub target: Option<String>,
     pub tokens: Vec<i64>,
+    /// Its object-name words ([`super::env::Words`] ids).
+    pub words: Vec<u32>,
     /// From generated instructions (augmentation) rather than a human.
     pub generated: bool,
 }
@@ -123,6 +125,7 @@ pub fn items_from_episodes(
                     &ep.item_id,
                     &format!("instructions[{k}]"),
                 )?,
+                words: env.words.lookup(&follower_text(text)),
                 generated: false,
             });
         }
@@ -209,6 +212,7 @@ pub fn items_from_generated(
             goal,
             target,
             tokens: tokenize(tokenizer, text, max_tokens, path, &record, "instruction")?,
+            words: env.words.lookup(&follower_text(text)),
             generated: true,
         });
     }

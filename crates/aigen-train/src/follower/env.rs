@@ -29,6 +29,8 @@ pub struct Candidate {
     pub view: usize,
     /// Token ids of the distinct object names visible in the view's heading column.
     pub names: Vec<i64>,
+    /// Their words ([`Words`] ids, sorted, distinct).
+    pub words: Vec<u32>,
 }
 
 /// An object visible from a viewpoint (a grounding choice).
@@ -39,6 +41,7 @@ pub struct SeenObject {
     pub heading: f64,
     pub elevation: f64,
     pub names: Vec<i64>,
+    pub words: Vec<u32>,
 }
 
 /// Everything the follower sees at one viewpoint.
@@ -47,6 +50,7 @@ pub struct Viewpoint {
     pub candidates: Vec<Candidate>,
     /// Token ids of every distinct object name visible in the panorama (the STOP choice).
     pub panorama: Vec<i64>,
+    pub panorama_words: Vec<u32>,
     pub objects: Vec<SeenObject>,
 }
 
@@ -58,6 +62,75 @@ pub struct ScanEnv {
 pub struct NavEnv {
     pub scans: BTreeMap<String, ScanEnv>,
     pub features: Option<Box<dyn FeatureStore>>,
+    /// The words of every object name, for matching instructions against what is seen.
+    pub words: Words,
+}
+
+/// Object-name words by id. Words are lower-cased alphanumeric runs with a plural `s`
+/// dropped, on both sides of a match, so "chairs" in an instruction finds a `chair`.
+#[derive(Default)]
+pub struct Words {
+    ids: HashMap<String, u32>,
+}
+
+/// The normalised words of a text.
+pub fn words_of(text: &str) -> impl Iterator<Item = String> + '_ {
+    text.split(|c: char| !c.is_alphanumeric())
+        .filter(|w| !w.is_empty())
+        .map(|w| {
+            let w = w.to_lowercase();
+            match w.strip_suffix('s') {
+                Some(stem) if stem.len() >= 3 && !stem.ends_with('s') => stem.to_owned(),
+                _ => w,
+            }
+        })
+}
+
+impl Words {
+    fn add<'a>(&mut self, names: impl IntoIterator<Item = &'a str>) -> Vec<u32> {
+        let mut out: Vec<u32> = Vec::new();
+        for name in names {
+            for w in words_of(&display_name(name)) {
+                let n = self.ids.len() as u32;
+                out.push(*self.ids.entry(w).or_insert(n));
+            }
+        }
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
+
+    /// The ids of a text's words that are object-name words (sorted, distinct).
+    pub fn lookup(&self, text: &str) -> Vec<u32> {
+        let mut out: Vec<u32> = words_of(text)
+            .filter_map(|w| self.ids.get(&w).copied())
+            .collect();
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
+}
+
+/// How many ids two sorted distinct lists share.
+pub fn shared(a: &[u32], b: &[u32]) -> usize {
+    let (mut i, mut j, mut n) = (0, 0, 0);
+    while i < a.len() && j < b.len() {
+        match a[i].cmp(&b[j]) {
+            std::cmp::Ordering::Less => i += 1,
+            std::cmp::Ordering::Greater => j += 1,
+            std::cmp::Ordering::Equal => {
+                n += 1;
+                i += 1;
+                j += 1;
+            }
+        }
+    }
+    n
+}
+
+/// A match count as a feature: `min(n, 3) / 3`.
+pub fn match_feature(n: usize) -> f32 {
+    n.min(3) as f32 / 3.0
 }
 
 /// Token ids of names, each encoded once (lower-cased words, as the follower reads text).
@@ -105,6 +178,7 @@ impl NavEnv {
         features: Option<Box<dyn FeatureStore>>,
     ) -> crate::Result<NavEnv> {
         let mut names = NameTokens::new(tokenizer);
+        let mut words = Words::default();
         let mut scans = BTreeMap::new();
         for graph in graphs {
             let mut viewpoints = Vec::with_capacity(graph.len());
@@ -129,13 +203,16 @@ impl NavEnv {
                         distance_m: d,
                         view,
                         names: names.bag(in_views(&column))?,
+                        words: words.add(in_views(&column)),
                     });
                 }
-                let panorama = names.bag(
+                let visible = || {
                     seen.iter()
                         .filter(|o| !o.views.is_empty())
-                        .map(|o| o.name.as_str()),
-                )?;
+                        .map(|o| o.name.as_str())
+                };
+                let panorama = names.bag(visible())?;
+                let panorama_words = words.add(visible());
                 let mut objs = Vec::new();
                 for o in seen.iter().filter(|o| !o.views.is_empty()) {
                     let first = o.views.iter().map(|&(v, _)| v).min().unwrap_or(0);
@@ -145,17 +222,23 @@ impl NavEnv {
                         heading,
                         elevation,
                         names: names.bag([o.name.as_str()])?,
+                        words: words.add([o.name.as_str()]),
                     });
                 }
                 viewpoints.push(Viewpoint {
                     candidates,
                     panorama,
+                    panorama_words,
                     objects: objs,
                 });
             }
             scans.insert(graph.scan.0.clone(), ScanEnv { graph, viewpoints });
         }
-        Ok(NavEnv { scans, features })
+        Ok(NavEnv {
+            scans,
+            features,
+            words,
+        })
     }
 
     pub fn scan(&self, scan: &str, context: &str) -> crate::Result<&ScanEnv> {
@@ -192,14 +275,15 @@ impl NavEnv {
     }
 }
 
-/// The angle features of a direction relative to the agent's heading (see
-/// [`aigen_model::follower::ANGLE_FEATURES`]).
+/// The features of a direction relative to the agent's heading, with its two match counts
+/// (see [`aigen_model::follower::ANGLE_FEATURES`]).
 pub fn angle_features(
     agent_heading: f64,
     heading: f64,
     elevation: f64,
     distance_m: f64,
-) -> [f32; 6] {
+    matches: [usize; 2],
+) -> [f32; 8] {
     let dh = heading - agent_heading;
     [
         dh.sin() as f32,
@@ -208,11 +292,24 @@ pub fn angle_features(
         elevation.cos() as f32,
         (distance_m / 5.0) as f32,
         0.0,
+        match_feature(matches[0]),
+        match_feature(matches[1]),
     ]
 }
 
-/// The STOP choice's angle features.
-pub const STOP_FEATURES: [f32; 6] = [0.0, 0.0, 0.0, 0.0, 0.0, 1.0];
+/// The STOP choice's features: its flag and how many panorama words the instruction uses.
+pub fn stop_features(panorama_matches: usize) -> [f32; 8] {
+    [
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        1.0,
+        match_feature(panorama_matches),
+        0.0,
+    ]
+}
 
 /// Scans named by items, for loading only the graphs a run needs.
 pub fn scans_of<'a>(scans: impl IntoIterator<Item = &'a ScanId>) -> BTreeSet<ScanId> {

@@ -6,9 +6,9 @@
 
 use super::config::Feedback;
 use super::data::FollowItem;
-use super::env::{angle_features, NavEnv, Viewpoint, STOP_FEATURES};
+use super::env::{angle_features, shared, stop_features, NavEnv, Viewpoint};
 use crate::error::{Result, TrainError};
-use aigen_model::follower::{select_rows, Follower, Seen, ANGLE_FEATURES};
+use aigen_model::follower::{select_rows, Bag, Follower, Seen, ANGLE_FEATURES};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor};
@@ -16,9 +16,12 @@ use tch::{Device, Kind, Tensor};
 /// How the walking row chooses its next move.
 pub enum Policy<'r> {
     Teacher,
+    /// The rows from `teacher_rows` on walk their own actions; the first ones keep walking
+    /// the shortest path, which keeps the STOP decision anchored where the student wanders.
     Student {
         feedback: Feedback,
         rng: &'r mut ChaCha8Rng,
+        teacher_rows: usize,
     },
     Greedy,
 }
@@ -56,23 +59,28 @@ fn f32_tensor(v: &[f32], shape: &[i64], device: Device) -> Tensor {
     Tensor::from_slice(v).view(shape).to_device(device)
 }
 
-/// Batches things seen from viewpoints: row `r`'s entries are `(angles, name tokens, image)`.
-fn batch_seen(
-    rows: &[Vec<([f32; ANGLE_FEATURES], &[i64], Option<Vec<f32>>)>],
-    image_width: usize,
-    device: Device,
-) -> Seen {
+/// One thing seen: its angle features, names from here, names at it (lookahead), image.
+type Entry<'a> = (
+    [f32; ANGLE_FEATURES],
+    &'a [i64],
+    Option<&'a [i64]>,
+    Option<Vec<f32>>,
+);
+
+fn bag(ids: Vec<i64>, offsets: Vec<i64>, device: Device) -> Bag {
+    Bag {
+        ids: Tensor::from_slice(&ids).to_device(device),
+        offsets: Tensor::from_slice(&offsets).to_device(device),
+    }
+}
+
+/// Batches things seen from viewpoints, row `r` holding `rows[r]` (padded to the longest row).
+fn batch_seen(rows: &[Vec<Entry>], lookahead: bool, image_width: usize, device: Device) -> Seen {
     let b = rows.len();
     let n = rows.iter().map(Vec::len).max().unwrap_or(0).max(1);
-    let k = rows
-        .iter()
-        .flat_map(|r| r.iter().map(|e| e.1.len()))
-        .max()
-        .unwrap_or(0)
-        .max(1);
     let mut angles = vec![0f32; b * n * ANGLE_FEATURES];
-    let mut names = vec![0i64; b * n * k];
-    let mut name_mask = vec![0f32; b * n * k];
+    let (mut ids, mut offsets) = (Vec::new(), Vec::with_capacity(b * n));
+    let (mut ahead_ids, mut ahead_offsets) = (Vec::new(), Vec::with_capacity(b * n));
     let mut valid = vec![false; b * n];
     let mut images = vec![
         0f32;
@@ -83,12 +91,17 @@ fn batch_seen(
         }
     ];
     for (r, entries) in rows.iter().enumerate() {
-        for (j, (a, toks, img)) in entries.iter().enumerate() {
+        for j in 0..n {
             let at = r * n + j;
+            offsets.push(ids.len() as i64);
+            ahead_offsets.push(ahead_ids.len() as i64);
+            let Some((a, here, ahead, img)) = entries.get(j) else {
+                continue;
+            };
             angles[at * ANGLE_FEATURES..(at + 1) * ANGLE_FEATURES].copy_from_slice(a);
-            for (t, &id) in toks.iter().enumerate() {
-                names[at * k + t] = id;
-                name_mask[at * k + t] = 1.0;
+            ids.extend_from_slice(here);
+            if let Some(ahead) = ahead {
+                ahead_ids.extend_from_slice(ahead);
             }
             valid[at] = true;
             if let Some(img) = img {
@@ -96,11 +109,11 @@ fn batch_seen(
             }
         }
     }
-    let (b, n, k) = (b as i64, n as i64, k as i64);
+    let (b, n) = (b as i64, n as i64);
     Seen {
         angles: f32_tensor(&angles, &[b, n, ANGLE_FEATURES as i64], device),
-        names: i64_tensor(&names, &[b, n, k], device),
-        name_mask: f32_tensor(&name_mask, &[b, n, k], device),
+        names: bag(ids, offsets, device),
+        ahead: lookahead.then(|| bag(ahead_ids, ahead_offsets, device)),
         valid: Tensor::from_slice(&valid).view([b, n]).to_device(device),
         images: (image_width > 0).then(|| f32_tensor(&images, &[b, n, image_width as i64], device)),
     }
@@ -202,15 +215,27 @@ pub fn rollout(
                 None
             };
             let mut entries = Vec::with_capacity(1 + vp.candidates.len());
+            let empty: &[i64] = &[];
             entries.push((
-                STOP_FEATURES,
+                stop_features(shared(&it.words, &vp.panorama_words)),
                 vp.panorama.as_slice(),
+                Some(empty),
                 images.as_ref().map(|i| i[0].clone()),
             ));
             for (j, c) in vp.candidates.iter().enumerate() {
                 entries.push((
-                    angle_features(heading[r], c.heading, c.elevation, c.distance_m),
+                    angle_features(
+                        heading[r],
+                        c.heading,
+                        c.elevation,
+                        c.distance_m,
+                        [
+                            shared(&it.words, &c.words),
+                            shared(&it.words, &scans[r].viewpoints[c.node].panorama_words),
+                        ],
+                    ),
                     c.names.as_slice(),
+                    Some(scans[r].viewpoints[c.node].panorama.as_slice()),
                     images.as_ref().map(|i| i[j + 1].clone()),
                 ));
             }
@@ -235,7 +260,7 @@ pub fn rollout(
                 "training needs every item's goal".into(),
             ));
         }
-        let seen = batch_seen(&rows, image_width, device);
+        let seen = batch_seen(&rows, follower.config.lookahead, image_width, device);
         let idx = Tensor::from_slice(&active.iter().map(|&r| r as i64).collect::<Vec<_>>())
             .to_device(device);
         let enc_a = select_rows(&enc, &idx);
@@ -286,6 +311,7 @@ pub fn rollout(
             Policy::Student {
                 feedback: Feedback::Sample,
                 rng,
+                ..
             } => {
                 let probs: Vec<f32> = Vec::try_from(
                     out.logits
@@ -313,6 +339,14 @@ pub fn rollout(
                     .collect()
             }
         };
+        let mut actions = actions;
+        if let Policy::Student { teacher_rows, .. } = &policy {
+            for (i, &r) in active.iter().enumerate() {
+                if r < *teacher_rows {
+                    actions[i] = targets[i] as usize;
+                }
+            }
+        }
         let act = Tensor::from_slice(&actions.iter().map(|&a| a as i64).collect::<Vec<_>>())
             .to_device(device);
         let h = follower.config.hidden;
@@ -338,15 +372,22 @@ pub fn rollout(
     let mut objects: Vec<Option<String>> = vec![None; b];
     let mut ground_terms: Vec<Tensor> = Vec::new();
     if options.grounding {
-        let rows: Vec<Vec<([f32; ANGLE_FEATURES], &[i64], Option<Vec<f32>>)>> = (0..b)
+        let rows: Vec<Vec<Entry>> = (0..b)
             .map(|r| {
                 scans[r].viewpoints[node[r]]
                     .objects
                     .iter()
                     .map(|o| {
                         (
-                            angle_features(heading[r], o.heading, o.elevation, 0.0),
+                            angle_features(
+                                heading[r],
+                                o.heading,
+                                o.elevation,
+                                0.0,
+                                [shared(&items[r].words, &o.words), 0],
+                            ),
                             o.names.as_slice(),
+                            None,
                             None,
                         )
                     })
@@ -354,7 +395,7 @@ pub fn rollout(
             })
             .collect();
         if rows.iter().any(|r| !r.is_empty()) {
-            let seen = batch_seen(&rows, 0, device);
+            let seen = batch_seen(&rows, false, 0, device);
             let logits = follower.ground(&enc, &reading, &seen, options.train)?;
             let o = logits.size()[1] as usize;
             let flat: Vec<f32> =

@@ -425,6 +425,7 @@ impl FollowerTrainer {
             },
             max_steps: config.model.max_steps as i64,
             dropout: config.model.dropout,
+            lookahead: config.model.lookahead,
         };
         if model_config.encoder.vocab_size < data.tokenizer.vocab_size() as i64 {
             return Err(TrainError::Dataset(format!(
@@ -578,6 +579,8 @@ impl FollowerTrainer {
                 Policy::Student {
                     feedback: cfg.train.feedback,
                     rng: &mut rng,
+                    teacher_rows: (cfg.train.student_teacher_share * items.len() as f64).round()
+                        as usize,
                 }
             };
             let walked = rollout(&self.follower, &self.data.env, &items, policy, &options)?;
@@ -782,9 +785,13 @@ fn eval_record(
     best: bool,
     seconds: f64,
 ) -> FollowerEval {
+    // The split's file stem is the record's stage, so each split is its own curve.
+    let stage = Path::new(split)
+        .file_stem()
+        .map_or_else(|| split.to_owned(), |s| s.to_string_lossy().into_owned());
     FollowerEval {
         order: step,
-        stage: "eval".into(),
+        stage,
         step,
         split: split.to_owned(),
         items: s.items as u64,

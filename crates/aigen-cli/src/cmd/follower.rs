@@ -1,0 +1,310 @@
+//! `aigen follower train|run`: the follower of the speaker-follower loop, trained on human
+//! and/or generated instructions, and its trajectories in the R2R results format.
+
+use crate::Outcome;
+use aigen_data::trainlog::LogRecord;
+use aigen_train::follower::config::{FollowerDataset, FollowerTrainConfig};
+use aigen_train::follower::data::{items_from_episodes, items_from_generated};
+use aigen_train::follower::infer::{predict, predictions_json, FollowerModelDir};
+use aigen_train::follower::{FollowerObserver, FollowerTrainer};
+use anyhow::{bail, Context};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::collections::BTreeSet;
+use std::path::PathBuf;
+
+#[derive(clap::Subcommand)]
+pub enum FollowerCommand {
+    /// Train a follower by imitation of the shortest path (teacher, then student forcing).
+    Train(TrainArgs),
+    /// Walk every instruction of a split (or of generated JSON lines) with a trained follower.
+    Run(RunArgs),
+}
+
+#[derive(clap::Args)]
+pub struct TrainArgs {
+    /// Run directory (config, tokenizer, log.jsonl, checkpoints, best/ and final/ models).
+    #[arg(long)]
+    out: PathBuf,
+    /// TOML configuration (may start with `preset = "..."` and override keys).
+    #[arg(long, conflicts_with = "preset")]
+    config: Option<PathBuf>,
+    /// A named preset instead of a file: cpu, demo.
+    #[arg(long)]
+    preset: Option<String>,
+    /// Continue from the run directory's newest checkpoint (same configuration required).
+    #[arg(long)]
+    resume: bool,
+    /// Override the dataset: demo, r2r, reverie.
+    #[arg(long)]
+    dataset: Option<String>,
+    /// Data root laid out like `../shared/data` (default `AIGEN_DATA`).
+    #[arg(long, env = "AIGEN_DATA")]
+    data_root: Option<PathBuf>,
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Generated instructions (`aigen generate` JSON lines) to train on; repeatable.
+    #[arg(long)]
+    augment: Vec<PathBuf>,
+    /// Share of each batch drawn from `--augment` files.
+    #[arg(long)]
+    augment_ratio: Option<f64>,
+    /// Use only the first N generated records.
+    #[arg(long)]
+    augment_limit: Option<usize>,
+    /// libtorch threads.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Stop (with a checkpoint) after this many steps, to be resumed later.
+    #[arg(long)]
+    stop_after: Option<u64>,
+}
+
+impl TrainArgs {
+    fn resolve(&self) -> anyhow::Result<FollowerTrainConfig> {
+        let mut c = match (&self.config, &self.preset) {
+            (Some(path), _) => FollowerTrainConfig::from_toml_file(path)?,
+            (None, Some(name)) => FollowerTrainConfig::preset(name).with_context(|| {
+                format!(
+                    "unknown preset `{name}` (one of {})",
+                    FollowerTrainConfig::PRESETS.join(", ")
+                )
+            })?,
+            (None, None) => bail!("give --config <file.toml> or --preset <cpu|demo>"),
+        };
+        if let Some(d) = &self.dataset {
+            c.data.dataset = match d.as_str() {
+                "demo" => FollowerDataset::Demo,
+                "r2r" => FollowerDataset::R2r,
+                "reverie" => FollowerDataset::Reverie,
+                other => bail!("unknown dataset `{other}` (demo, r2r, reverie)"),
+            };
+        }
+        if c.data.root.is_none() {
+            c.data.root = self.data_root.clone();
+        }
+        if let Some(s) = self.seed {
+            c.seed = s;
+        }
+        if !self.augment.is_empty() {
+            c.data.augment = self.augment.clone();
+        }
+        if let Some(r) = self.augment_ratio {
+            c.data.augment_ratio = r;
+        }
+        if let Some(n) = self.augment_limit {
+            c.data.augment_limit = n;
+        }
+        if let Some(t) = self.threads {
+            c.threads = t;
+        }
+        let origin = self
+            .config
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("<command line>"));
+        c.validate(&origin)?;
+        Ok(c)
+    }
+}
+
+/// A progress bar over the steps; evaluations printed above it.
+struct Progress {
+    bar: Option<ProgressBar>,
+}
+
+impl FollowerObserver for Progress {
+    fn start(&mut self, total: u64, done: u64) {
+        let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{prefix:>8} {bar:30} {pos}/{len} {msg} [{elapsed} < {eta}, {per_sec}]",
+            )
+            .expect("valid template"),
+        );
+        bar.set_prefix("follower");
+        bar.set_position(done);
+        self.bar = Some(bar);
+    }
+
+    fn record(&mut self, record: &LogRecord) {
+        match record {
+            LogRecord::FollowerStep(r) => {
+                if let Some(b) = &self.bar {
+                    b.set_position(r.step);
+                    b.set_message(format!(
+                        "{} loss {:.3} acc {:.2}",
+                        r.stage, r.loss, r.accuracy
+                    ));
+                }
+            }
+            LogRecord::FollowerEval(r) => {
+                let mut line = format!(
+                    "eval step {} {}: SR {:.2} SPL {:.2} OSR {:.2} TL {:.2}",
+                    r.step,
+                    r.split,
+                    100.0 * r.sr,
+                    100.0 * r.spl,
+                    100.0 * r.osr,
+                    r.tl
+                );
+                if let (Some(g), Some(gp)) = (r.rgs, r.rgspl) {
+                    line.push_str(&format!(" RGS {:.2} RGSPL {:.2}", 100.0 * g, 100.0 * gp));
+                }
+                if r.best {
+                    line.push_str(" (best)");
+                }
+                match &self.bar {
+                    Some(b) => b.println(line),
+                    None => eprintln!("{line}"),
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn message(&mut self, message: &str) {
+        match &self.bar {
+            Some(b) => b.println(message),
+            None => eprintln!("{message}"),
+        }
+    }
+}
+
+impl Drop for Progress {
+    fn drop(&mut self) {
+        if let Some(b) = self.bar.take() {
+            b.finish_and_clear();
+        }
+    }
+}
+
+pub fn run(command: FollowerCommand) -> anyhow::Result<Outcome> {
+    match command {
+        FollowerCommand::Train(args) => train(args),
+        FollowerCommand::Run(args) => walk(args),
+    }
+}
+
+fn train(args: TrainArgs) -> anyhow::Result<Outcome> {
+    let config = args.resolve()?;
+    let mut trainer = FollowerTrainer::new(config, &args.out, args.resume)?;
+    eprintln!(
+        "follower: {} human + {} generated training instructions (ratio {}), validating on {}; run directory {}",
+        trainer.data.human.len(),
+        trainer.data.generated.len(),
+        trainer.config.data.augment_ratio,
+        trainer
+            .data
+            .val
+            .iter()
+            .map(|v| format!("{} ({})", v.name, v.items.len()))
+            .collect::<Vec<_>>()
+            .join(", "),
+        args.out.display()
+    );
+    let mut progress = Progress { bar: None };
+    trainer.run(&mut progress, args.stop_after)?;
+    drop(progress);
+    if args.out.join("final").exists() {
+        eprintln!(
+            "best {} SPL {:.4} at step {}; models in {} and {}",
+            trainer.data.val[0].name,
+            trainer.state.best_spl,
+            trainer.state.best_step,
+            args.out.join("best").display(),
+            args.out.join("final").display()
+        );
+    } else {
+        eprintln!(
+            "stopped at step {} with a checkpoint (continue with --resume); no final model yet",
+            trainer.state.step
+        );
+    }
+    Ok(Outcome::Ok)
+}
+
+#[derive(clap::Args)]
+pub struct RunArgs {
+    /// A follower model directory (`<run>/best`).
+    #[arg(long)]
+    model: PathBuf,
+    /// An R2R/REVERIE annotation file (test splits too), or generated JSON lines (`.jsonl`).
+    #[arg(long)]
+    input: PathBuf,
+    /// Where to write the trajectories (R2R results format, which `aigen nav-eval` reads).
+    #[arg(long)]
+    out: PathBuf,
+    /// Data root laid out like `../shared/data` (default `AIGEN_DATA`).
+    #[arg(long, env = "AIGEN_DATA")]
+    data_root: Option<PathBuf>,
+    /// Connectivity directory (default `<data-root>/Matterport3D/connectivity`).
+    #[arg(long)]
+    connectivity: Option<PathBuf>,
+    /// Object boxes (default `<data-root>/REVERIE/BBoxes.json`).
+    #[arg(long)]
+    bboxes: Option<PathBuf>,
+    /// Image features, for a follower trained with them.
+    #[arg(long)]
+    features: Option<PathBuf>,
+    #[arg(long, default_value_t = 128)]
+    batch_size: usize,
+    /// `cpu` or `cuda:N`.
+    #[arg(long, default_value = "cpu")]
+    device: String,
+}
+
+fn walk(args: RunArgs) -> anyhow::Result<Outcome> {
+    let device = crate::cmd::bench::parse_device(&args.device)?;
+    let model = FollowerModelDir::load(&args.model, device)?;
+    let connectivity =
+        crate::cmd::connectivity_dir(args.connectivity.as_deref(), args.data_root.as_deref())?;
+    let objects = match crate::cmd::bboxes_path(args.bboxes.as_deref(), args.data_root.as_deref()) {
+        Some(p) => Some(crate::cmd::load_objects(&p)?),
+        None if model.task.grounding => {
+            bail!("this follower points at REVERIE objects: give --bboxes or --data-root")
+        }
+        None => None,
+    };
+    let features = match &args.features {
+        Some(p) => Some(aigen_data::features::open_store(p, &Default::default())?),
+        None => None,
+    };
+    let generated = args.input.extension().is_some_and(|e| e == "jsonl");
+    let episodes = if generated {
+        Vec::new()
+    } else {
+        aigen_data::annotations::load_episodes(&args.input)?
+    };
+    let scans: BTreeSet<String> = if generated {
+        aigen_train::follower::data::generated_scans(&args.input, 0)?
+    } else {
+        episodes.iter().map(|e| e.scan.0.clone()).collect()
+    };
+    let env = model.env(&connectivity, &scans, objects.as_ref(), features)?;
+    let items = if generated {
+        items_from_generated(&args.input, 0, &env, &model.tokenizer, model.max_tokens())?
+    } else {
+        items_from_episodes(
+            &args.input,
+            &episodes,
+            &env,
+            &model.tokenizer,
+            model.max_tokens(),
+            false,
+        )?
+    };
+    let paths = predict(
+        &model.follower,
+        &env,
+        &items,
+        args.batch_size,
+        model.task.grounding,
+    )?;
+    let text = serde_json::to_string(&predictions_json(&paths, model.task.grounding))?;
+    aigen_data::json::write_atomic(&args.out, text.as_bytes())?;
+    eprintln!(
+        "{} trajectories written to {}",
+        paths.len(),
+        args.out.display()
+    );
+    Ok(Outcome::Ok)
+}
