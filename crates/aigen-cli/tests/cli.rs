@@ -827,7 +827,7 @@ fn follower_trains_walks_and_scores_instructions_on_the_demo_world() {
         .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
         .filter(|v| v["event"] == "follower_eval" && v["best"] == true)
         .map(|v| v["spl"].as_f64().unwrap())
-        .last()
+        .next_back()
         .unwrap();
     assert_eq!(nav["summary"]["SPL"].as_f64().unwrap(), best_spl);
     // Navigation-grounded score of "generated" instructions: each item's first human one.

@@ -71,9 +71,12 @@ fn follower_learns_the_demo_world() {
     std::fs::write(&file, predictions_json(&paths, true).to_string()).unwrap();
     let back = aigen_metrics::nav::load_predictions(&file).unwrap();
     assert_eq!(back.len(), s.items.len());
-    assert!(back
-        .iter()
-        .all(|p| p.pred_objid.is_some() || p.viewpoints.len() >= 1));
+    // Each walk starts where its item does, and most stops point at an object.
+    for (p, item) in back.iter().zip(&s.items) {
+        let start = &t.data.env.scans[&item.scan].graph.nodes()[item.start].id;
+        assert_eq!(&p.viewpoints[0], start, "{}", p.instr_id);
+    }
+    assert!(back.iter().filter(|p| p.pred_objid.is_some()).count() * 2 > back.len());
 }
 
 #[test]

@@ -165,7 +165,6 @@ impl FollowerTrainConfig {
     /// teacher forcing and 200 of student forcing (about 3 minutes on one core; the
     /// experiments of issue #16 found no gain from longer teacher forcing, whose val_seen SPL
     /// peaked at step 400 of 600); `demo`, the embedded demo world in seconds.
-
     pub fn preset(name: &str) -> Option<FollowerTrainConfig> {
         let cpu = FollowerTrainConfig {
             preset: Some("cpu".into()),
@@ -322,13 +321,13 @@ impl FollowerTrainConfig {
             })
         };
         let finite_pos = |v: f64| v.is_finite() && v > 0.0;
-        if self.device != "cpu"
-            && self.device != "cuda"
-            && !self
+        let device_ok = self.device == "cpu"
+            || self.device == "cuda"
+            || self
                 .device
                 .strip_prefix("cuda:")
-                .is_some_and(|n| n.parse::<usize>().is_ok())
-        {
+                .is_some_and(|n| n.parse::<usize>().is_ok());
+        if !device_ok {
             return bad(
                 "device",
                 format!("`{}`: expected `cpu`, `cuda` or `cuda:N`", self.device),

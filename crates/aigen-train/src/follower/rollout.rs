@@ -440,7 +440,7 @@ pub fn rollout(
         if !ground_terms.is_empty() {
             let g = Tensor::stack(&ground_terms, 0).mean(Kind::Float);
             walked.ground_loss = g.double_value(&[]);
-            loss = loss + g * options.grounding_weight;
+            loss += g * options.grounding_weight;
         }
         walked.loss = Some(loss);
     }

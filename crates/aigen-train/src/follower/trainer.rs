@@ -490,11 +490,11 @@ impl FollowerTrainer {
             self.train_step(observer)?;
             self.state.step += 1;
             let step = self.state.step;
-            if step % self.config.eval.every == 0 || step == total {
+            if step.is_multiple_of(self.config.eval.every) || step == total {
                 self.evaluate(observer)?;
                 self.save_checkpoint()?;
             } else if self.config.train.checkpoint_every > 0
-                && step % self.config.train.checkpoint_every == 0
+                && step.is_multiple_of(self.config.train.checkpoint_every)
             {
                 self.save_checkpoint()?;
             }
@@ -625,7 +625,7 @@ impl FollowerTrainer {
             self.opt.step(lr);
         }
         let done = step + 1;
-        if done % 10 == 0 || done == cfg.total_steps() {
+        if done.is_multiple_of(10) || done == cfg.total_steps() {
             let (t0, s0) = self.window;
             let secs = t0.elapsed().as_secs_f64().max(1e-9);
             let record = LogRecord::FollowerStep(FollowerStep {
