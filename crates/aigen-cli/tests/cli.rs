@@ -462,6 +462,145 @@ fn generate_resumes_after_kill_9_and_shards_merge_to_the_same_bytes() {
     .unwrap();
     assert_eq!(prov["model_weights_sha256"].as_str().unwrap().len(), 64);
 
+    // A finished chunk edited afterwards (valid JSON, changed text) is never passed on: merge
+    // names it and the command that redoes it; that command restores the same bytes.
+    let chunk = shard_dir.join("chunk-000001.jsonl");
+    let edited = std::fs::read_to_string(&chunk).unwrap().replacen(
+        "\"instruction\":\"",
+        "\"instruction\":\"edited ",
+        1,
+    );
+    std::fs::write(&chunk, edited).unwrap();
+    let merged_again = dir.path().join("merged-again.jsonl");
+    let merge = |out: &Path| {
+        aigen(&[
+            "merge",
+            "--shards",
+            shard_dir.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let o = merge(&merged_again);
+    let err = text(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("chunk-000001.jsonl")
+            && err.contains("SHA-256")
+            && err.contains("--chunk-size 2 --score --redo-damaged"),
+        "{err}"
+    );
+    assert!(!merged_again.exists());
+    let mut a = gen_args(&sharded);
+    a.extend(["--shard".into(), "1/2".into()]);
+    let o = aigen(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(o.status.code(), Some(2), "resume checks too");
+    assert!(
+        text(&o.stderr).contains("chunk-000001.jsonl"),
+        "{}",
+        text(&o.stderr)
+    );
+    let mut a = gen_args(&sharded);
+    a.push("--redo-damaged".into());
+    let o = aigen(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(std::fs::read(&sharded).unwrap() == expected);
+    let o = merge(&merged_again);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(std::fs::read(&merged_again).unwrap() == expected);
+
+    // Sharded + merged equals unsharded with the critic filtering and reranking: `--min-score`
+    // travels with the shards (it used to be lost, keeping every rejected instruction).
+    let scored = |out: &Path, extra: &[&str]| -> Vec<String> {
+        let mut a = gen_args(out);
+        a.extend(
+            ["--strategy", "sample", "--candidates", "3"]
+                .iter()
+                .chain(extra)
+                .map(|s| s.to_string()),
+        );
+        a
+    };
+    let all = dir.path().join("sampled-all.jsonl");
+    let o = aigen(
+        &scored(&all, &[])
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let mut scores: Vec<f64> = std::fs::read_to_string(&all)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["score"]
+                .as_f64()
+                .unwrap()
+        })
+        .collect();
+    scores.sort_by(f64::total_cmp);
+    let min = format!("{}", scores[scores.len() / 2]);
+    let keep = scores
+        .iter()
+        .filter(|&&s| s >= scores[scores.len() / 2])
+        .count();
+    assert!(keep > 0 && keep < scores.len(), "{scores:?}");
+    let filtered = dir.path().join("filtered.jsonl");
+    let o = aigen(
+        &scored(&filtered, &["--min-score", &min])
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let expected_filtered = std::fs::read(&filtered).unwrap();
+    assert_eq!(
+        String::from_utf8_lossy(&expected_filtered).lines().count(),
+        keep
+    );
+    let filtered_sharded = dir.path().join("filtered-sharded.jsonl");
+    for k in ["0/3", "2/3", "1/3"] {
+        let o = aigen(
+            &scored(&filtered_sharded, &["--min-score", &min, "--shard", k])
+                .iter()
+                .map(String::as_str)
+                .collect::<Vec<_>>(),
+        );
+        assert!(o.status.success(), "{}", text(&o.stderr));
+    }
+    let o = aigen(&[
+        "merge",
+        "--shards",
+        dir.path()
+            .join("filtered-sharded.jsonl.shards")
+            .to_str()
+            .unwrap(),
+        "--out",
+        filtered_sharded.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(
+        std::fs::read(&filtered_sharded).unwrap() == expected_filtered,
+        "sharded output with --min-score and --candidates differs"
+    );
+    let prov: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("filtered-sharded.jsonl.provenance.json"))
+            .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(prov["dropped_below_min_score"], scores.len() - keep);
+    // A shard job with another filter is refused, not mixed in.
+    let o = aigen(
+        &scored(
+            &filtered_sharded,
+            &["--min-score", "0.01", "--shard", "0/3"],
+        )
+        .iter()
+        .map(String::as_str)
+        .collect::<Vec<_>>(),
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));
+
     // A rerun with other settings into the same output is refused.
     let mut a = gen_args(&straight);
     a.extend(["--seed".into(), "5".into()]);
@@ -621,7 +760,7 @@ fn beam_n_best_is_reranked_by_the_critic() {
     }
     let (code, err, _) = run("bad.jsonl", &["--candidates", "5"]);
     assert_eq!(code, Some(2), "{err}");
-    assert!(err.contains("--beam-width 4"), "{err}");
+    assert!(err.contains("beam width 4"), "{err}");
 }
 
 /// `aigen plot` on a real (tiny) training run: the four figures in PNG and SVG, with the size

@@ -60,6 +60,11 @@ pub enum DataError {
     },
     #[error("{context}: {message}")]
     Invalid { context: String, message: String },
+    /// Finished chunks of a shard directory whose bytes no longer match what was recorded
+    /// when they were written (edited, truncated, copied badly): never passed on.
+    #[error("{}: {} finished chunk(s) differ from what was recorded when they were written: {}; \
+             rerun the command that wrote them with --redo-damaged to redo only those", dir.display(), chunks.len(), chunks.join("; "))]
+    DamagedChunks { dir: PathBuf, chunks: Vec<String> },
 }
 
 impl DataError {

@@ -5,6 +5,7 @@
 
 pub mod annotations;
 pub mod demo;
+pub mod digest;
 pub mod error;
 pub mod export;
 pub mod features;

@@ -6,6 +6,7 @@ pub mod batch;
 pub mod bert;
 pub mod config;
 pub mod decode;
+pub mod device;
 pub mod discriminator;
 pub mod error;
 pub mod generator;

@@ -10,6 +10,7 @@
 //! - `demo`: a tiny model for the synthetic demo world (quickstart, tests): a couple of minutes.
 
 use crate::error::{Result, TrainError};
+pub use aigen_infer::conditioning::{ObjectMode, PrefixOptions, Setting};
 pub use aigen_model::discriminator::Pooling;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -113,55 +114,6 @@ pub struct DiscriminatorSize {
     /// Minibatch-discrimination kernels (0 = off): D sees how alike the batch's items are.
     #[serde(default)]
     pub minibatch_features: i64,
-}
-
-/// Which object names enter the prompt.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ObjectMode {
-    /// Objects visible in each step's frontal view, in step order.
-    PerStep,
-    /// Objects visible anywhere in the final viewpoint's panorama.
-    Final,
-    /// Per-step objects, then the final panorama's.
-    Both,
-}
-
-/// The two tasks a REVERIE speaker can be trained for; every REVERIE number names one.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Setting {
-    /// The paper's task: the target is not given. The prompt lists what a detector would: the
-    /// final panorama's objects, nearest the final heading first (ties: larger box, then name),
-    /// then each step's frontal-view objects; nothing in that order depends on which object is
-    /// the target.
-    Benchmark,
-    /// Augmentation (HM3D-AutoVLN's sampled paths): the goal object is known and its name goes
-    /// first, then the per-step and final-panorama objects.
-    KnownGoal,
-}
-
-impl Setting {
-    pub fn name(self) -> &'static str {
-        match self {
-            Setting::Benchmark => "benchmark",
-            Setting::KnownGoal => "known_goal",
-        }
-    }
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PrefixOptions {
-    pub use_visual: bool,
-    pub use_objects: bool,
-    pub use_geometry: bool,
-    pub objects: ObjectMode,
-    /// What the generator is told about the goal: `benchmark` (the paper's task) or
-    /// `known_goal` (augmentation). See [`Setting`].
-    pub setting: Setting,
-    /// At most this many distinct object names, kept in prompt order.
-    pub max_objects: usize,
 }
 
 /// Learning-rate schedule: linear warm-up, then `decay` to `min_lr_ratio * lr` at `steps`.
@@ -698,8 +650,10 @@ impl TrainConfig {
                 "at least one of use_visual, use_objects, use_geometry must be on",
             );
         }
-        if self.device != "cpu" && !self.device.starts_with("cuda") && self.device != "mps" {
-            return bad("device", "expected `cpu`, `cuda`, `cuda:N` or `mps`");
+        if let Err(aigen_model::ModelError::Config { message, .. }) =
+            aigen_model::device::parse_device(&self.device)
+        {
+            return bad("device", &message);
         }
         Ok(())
     }
@@ -709,17 +663,9 @@ impl TrainConfig {
         toml::to_string_pretty(self).expect("configs serialise to TOML")
     }
 
-    pub fn tch_device(&self) -> tch::Device {
-        match self.device.as_str() {
-            "cpu" => tch::Device::Cpu,
-            "mps" => tch::Device::Mps,
-            "cuda" => tch::Device::Cuda(0),
-            d => d
-                .strip_prefix("cuda:")
-                .and_then(|n| n.parse().ok())
-                .map(tch::Device::Cuda)
-                .unwrap_or(tch::Device::Cpu),
-        }
+    /// The configured device, checked against what this libtorch can use.
+    pub fn tch_device(&self) -> Result<tch::Device> {
+        Ok(aigen_model::device::open_device(&self.device)?)
     }
 }
 

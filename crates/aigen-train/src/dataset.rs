@@ -4,19 +4,17 @@
 //! The same [`Conditioning`] turns any trajectory (an annotated episode, a sampled path) into a
 //! [`TrajectoryInput`], so training and `aigen generate` see identical prompts.
 
-use crate::config::{
-    DatasetKind, ObjectMode, PrefixOptions, Setting, TokenizerConfig, TrainConfig,
-};
+use crate::config::{DatasetKind, TokenizerConfig, TrainConfig};
 use crate::error::{Result, TrainError};
 use aigen_data::annotations::{episodes_from_value, load_episodes, Episode};
 use aigen_data::demo::{DemoConfig, DemoWorld};
-use aigen_data::features::{open_store, FeatureStore, OpenOptions};
-use aigen_data::objects::{display_name, ObjectSource, ObjectTable, ViewpointObject};
+use aigen_data::features::{open_store, OpenOptions};
+use aigen_data::objects::ObjectTable;
 pub use aigen_data::prompt::{PromptExplanation, StepExplanation};
-use aigen_data::trajectory::{trajectory_views, TrajectoryViews};
-use aigen_data::{GraphSet, ScanId, ViewpointId};
+use aigen_data::GraphSet;
+pub use aigen_infer::conditioning::{Conditioning, TrajectoryRef};
 use aigen_metrics::protocol::clean_line_breaks;
-use aigen_model::batch::{StepGeometry, TrajectoryInput};
+use aigen_model::batch::TrajectoryInput;
 use aigen_model::tokenize::TextTokenizer;
 use std::path::{Path, PathBuf};
 
@@ -35,228 +33,6 @@ pub struct EvalItem {
     pub key: String,
     pub input: TrajectoryInput,
     pub references: Vec<String>,
-}
-
-/// Everything needed to build a prompt for a trajectory.
-pub struct Conditioning {
-    pub graphs: GraphSet,
-    pub objects: Option<ObjectTable>,
-    pub features: Option<Box<dyn FeatureStore>>,
-    pub options: PrefixOptions,
-}
-
-/// A trajectory in plain terms.
-pub struct TrajectoryRef<'a> {
-    pub context: &'a str,
-    pub scan: &'a ScanId,
-    pub path: &'a [ViewpointId],
-    pub heading: f64,
-    /// Target object id, when known.
-    pub objid: Option<String>,
-    /// Target name, when known without the object source (sampler output).
-    pub obj_name: Option<String>,
-}
-
-impl<'a> TrajectoryRef<'a> {
-    /// A sampled or loaded trajectory (`aigen generate`'s input); `context` names it in errors.
-    pub fn of(t: &'a aigen_data::sample::Trajectory, context: &'a str) -> Self {
-        TrajectoryRef {
-            context,
-            scan: &t.scan,
-            path: &t.path,
-            heading: t.heading,
-            objid: t.objid.clone(),
-            obj_name: t.obj_name.clone(),
-        }
-    }
-}
-
-impl Conditioning {
-    /// Visual width of the feature store (0 without one).
-    pub fn visual_width(&self) -> usize {
-        self.features.as_ref().map(|f| f.dim()).unwrap_or(0)
-    }
-
-    /// The object names of a trajectory's prompt, in prompt order (see [`Setting`]).
-    pub fn object_names(
-        &mut self,
-        t: &TrajectoryRef,
-        steps: &[(ViewpointId, usize)],
-    ) -> Vec<String> {
-        let Some(objects) = &self.objects else {
-            return Vec::new();
-        };
-        let goal = &t.path[t.path.len() - 1];
-        let per_step: Vec<&ViewpointObject> =
-            if matches!(self.options.objects, ObjectMode::PerStep | ObjectMode::Both) {
-                steps
-                    .iter()
-                    .flat_map(|(vp, view)| objects.view_objects(t.scan, vp, *view))
-                    .collect()
-            } else {
-                Vec::new()
-            };
-        let final_pano = matches!(self.options.objects, ObjectMode::Final | ObjectMode::Both);
-        let mut names: Vec<String> = Vec::new();
-        let ordered: Vec<&ViewpointObject> = match self.options.setting {
-            Setting::KnownGoal => {
-                let target = t.obj_name.clone().or_else(|| {
-                    t.objid
-                        .as_deref()
-                        .and_then(|o| objects.object_name(t.scan, goal, o))
-                        .map(display_name)
-                });
-                names.extend(target);
-                let mut list = per_step;
-                if final_pano {
-                    list.extend(objects.panorama_objects(t.scan, goal));
-                }
-                list
-            }
-            // The goal is among the final panorama's objects: they go first (so the cap never
-            // drops them), ordered by where they are, as a detector would report them.
-            Setting::Benchmark => {
-                let mut list = Vec::new();
-                if final_pano {
-                    let heading_bin = steps.last().map(|s| s.1 % 12).unwrap_or(0);
-                    list = final_panorama_by_direction(objects, t.scan, goal, heading_bin);
-                }
-                list.extend(per_step);
-                list
-            }
-        };
-        for o in ordered {
-            let n = o.display_name();
-            if !names.contains(&n) {
-                names.push(n);
-            }
-        }
-        names.truncate(self.options.max_objects);
-        names
-    }
-
-    /// The steps of a trajectory and its object names in prompt order: the part of the prompt
-    /// that [`Conditioning::input`] encodes and [`Conditioning::explain`] writes out.
-    fn views_and_names(&mut self, t: &TrajectoryRef) -> Result<(TrajectoryViews, Vec<String>)> {
-        let graph = self.graphs.get(t.scan, t.context)?;
-        let views = trajectory_views(graph, t.path, t.heading, t.context)?;
-        let names = if self.options.use_objects {
-            let steps: Vec<(ViewpointId, usize)> = views
-                .steps
-                .iter()
-                .map(|s| (s.viewpoint.clone(), s.view_index))
-                .collect();
-            self.object_names(t, &steps)
-        } else {
-            Vec::new()
-        };
-        Ok((views, names))
-    }
-
-    /// The prompt in words (`aigen generate --explain`), exactly as [`Conditioning::input`]
-    /// builds it (`id` left empty for the caller).
-    pub fn explain(&mut self, t: &TrajectoryRef) -> Result<PromptExplanation> {
-        let (views, objects) = self.views_and_names(t)?;
-        let round = |x: f64, k: f64| (x * k).round() / k;
-        Ok(PromptExplanation {
-            id: String::new(),
-            setting: self.options.setting.name().to_owned(),
-            objects,
-            steps: views
-                .steps
-                .iter()
-                .map(|s| StepExplanation {
-                    viewpoint: s.viewpoint.0.clone(),
-                    view_index: s.view_index,
-                    turn_deg: round(s.turn_rad.to_degrees(), 10.0),
-                    elevation_deg: round(s.elevation_rad.to_degrees(), 10.0),
-                    distance_m: round(s.step_length_m, 100.0),
-                    level: s.level,
-                })
-                .collect(),
-        })
-    }
-
-    /// The model input for a trajectory.
-    pub fn input(
-        &mut self,
-        t: &TrajectoryRef,
-        tokenizer: &TextTokenizer,
-    ) -> Result<TrajectoryInput> {
-        let (views, names) = self.views_and_names(t)?;
-        let geometry: Vec<StepGeometry> = views
-            .steps
-            .iter()
-            .map(|s| StepGeometry {
-                turn_rad: s.turn_rad as f32,
-                elevation_change_rad: s.elevation_rad as f32,
-                distance_m: s.step_length_m as f32,
-                level: s.level as f32,
-            })
-            .collect();
-        let mut visual = Vec::new();
-        if self.options.use_visual {
-            let store = self.features.as_ref().ok_or_else(|| {
-                TrainError::Dataset("prefix.use_visual needs data.features".into())
-            })?;
-            for s in &views.steps {
-                let (vp, view) = (&s.viewpoint, s.view_index);
-                let f = store.get(t.scan, vp)?;
-                visual.extend_from_slice(f.view(view).ok_or_else(|| {
-                    TrainError::Dataset(format!(
-                        "{}: features of {vp} have no view {view}",
-                        t.context
-                    ))
-                })?);
-            }
-        }
-        let object_tokens = if self.options.use_objects {
-            let refs: Vec<&str> = names.iter().map(String::as_str).collect();
-            tokenizer.object_tokens(&refs)?
-        } else {
-            Vec::new()
-        };
-        Ok(TrajectoryInput {
-            visual,
-            geometry,
-            object_tokens,
-        })
-    }
-}
-
-/// The final viewpoint's visible objects ordered by where they are: the smallest heading offset
-/// (in 30° view columns) between any view showing the object and the final heading first, then
-/// the larger box, then name and id. Nothing here looks at which object is the target.
-fn final_panorama_by_direction<'o>(
-    objects: &'o ObjectTable,
-    scan: &ScanId,
-    goal: &ViewpointId,
-    heading_bin: usize,
-) -> Vec<&'o ViewpointObject> {
-    let offset = |v: usize| {
-        let d = (v % 12 + 12 - heading_bin) % 12;
-        d.min(12 - d)
-    };
-    let mut list: Vec<_> = objects
-        .panorama_objects(scan, goal)
-        .into_iter()
-        .map(|o| {
-            let near = o.views.iter().map(|&(v, _)| offset(v)).min().unwrap_or(6);
-            let area = o
-                .views
-                .iter()
-                .filter_map(|&(_, b)| b.map(|b| b[2] * b[3]))
-                .fold(0.0f64, f64::max);
-            (near, area, o)
-        })
-        .collect();
-    list.sort_by(|a, b| {
-        a.0.cmp(&b.0)
-            .then(b.1.total_cmp(&a.1))
-            .then_with(|| a.2.name.cmp(&b.2.name))
-            .then_with(|| a.2.obj_id.cmp(&b.2.obj_id))
-    });
-    list.into_iter().map(|(_, _, o)| o).collect()
 }
 
 /// The loaded training and validation data.
@@ -495,7 +271,8 @@ pub fn build_tokenizer(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::TrainConfig;
+    use crate::config::{Setting, TrainConfig};
+    use aigen_data::objects::ObjectSource;
 
     /// Object names of every demo REVERIE item under `setting`, with its real target and with
     /// every other object at its goal put in the target's place.
@@ -532,49 +309,6 @@ mod tests {
             }
         }
         (swaps, changed)
-    }
-
-    #[test]
-    fn final_panorama_is_ordered_by_direction_then_box_size() {
-        let obj = |id: &str, name: &str, views: &[(usize, f64)]| ViewpointObject {
-            obj_id: id.into(),
-            name: name.into(),
-            views: views
-                .iter()
-                .map(|&(v, side)| (v, Some([0.0, 0.0, side, side])))
-                .collect(),
-        };
-        let (scan, goal) = (ScanId::from("s"), ViewpointId::from("g"));
-        let mut table = ObjectTable::default();
-        table
-            .insert(
-                aigen_data::ids::scan_viewpoint_key(&scan, &goal),
-                vec![
-                    obj("1", "behind", &[(18, 400.0)]),
-                    obj("2", "ahead, big", &[(12, 10.0), (30, 500.0)]),
-                    obj("3", "one column right", &[(25, 300.0)]),
-                    obj("4", "ahead", &[(0, 200.0)]),
-                    obj("5", "left, far", &[(9, 50.0)]),
-                ],
-                "t",
-            )
-            .unwrap();
-        let names: Vec<&str> = final_panorama_by_direction(&table, &scan, &goal, 0)
-            .iter()
-            .map(|o| o.name.as_str())
-            .collect();
-        // Offsets from heading column 0 (any elevation): 2 and 4 are ahead, 2 with the larger
-        // box (its largest in any view); 3 is one column away, 5 three, 1 six.
-        assert_eq!(
-            names,
-            [
-                "ahead, big",
-                "ahead",
-                "one column right",
-                "left, far",
-                "behind"
-            ]
-        );
     }
 
     #[test]

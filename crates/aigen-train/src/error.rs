@@ -18,6 +18,8 @@ pub enum TrainError {
     #[error(transparent)]
     Model(#[from] aigen_model::ModelError),
     #[error(transparent)]
+    Infer(#[from] aigen_infer::InferError),
+    #[error(transparent)]
     Metrics(#[from] aigen_metrics::MetricsError),
     #[error("{}: {source}", path.display())]
     Io {

@@ -5,7 +5,6 @@
 pub mod config;
 pub mod dataset;
 pub mod error;
-pub mod generate;
 pub mod optim;
 pub mod run;
 pub mod trainer;

@@ -192,7 +192,7 @@ pub(crate) fn extract(
         chunk_size: job.chunk.max(1),
     };
     let shards = ShardDir::open(&parts, plan.clone())?;
-    let pending = shards.pending(None);
+    let pending = shards.pending(None, false)?;
     let todo: Vec<usize> = pending.iter().flat_map(|&c| plan.chunk_range(c)).collect();
     if todo.len() < viewpoints.len() {
         tracing::info!(
@@ -365,6 +365,9 @@ pub(crate) fn extract(
     let mut writer = FeatureWriter::create(out, format, geometry, keys, dim)?;
     for c in 0..plan.chunk_count() {
         let path = shards.chunk_path(c);
+        if let aigen_data::shard::ChunkState::Damaged(why) = shards.check(c) {
+            bail!("{}: {why}: delete it to have it redone", parts.display());
+        }
         let text = std::fs::read_to_string(&path)
             .with_context(|| format!("{}: cannot read", path.display()))?;
         let source = path.display().to_string();

@@ -4,22 +4,21 @@
 //! with a fingerprint of model, input and settings): a run killed at any moment and started
 //! again with the same arguments redoes only unfinished chunks and ends with the same bytes.
 //! `--shard K/N` does every N-th chunk (a Slurm array index), and `aigen merge` joins them.
+//! The work itself is [`aigen_infer::Job`]; this module maps arguments onto it and prints.
 
 use crate::Outcome;
 use aigen_data::annotations::load_episodes;
-use aigen_data::export::GeneratedInstruction;
 use aigen_data::features::{open_store, OpenOptions};
 use aigen_data::json::write_atomic;
 use aigen_data::objects::ObjectTable;
 use aigen_data::sample::{load_trajectories_jsonl, Trajectory};
-use aigen_data::shard::{ShardDir, ShardPlan, ShardSpec};
+use aigen_data::shard::ShardSpec;
 use aigen_data::GraphSet;
+use aigen_infer::conditioning::Conditioning;
+use aigen_infer::{GenerateOptions, Job, JobSettings, Model, Summary};
 use aigen_model::decode::{DecodeOptions, Strategy};
-use aigen_train::dataset::{Conditioning, TrajectoryRef};
-use aigen_train::generate::{GenerateOptions, Model};
-use anyhow::{bail, Context};
+use anyhow::bail;
 use indicatif::{ProgressBar, ProgressStyle};
-use serde_json::json;
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
@@ -34,15 +33,8 @@ pub struct Args {
     /// Output JSON lines, one generated instruction per trajectory, in input order.
     #[arg(long)]
     pub out: PathBuf,
-    /// Data root laid out like `../shared/data` (default `AIGEN_DATA`).
-    #[arg(long, env = "AIGEN_DATA")]
-    pub data_root: Option<PathBuf>,
-    /// Connectivity directory [default: <data-root>/Matterport3D/connectivity].
-    #[arg(long)]
-    pub connectivity: Option<PathBuf>,
-    /// Object boxes [default: <data-root>/REVERIE/BBoxes.json]; needed when the model reads objects.
-    #[arg(long)]
-    pub bboxes: Option<PathBuf>,
+    #[command(flatten)]
+    pub data: super::DataArgs,
     /// Panorama features, when the model reads visual features.
     #[arg(long)]
     pub features: Option<PathBuf>,
@@ -89,7 +81,11 @@ pub struct Args {
     /// at most `--beam-width`).
     #[arg(long, default_value_t = 1)]
     pub candidates: usize,
-    /// `cpu` or `cuda:N`.
+    /// Redo finished chunks that no longer match what was recorded when they were written
+    /// (without it they are an error naming them).
+    #[arg(long)]
+    pub redo_damaged: bool,
+    /// `cpu`, `cuda`, `cuda:N` or `mps`.
     #[arg(long, default_value = "cpu")]
     pub device: String,
 }
@@ -101,26 +97,6 @@ pub struct MergeArgs {
     pub shards: PathBuf,
     #[arg(long)]
     pub out: PathBuf,
-}
-
-fn device(name: &str) -> anyhow::Result<tch::Device> {
-    Ok(match name {
-        "cpu" => tch::Device::Cpu,
-        "cuda" => tch::Device::Cuda(0),
-        d => match d.strip_prefix("cuda:").and_then(|n| n.parse().ok()) {
-            Some(n) => tch::Device::Cuda(n),
-            None => bail!("unknown device `{d}` (cpu, cuda, cuda:N)"),
-        },
-    })
-}
-
-fn sha256_file(path: &Path) -> anyhow::Result<String> {
-    use sha2::Digest;
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    Ok(sha2::Sha256::digest(&bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect())
 }
 
 /// Trajectories of an annotation file (full paths needed) or of a JSON-lines file.
@@ -142,18 +118,102 @@ fn load_trajectories(
     Ok(out)
 }
 
-pub fn run(args: Args) -> anyhow::Result<Outcome> {
-    let score = args.score || args.min_score.is_some();
-    let model = Model::load(
-        &args.model,
-        device(&args.device)?,
-        score || args.candidates > 1,
-    )?;
-    let prefix = model.train_config.prefix.clone();
-    let connectivity =
-        super::connectivity_dir(args.connectivity.as_deref(), args.data_root.as_deref())?;
+/// Flags that hold a number are checked even when the strategy ignores them: a NaN typed for
+/// one strategy is a mistake the user wants to hear about.
+fn check_numbers(args: &Args) -> anyhow::Result<()> {
+    for (flag, value, ok) in [
+        ("--temperature", args.temperature, args.temperature > 0.0),
+        ("--top-p", args.top_p, args.top_p > 0.0 && args.top_p <= 1.0),
+        ("--length-penalty", args.length_penalty, true),
+        ("--min-score", args.min_score.unwrap_or(0.0), true),
+    ] {
+        if !value.is_finite() || !ok {
+            bail!(
+                "{flag} {value}: expected a finite number{}",
+                match flag {
+                    "--temperature" => " above 0",
+                    "--top-p" => " in (0, 1]",
+                    _ => "",
+                }
+            );
+        }
+    }
+    Ok(())
+}
 
-    let objects = match super::bboxes_path(args.bboxes.as_deref(), args.data_root.as_deref()) {
+/// The command that redoes damaged chunks: the recorded generate command (`command.json` in
+/// the shard directory, so `aigen merge` can say it too) without `--shard`, since the last
+/// recorded job need not own the damaged chunks, and with `--redo-damaged`. Every other chunk
+/// is finished, so it redoes only the damaged ones and then writes the output.
+fn redo_hint(shard_dir: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(shard_dir.join("command.json")).ok()?;
+    let argv: Vec<String> = serde_json::from_str(&text).ok()?;
+    let mut kept = Vec::new();
+    let mut skip_value = false;
+    for a in argv {
+        if std::mem::take(&mut skip_value) {
+            continue;
+        }
+        match a.as_str() {
+            "--shard" => skip_value = true,
+            "--redo-damaged" => {}
+            s if s.starts_with("--shard=") => {}
+            _ => kept.push(a),
+        }
+    }
+    kept.push("--redo-damaged".into());
+    Some(kept.join(" "))
+}
+
+/// Adds the redo command to a damaged-chunk error.
+fn with_redo_hint<T>(result: aigen_infer::Result<T>, shard_dir: &Path) -> anyhow::Result<T> {
+    result.map_err(|e| {
+        let damaged = matches!(
+            &e,
+            aigen_infer::InferError::Data(aigen_data::DataError::DamagedChunks { .. })
+        );
+        match redo_hint(shard_dir).filter(|_| damaged) {
+            Some(cmd) => anyhow::Error::new(e).context(format!("to redo them: {cmd}")),
+            None => e.into(),
+        }
+    })
+}
+
+pub fn run(args: Args) -> anyhow::Result<Outcome> {
+    check_numbers(&args)?;
+    let strategy = match args.strategy.as_str() {
+        "beam" => Strategy::Beam {
+            width: args.beam_width,
+            length_penalty: args.length_penalty,
+        },
+        "sample" => Strategy::Sample {
+            temperature: args.temperature,
+            top_k: args.top_k,
+            top_p: args.top_p,
+        },
+        _ => Strategy::Greedy,
+    };
+    let settings = JobSettings {
+        generate: GenerateOptions {
+            decode: DecodeOptions {
+                strategy,
+                max_new_tokens: args.max_new_tokens,
+                no_repeat_ngram: args.no_repeat_ngram,
+                seed: args.seed,
+            },
+            batch_size: args.batch_size,
+            score: args.score,
+            candidates: args.candidates,
+        },
+        min_score: args.min_score,
+        chunk_size: args.chunk_size,
+    };
+    settings.validate()?;
+    let device = aigen_model::device::open_device(&args.device)?;
+    let model = Model::load(&args.model, device, settings.needs_discriminator())?;
+    let prefix = model.prefix.clone();
+    let connectivity = args.data.connectivity_dir()?;
+    let objects = match args.data.bboxes_path() {
         Some(p) => Some(super::load_objects(&p)?),
         None if prefix.use_objects => {
             bail!("this model reads object names: give --bboxes <file> (or --data-root)")
@@ -174,200 +234,93 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         None => None,
     };
     let items = load_trajectories(&args.input, objects.as_ref())?;
-    if items.is_empty() {
-        bail!("{}: no trajectories", args.input.display());
-    }
-    let strategy = match args.strategy.as_str() {
-        "beam" => Strategy::Beam {
-            width: args.beam_width,
-            length_penalty: args.length_penalty,
-        },
-        "sample" => Strategy::Sample {
-            temperature: args.temperature,
-            top_k: args.top_k,
-            top_p: args.top_p,
-        },
-        _ => Strategy::Greedy,
+    let conditioning = Conditioning {
+        graphs: GraphSet::new(connectivity),
+        objects,
+        features,
+        options: prefix,
     };
-    match strategy {
-        Strategy::Greedy if args.candidates > 1 => {
-            bail!("--candidates needs --strategy sample or beam (greedy gives one answer)")
-        }
-        Strategy::Beam { width, .. } if args.candidates > width => bail!(
-            "--candidates {} exceeds --beam-width {width}: the beam's n-best list has at most \
-             {width} hypotheses",
-            args.candidates
-        ),
-        _ => {}
-    }
-    let options = GenerateOptions {
-        decode: DecodeOptions {
-            strategy,
-            max_new_tokens: args.max_new_tokens,
-            no_repeat_ngram: args.no_repeat_ngram,
-            seed: args.seed,
-        },
-        batch_size: args.batch_size,
-        score,
-        candidates: args.candidates,
-    };
-    let provenance = json!({
-        "aigen_version": env!("CARGO_PKG_VERSION"),
-        "model": args.model.display().to_string(),
-        "model_weights_sha256": model.weights_sha256,
-        "setting": model.train_config.prefix.setting.name(),
-        "input": args.input.display().to_string(),
-        "input_sha256": sha256_file(&args.input)?,
-        "decoding": format!("{:?}", options.decode),
-        "seed": args.seed,
-        "score": score,
-        "candidates": args.candidates,
-        "chunk_size": args.chunk_size,
-    });
-    use sha2::Digest;
-    let fingerprint: String = sha2::Sha256::digest(provenance.to_string().as_bytes())
-        .iter()
-        .take(16)
-        .map(|b| format!("{b:02x}"))
-        .collect();
-    let shard_dir = PathBuf::from(format!("{}.shards", args.out.display()));
-    let shards = ShardDir::open(
-        &shard_dir,
-        ShardPlan {
-            fingerprint,
-            total_items: items.len(),
-            chunk_size: args.chunk_size,
-        },
+    let mut job = Job::plan(
+        &model,
+        &args.model,
+        &args.input,
+        items,
+        conditioning,
+        settings,
+        &args.out,
     )?;
+    let shard_dir = job.shard_dir();
+    let argv: Vec<String> = std::env::args().collect();
     write_atomic(
-        &shard_dir.join("provenance.json"),
-        serde_json::to_string_pretty(&provenance)?.as_bytes(),
+        &shard_dir.join("command.json"),
+        serde_json::to_string(&argv)?.as_bytes(),
     )?;
-    let pending = shards.pending(args.shard);
-    let todo: u64 = pending
-        .iter()
-        .map(|&c| shards.plan().chunk_range(c).len() as u64)
-        .sum();
+    if args.explain {
+        let path = job.explain()?;
+        eprintln!(
+            "wrote {} (each trajectory's prompt in words)",
+            path.display()
+        );
+    }
+    let pending = with_redo_hint(job.pending(args.shard, args.redo_damaged), &shard_dir)?;
+    let todo: u64 = pending.iter().map(|&c| job.chunk_len(c) as u64).sum();
     let bar = ProgressBar::new(todo).with_style(
         ProgressStyle::with_template(
             "generate {bar:30} {pos}/{len} trajectories [{elapsed} < {eta}, {per_sec}]",
         )
         .expect("valid template"),
     );
-    let mut conditioning = Conditioning {
-        graphs: GraphSet::new(connectivity),
-        objects,
-        features,
-        options: prefix,
-    };
-    let context = args.input.display().to_string();
-    if args.explain {
-        let path = PathBuf::from(format!("{}.prompts.jsonl", args.out.display()));
-        write_prompts(&mut conditioning, &items, &context, &path)?;
-        eprintln!(
-            "wrote {} (each trajectory's prompt in words)",
-            path.display()
-        );
-    }
     for c in pending {
-        let range = shards.plan().chunk_range(c);
-        let generated = model.generate(
-            &mut conditioning,
-            &items[range.clone()],
-            range.start as u64,
-            &options,
-            &context,
-        )?;
-        let lines: Vec<String> = generated
-            .iter()
-            .map(|g| serde_json::to_string(g).expect("serialises"))
-            .collect();
-        shards.write_chunk(c, &lines)?;
-        bar.inc(range.len() as u64);
+        job.run_chunk(c)?;
+        bar.inc(job.chunk_len(c) as u64);
     }
     bar.finish_and_clear();
     if args.shard.is_some() {
-        let missing = shards.missing().len();
         eprintln!(
-            "shard done; {missing} chunk(s) of {} still missing overall; when all shards are done: aigen merge --shards {} --out {}",
-            shards.plan().chunk_count(),
+            "shard done; {} chunk(s) of {} still missing overall; when all shards are done: aigen merge --shards {} --out {}",
+            job.missing().len(),
+            job.plan_info().chunk_count(),
             shard_dir.display(),
             args.out.display()
         );
         return Ok(Outcome::Ok);
     }
-    finish(&shards, &shard_dir, &args.out, args.min_score)
+    report(with_redo_hint(job.finish(), &shard_dir)?)
 }
 
-/// `--explain`: every trajectory's prompt in words, one JSON line each, in input order.
-fn write_prompts(
-    conditioning: &mut Conditioning,
-    items: &[Trajectory],
-    context: &str,
-    path: &Path,
-) -> anyhow::Result<()> {
-    let mut text = String::new();
-    for t in items {
-        let ctx = format!("{context} trajectory {}", t.id);
-        let mut p = conditioning.explain(&TrajectoryRef::of(t, &ctx))?;
-        p.id = t.id.clone();
-        text.push_str(&serde_json::to_string(&p)?);
-        text.push('\n');
-    }
-    write_atomic(path, text.as_bytes())?;
-    Ok(())
-}
-
-/// Merges the chunks into `out`, applies `min_score`, writes `<out>.provenance.json`.
-fn finish(
-    shards: &ShardDir,
-    shard_dir: &Path,
-    out: &Path,
-    min_score: Option<f64>,
-) -> anyhow::Result<Outcome> {
-    let total = shards.merge(out)?;
-    let mut provenance: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(shard_dir.join("provenance.json"))?)?;
-    if let Some(min) = min_score {
-        let text = std::fs::read_to_string(out)?;
-        let mut kept = String::new();
-        let mut dropped = 0;
-        for line in text.lines() {
-            let g: GeneratedInstruction = serde_json::from_str(line)?;
-            if g.score.is_some_and(|s| s >= min) {
-                kept.push_str(line);
-                kept.push('\n');
-            } else {
-                dropped += 1;
-            }
-        }
-        write_atomic(out, kept.as_bytes())?;
-        provenance["min_score"] = json!(min);
-        provenance["dropped_below_min_score"] = json!(dropped);
+/// Prints what finishing wrote; trajectories without an instruction are findings (exit 1).
+fn report(s: Summary) -> anyhow::Result<Outcome> {
+    if let Some(min) = s.min_score {
         eprintln!(
-            "kept {} of {total} instructions ({dropped} scored below --min-score {min})",
-            total - dropped
+            "kept {} of {} instructions ({} scored below --min-score {min})",
+            s.kept,
+            s.total,
+            s.total - s.kept
         );
     }
-    let prov_path = PathBuf::from(format!("{}.provenance.json", out.display()));
-    write_atomic(
-        &prov_path,
-        serde_json::to_string_pretty(&provenance)?.as_bytes(),
-    )?;
     eprintln!(
         "wrote {} ({} trajectories) and {}",
-        out.display(),
-        total,
-        prov_path.display()
+        s.out.display(),
+        s.total,
+        s.provenance.display()
     );
-    Ok(Outcome::Ok)
+    if s.empty.is_empty() {
+        return Ok(Outcome::Ok);
+    }
+    let shown: Vec<&str> = s.empty.iter().take(5).map(String::as_str).collect();
+    eprintln!(
+        "{} of {} trajectories got an empty instruction (the model produced no tokens), e.g. {}: \
+         check the model (its weights, its tokenizer)",
+        s.empty.len(),
+        s.total,
+        shown.join(", ")
+    );
+    Ok(Outcome::Findings)
 }
 
 pub fn merge(args: MergeArgs) -> anyhow::Result<Outcome> {
-    let shards = ShardDir::open_existing(&args.shards)?;
-    let provenance: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(
-        args.shards.join("provenance.json"),
-    )?)?;
-    let min_score = provenance.get("min_score").and_then(|v| v.as_f64());
-    finish(&shards, &args.shards, &args.out, min_score)
+    report(with_redo_hint(
+        aigen_infer::job::merge(&args.shards, &args.out),
+        &args.shards,
+    )?)
 }

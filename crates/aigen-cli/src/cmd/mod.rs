@@ -26,6 +26,31 @@ use aigen_data::objects::ObjectTable;
 use anyhow::{bail, Context};
 use std::path::{Path, PathBuf};
 
+/// Where the navigation graphs and object boxes are: one argument group for every command
+/// that reads them.
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct DataArgs {
+    /// Data root laid out like `../shared/data` (default `AIGEN_DATA`).
+    #[arg(long, env = "AIGEN_DATA")]
+    pub data_root: Option<PathBuf>,
+    /// Connectivity directory [default: <data-root>/Matterport3D/connectivity].
+    #[arg(long)]
+    pub connectivity: Option<PathBuf>,
+    /// Object boxes [default: <data-root>/REVERIE/BBoxes.json].
+    #[arg(long)]
+    pub bboxes: Option<PathBuf>,
+}
+
+impl DataArgs {
+    pub fn connectivity_dir(&self) -> anyhow::Result<PathBuf> {
+        connectivity_dir(self.connectivity.as_deref(), self.data_root.as_deref())
+    }
+
+    pub fn bboxes_path(&self) -> Option<PathBuf> {
+        bboxes_path(self.bboxes.as_deref(), self.data_root.as_deref())
+    }
+}
+
 /// The connectivity directory: `--connectivity`, else `<data-root>/Matterport3D/connectivity`.
 pub fn connectivity_dir(
     explicit: Option<&Path>,
@@ -38,6 +63,22 @@ pub fn connectivity_dir(
     };
     if !dir.is_dir() {
         bail!("connectivity directory {} does not exist", dir.display());
+    }
+    // An empty directory would make every scan "unknown": a finding per record instead of
+    // the one error that the input is unusable.
+    let has_graph = std::fs::read_dir(&dir)
+        .with_context(|| format!("reading connectivity directory {}", dir.display()))?
+        .filter_map(|e| e.ok())
+        .any(|e| {
+            e.file_name()
+                .to_string_lossy()
+                .ends_with("_connectivity.json")
+        });
+    if !has_graph {
+        bail!(
+            "connectivity directory {} holds no <scan>_connectivity.json file",
+            dir.display()
+        );
     }
     Ok(dir)
 }

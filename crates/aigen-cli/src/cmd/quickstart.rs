@@ -85,11 +85,11 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
 #[cfg(feature = "model")]
 fn train_generate_score(args: &Args, data: &std::path::Path) -> anyhow::Result<()> {
     use aigen_data::sample::Trajectory;
+    use aigen_infer::conditioning::Conditioning;
+    use aigen_infer::{GenerateOptions, Model};
     use aigen_metrics::evaluate::{evaluate, Metric, Options, Outcome as MetricOutcome};
     use aigen_metrics::protocol::MatchedSet;
     use aigen_model::decode::DecodeOptions;
-    use aigen_train::dataset::Conditioning;
-    use aigen_train::generate::{GenerateOptions, Model};
     use aigen_train::{Limits, TrainConfig, Trainer};
 
     let mut config = TrainConfig::preset("demo").expect("the demo preset exists");
@@ -117,7 +117,7 @@ fn train_generate_score(args: &Args, data: &std::path::Path) -> anyhow::Result<(
         graphs: GraphSet::new(data.join("Matterport3D/connectivity")),
         objects: Some(objects_of(data)?),
         features: None,
-        options: model.train_config.prefix.clone(),
+        options: model.prefix.clone(),
     };
     let options = GenerateOptions {
         decode: DecodeOptions::greedy(40),

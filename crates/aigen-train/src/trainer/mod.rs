@@ -227,7 +227,7 @@ impl Trainer {
             .ok_or_else(|| {
                 TrainError::Dataset("the tokenizer has no <|endoftext|> token".into())
             })?;
-        let device = config.tch_device();
+        let device = config.tch_device()?;
         let vw = data.conditioning.visual_width() as i64;
         let rng_guard = aigen_model::torch_rng_lock();
         tch::manual_seed(mix(config.seed, &[0xA11CE]) as i64);

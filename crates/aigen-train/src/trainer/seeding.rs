@@ -5,19 +5,7 @@ use crate::config::AdversarialConfig;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-/// A 64-bit mix of the run seed and a few counters (splitmix64 steps).
-pub fn mix(seed: u64, parts: &[u64]) -> u64 {
-    let mut z = seed ^ 0x9E37_79B9_7F4A_7C15;
-    for &p in parts {
-        z = z
-            .wrapping_add(p.wrapping_mul(0xBF58_476D_1CE4_E5B9))
-            .wrapping_add(0x9E37_79B9_7F4A_7C15);
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-    }
-    z
-}
+pub use aigen_infer::seed::mix;
 
 /// Reseeds libtorch's generator (dropout) for `step` of the stage tagged `stage`.
 pub(super) fn seed_dropout(seed: u64, stage: u64, step: u64) {

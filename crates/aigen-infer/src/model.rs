@@ -1,16 +1,16 @@
-//! Instructions for trajectories with a trained model directory (`<run>/best`): the same
-//! prompts as training (the directory's `train_config.toml`), any decoding strategy, and the
-//! discriminator as an optional critic (score, filter, rerank sampled candidates or a beam's
-//! n-best list).
+//! A trained model directory (`<run>/best`, `<run>/final`) ready to generate: the generator,
+//! optionally its discriminator as a critic, the tokenizer, and the prompt settings it was
+//! trained with (the `[prefix]` table of its `train_config.toml`). Loading needs nothing from
+//! the training crate.
 //!
 //! Results never depend on how items are batched or sharded: deterministic strategies (greedy,
 //! beam) decode in batches grouped by prompt length within a fixed chunk; sampling decodes each
 //! item alone with its own seed, `mix(seed, item index, candidate)`.
 
-use crate::config::TrainConfig;
-use crate::dataset::{Conditioning, TrajectoryRef};
-use crate::error::{Result, TrainError};
-use crate::trainer::mix;
+use crate::conditioning::{Conditioning, PrefixOptions, TrajectoryRef};
+use crate::error::{InferError, Result};
+use crate::seed::mix;
+use aigen_data::digest::sha256_file;
 use aigen_data::export::GeneratedInstruction;
 use aigen_data::sample::Trajectory;
 use aigen_model::batch::{PrefixBatch, TrajectoryInput};
@@ -18,16 +18,20 @@ use aigen_model::decode::{DecodeOptions, Decoded, Strategy};
 use aigen_model::discriminator::{Discriminator, Instruction};
 use aigen_model::generator::Generator;
 use aigen_model::model_dir;
-use aigen_model::tokenize::TextTokenizer;
+use aigen_model::tokenize::{TextTokenizer, GPT2_END_OF_TEXT};
 use std::path::Path;
 use tch::{Device, Tensor};
+
+/// The file of a model directory that records how it was trained.
+pub const TRAIN_CONFIG: &str = "train_config.toml";
 
 /// A loaded model directory.
 pub struct Model {
     pub generator: Generator,
     pub discriminator: Option<Discriminator>,
     pub tokenizer: TextTokenizer,
-    pub train_config: TrainConfig,
+    /// The prompt settings the model was trained with.
+    pub prefix: PrefixOptions,
     /// SHA-256 of the generator weights (provenance).
     pub weights_sha256: String,
     device: Device,
@@ -46,24 +50,54 @@ pub struct GenerateOptions {
     pub candidates: usize,
 }
 
-fn sha256_hex(bytes: &[u8]) -> String {
-    use sha2::Digest;
-    sha2::Sha256::digest(bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
+/// The `[prefix]` table of a model directory's `train_config.toml`.
+pub fn read_prefix_options(path: &Path) -> Result<PrefixOptions> {
+    let bad = |message: String| InferError::ModelDir {
+        path: path.to_owned(),
+        message,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| bad(format!("cannot read: {e}")))?;
+    let table: toml::Table = toml::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    let prefix = table
+        .get("prefix")
+        .cloned()
+        .ok_or_else(|| bad("no [prefix] table".into()))?;
+    prefix
+        .try_into()
+        .map_err(|e: toml::de::Error| bad(format!("[prefix]: {}", e.message())))
 }
 
 impl Model {
     /// Loads `<dir>` as written by training (generator, `discriminator/`, tokenizer, config).
+    /// A tokenizer that does not belong to the generator (another vocabulary size or
+    /// end-of-text id) is refused here, before any prompt is built with it.
     pub fn load(dir: &Path, device: Device, with_discriminator: bool) -> Result<Model> {
         let generator = model_dir::load_generator(dir, device)?;
-        let tokenizer = TextTokenizer::from_json(&dir.join(model_dir::TOKENIZER))?;
-        let train_config = TrainConfig::from_toml_file(&dir.join("train_config.toml"))?;
+        let tokenizer_path = dir.join(model_dir::TOKENIZER);
+        let tokenizer = TextTokenizer::from_json(&tokenizer_path)?;
+        let config = &generator.config;
+        let eos = tokenizer.token_id(GPT2_END_OF_TEXT);
+        if tokenizer.vocab_size() as i64 != config.gpt2.vocab_size
+            || eos != Some(config.eos_token_id)
+        {
+            return Err(InferError::ModelDir {
+                path: dir.to_owned(),
+                message: format!(
+                    "{} does not match the model: {} tokens with end-of-text id {}, the generator has {} with {} ({})",
+                    model_dir::TOKENIZER,
+                    tokenizer.vocab_size(),
+                    eos.map_or("none".into(), |e| e.to_string()),
+                    config.gpt2.vocab_size,
+                    config.eos_token_id,
+                    model_dir::GENERATOR_CONFIG,
+                ),
+            });
+        }
+        let prefix = read_prefix_options(&dir.join(TRAIN_CONFIG))?;
         let discriminator = if with_discriminator {
             let d = dir.join("discriminator");
             if !d.join(model_dir::WEIGHTS).exists() {
-                return Err(TrainError::Checkpoint {
+                return Err(InferError::ModelDir {
                     path: d,
                     message: "no discriminator in this model directory".into(),
                 });
@@ -72,14 +106,12 @@ impl Model {
         } else {
             None
         };
-        let weights = dir.join(model_dir::WEIGHTS);
-        let bytes = std::fs::read(&weights).map_err(TrainError::io(&weights))?;
         Ok(Model {
+            weights_sha256: sha256_file(&dir.join(model_dir::WEIGHTS))?,
             generator,
             discriminator,
             tokenizer,
-            train_config,
-            weights_sha256: sha256_hex(&bytes),
+            prefix,
             device,
         })
     }
@@ -112,7 +144,7 @@ impl Model {
         let d = self
             .discriminator
             .as_ref()
-            .ok_or_else(|| TrainError::Dataset("scoring needs the model's discriminator".into()))?;
+            .ok_or_else(|| InferError::Input("scoring needs the model's discriminator".into()))?;
         let _guard = tch::no_grad_guard();
         let vocab = self.generator.config.gpt2.vocab_size;
         let eos = self.generator.config.eos_token_id;
@@ -143,12 +175,20 @@ impl Model {
             },
             false,
         )?;
-        Ok(Vec::<f64>::try_from(
+        let scores = Vec::<f64>::try_from(
             p.to_kind(tch::Kind::Double)
                 .to_device(Device::Cpu)
                 .view([-1]),
         )
-        .unwrap_or_default())
+        .map_err(|e| InferError::Input(format!("discriminator scores: {e}")))?;
+        if scores.len() != tokens.len() {
+            return Err(InferError::Input(format!(
+                "the discriminator gave {} scores for {} instructions",
+                scores.len(),
+                tokens.len()
+            )));
+        }
+        Ok(scores)
     }
 
     /// Generates one instruction per trajectory. `first_index` is the global index of
@@ -162,9 +202,9 @@ impl Model {
         context: &str,
     ) -> Result<Vec<GeneratedInstruction>> {
         if options.candidates > 1 && options.decode.strategy == Strategy::Greedy {
-            return Err(TrainError::Dataset(
-                "candidates > 1: reranking needs sampling or beam search (greedy gives one answer)"
-                    .into(),
+            return Err(InferError::setting(
+                "candidates",
+                "more than 1: reranking needs sampling or beam search (greedy gives one answer)",
             ));
         }
         let inputs = self.inputs(conditioning, items, context)?;

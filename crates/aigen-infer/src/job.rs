@@ -1,0 +1,342 @@
+//! A generation job: instructions for a fixed list of trajectories, written through a shard
+//! directory (`<out>.shards/`, [`aigen_data::shard`]) so it can be killed and resumed at any
+//! moment, split over an array of jobs (`--shard K/N`) and merged, always ending with the
+//! same bytes.
+//!
+//! [`JobSettings`] holds every setting that decides the output (decoding, scoring, reranking,
+//! the `min_score` filter, the chunking), and all of them enter [`Provenance`], whose hash is
+//! the shard directory's fingerprint: a shard job run with other settings is refused instead
+//! of mixed in, and [`merge`] applies exactly the filter the chunks were made for.
+//!
+//! ```text
+//! Job::plan      -> <out>.shards/plan.json, provenance.json
+//! Job::run_chunk -> <out>.shards/chunk-NNNNNN.jsonl + .done.json (SHA-256, items)
+//! Job::finish    -> <out> (checked chunks, min_score applied), <out>.provenance.json
+//! ```
+
+use crate::conditioning::{Conditioning, TrajectoryRef};
+use crate::error::{InferError, Result};
+use crate::model::{GenerateOptions, Model};
+use aigen_data::digest::sha256_file;
+use aigen_data::export::GeneratedInstruction;
+use aigen_data::json::{read_json, write_atomic};
+use aigen_data::sample::Trajectory;
+use aigen_data::shard::{ShardDir, ShardPlan, ShardSpec};
+use aigen_data::DataError;
+use aigen_model::decode::Strategy;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Every setting that decides a job's output.
+#[derive(Clone, Debug)]
+pub struct JobSettings {
+    pub generate: GenerateOptions,
+    /// Drop instructions the discriminator scores below this (implies scoring).
+    pub min_score: Option<f64>,
+    /// Trajectories per chunk file (the unit of resumption and sharding).
+    pub chunk_size: usize,
+}
+
+impl JobSettings {
+    /// Range and consistency checks, naming the setting.
+    pub fn validate(&self) -> Result<()> {
+        let g = &self.generate;
+        if self.chunk_size == 0 {
+            return Err(InferError::setting("chunk_size", "must be at least 1"));
+        }
+        if g.batch_size == 0 {
+            return Err(InferError::setting("batch_size", "must be at least 1"));
+        }
+        if g.candidates == 0 {
+            return Err(InferError::setting("candidates", "must be at least 1"));
+        }
+        match g.decode.strategy {
+            Strategy::Greedy if g.candidates > 1 => {
+                return Err(InferError::setting(
+                    "candidates",
+                    "more than 1 needs sampling or beam search (greedy gives one answer)",
+                ))
+            }
+            Strategy::Beam { width, .. } if g.candidates > width => {
+                return Err(InferError::setting(
+                    "candidates",
+                    format!(
+                        "{} exceeds the beam width {width}: the beam's n-best list has at most {width} hypotheses",
+                        g.candidates
+                    ),
+                ))
+            }
+            _ => {}
+        }
+        if let Some(m) = self.min_score {
+            if !m.is_finite() {
+                return Err(InferError::setting(
+                    "min_score",
+                    format!("must be a number, not {m}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether the discriminator is needed.
+    pub fn needs_discriminator(&self) -> bool {
+        self.generate.score || self.min_score.is_some() || self.generate.candidates > 1
+    }
+}
+
+/// What made a job's output (`<out>.shards/provenance.json`, then `<out>.provenance.json`
+/// with the finishing counts). Everything but the counts enters the shard fingerprint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Provenance {
+    pub aigen_version: String,
+    pub model: String,
+    pub model_weights_sha256: String,
+    pub setting: String,
+    pub input: String,
+    pub input_sha256: String,
+    pub decoding: String,
+    pub seed: u64,
+    pub score: bool,
+    pub candidates: usize,
+    pub min_score: Option<f64>,
+    pub chunk_size: usize,
+    /// Instructions dropped by `min_score` (written by [`merge`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dropped_below_min_score: Option<usize>,
+    /// Trajectories for which the model produced no tokens (written by [`merge`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub empty_instructions: Option<usize>,
+}
+
+impl Provenance {
+    fn fingerprint(&self) -> String {
+        let planned = Provenance {
+            dropped_below_min_score: None,
+            empty_instructions: None,
+            ..self.clone()
+        };
+        let text = serde_json::to_string(&planned).expect("provenance serialises");
+        aigen_data::digest::sha256_hex(text.as_bytes())[..32].to_owned()
+    }
+}
+
+/// What finishing a job wrote.
+#[derive(Clone, Debug)]
+pub struct Summary {
+    pub out: PathBuf,
+    pub provenance: PathBuf,
+    /// Trajectories generated.
+    pub total: usize,
+    /// Instructions written (after `min_score`).
+    pub kept: usize,
+    pub min_score: Option<f64>,
+    /// Ids of trajectories whose instruction came out empty (a broken model, or EOS first):
+    /// written, counted in the provenance, and for the caller to flag.
+    pub empty: Vec<String>,
+}
+
+/// The shard directory of an output file: `<out>.shards`.
+pub fn shard_dir(out: &Path) -> PathBuf {
+    PathBuf::from(format!("{}.shards", out.display()))
+}
+
+/// A planned job over a loaded model.
+pub struct Job<'m> {
+    model: &'m Model,
+    conditioning: Conditioning,
+    items: Vec<Trajectory>,
+    settings: JobSettings,
+    context: String,
+    shards: ShardDir,
+    out: PathBuf,
+}
+
+impl<'m> Job<'m> {
+    /// Checks the settings against the model, and opens (or creates) `<out>.shards/` for them:
+    /// an existing directory made with other settings or inputs is refused.
+    pub fn plan(
+        model: &'m Model,
+        model_dir: &Path,
+        input: &Path,
+        items: Vec<Trajectory>,
+        conditioning: Conditioning,
+        mut settings: JobSettings,
+        out: &Path,
+    ) -> Result<Job<'m>> {
+        settings.validate()?;
+        settings.generate.score |= settings.min_score.is_some();
+        if settings.needs_discriminator() && model.discriminator.is_none() {
+            return Err(InferError::setting(
+                "score",
+                "scoring, min_score and candidates need the model loaded with its discriminator",
+            ));
+        }
+        if items.is_empty() {
+            return Err(InferError::Input(format!(
+                "{}: no trajectories",
+                input.display()
+            )));
+        }
+        let g = &settings.generate;
+        let provenance = Provenance {
+            aigen_version: env!("CARGO_PKG_VERSION").into(),
+            model: model_dir.display().to_string(),
+            model_weights_sha256: model.weights_sha256.clone(),
+            setting: model.prefix.setting.name().into(),
+            input: input.display().to_string(),
+            input_sha256: sha256_file(input)?,
+            decoding: format!("{:?}", g.decode),
+            seed: g.decode.seed,
+            score: g.score,
+            candidates: g.candidates,
+            min_score: settings.min_score,
+            chunk_size: settings.chunk_size,
+            dropped_below_min_score: None,
+            empty_instructions: None,
+        };
+        let dir = shard_dir(out);
+        let shards = ShardDir::open(
+            &dir,
+            ShardPlan {
+                fingerprint: provenance.fingerprint(),
+                total_items: items.len(),
+                chunk_size: settings.chunk_size,
+            },
+        )?;
+        write_atomic(
+            &dir.join("provenance.json"),
+            serde_json::to_string_pretty(&provenance)
+                .expect("provenance serialises")
+                .as_bytes(),
+        )?;
+        Ok(Job {
+            model,
+            conditioning,
+            items,
+            settings,
+            context: input.display().to_string(),
+            shards,
+            out: out.to_owned(),
+        })
+    }
+
+    pub fn shard_dir(&self) -> PathBuf {
+        shard_dir(&self.out)
+    }
+
+    pub fn plan_info(&self) -> &ShardPlan {
+        self.shards.plan()
+    }
+
+    /// Trajectories in chunk `chunk`.
+    pub fn chunk_len(&self, chunk: usize) -> usize {
+        self.shards.plan().chunk_range(chunk).len()
+    }
+
+    /// The chunks this job (`shard`, or all) still has to do, after checking the finished ones
+    /// against their records: a damaged chunk is an error unless `redo_damaged`.
+    pub fn pending(&self, shard: Option<ShardSpec>, redo_damaged: bool) -> Result<Vec<usize>> {
+        Ok(self.shards.pending(shard, redo_damaged)?)
+    }
+
+    /// Chunks not finished by any job.
+    pub fn missing(&self) -> Vec<usize> {
+        self.shards.missing()
+    }
+
+    /// Generates chunk `chunk` and writes it (with its record).
+    pub fn run_chunk(&mut self, chunk: usize) -> Result<()> {
+        let range = self.shards.plan().chunk_range(chunk);
+        let generated = self.model.generate(
+            &mut self.conditioning,
+            &self.items[range.clone()],
+            range.start as u64,
+            &self.settings.generate,
+            &self.context,
+        )?;
+        let lines: Vec<String> = generated
+            .iter()
+            .map(|g| serde_json::to_string(g).expect("instructions serialise"))
+            .collect();
+        Ok(self.shards.write_chunk(chunk, &lines)?)
+    }
+
+    /// Writes `<out>.prompts.jsonl`: each trajectory's prompt in words, in input order.
+    pub fn explain(&mut self) -> Result<PathBuf> {
+        let path = PathBuf::from(format!("{}.prompts.jsonl", self.out.display()));
+        let mut text = String::new();
+        for t in &self.items {
+            let ctx = format!("{} trajectory {}", self.context, t.id);
+            let mut p = self.conditioning.explain(&TrajectoryRef::of(t, &ctx))?;
+            p.id = t.id.clone();
+            text.push_str(&serde_json::to_string(&p).expect("prompts serialise"));
+            text.push('\n');
+        }
+        write_atomic(&path, text.as_bytes())?;
+        Ok(path)
+    }
+
+    /// Merges the finished chunks into the output ([`merge`]).
+    pub fn finish(&self) -> Result<Summary> {
+        merge(&self.shard_dir(), &self.out)
+    }
+}
+
+/// Joins a shard directory's chunks (every one present and equal to its record) into `out`,
+/// applies the `min_score` its provenance records, and writes `<out>.provenance.json`.
+pub fn merge(shard_dir: &Path, out: &Path) -> Result<Summary> {
+    let shards = ShardDir::open_existing(shard_dir)?;
+    let prov_path = shard_dir.join("provenance.json");
+    let mut provenance: Provenance = serde_json::from_value(read_json(&prov_path)?)
+        .map_err(|e| DataError::field(&prov_path, "<provenance>", "<root>", e.to_string()))?;
+    if provenance.fingerprint() != shards.plan().fingerprint {
+        return Err(DataError::invalid(
+            prov_path.display().to_string(),
+            "does not belong to this directory's plan.json (edited, or copied from another job)",
+        )
+        .into());
+    }
+    let bytes = shards.merged()?;
+    let text = std::str::from_utf8(&bytes).map_err(|e| DataError::Utf8 {
+        path: shard_dir.to_owned(),
+        offset: e.valid_up_to(),
+    })?;
+    let (mut kept, mut total, mut dropped, mut empty) = (String::new(), 0, 0, Vec::new());
+    for (i, line) in text.lines().enumerate() {
+        let g: GeneratedInstruction = serde_json::from_str(line).map_err(|e| {
+            DataError::field(shard_dir, format!("item {i}"), "<line>", e.to_string())
+        })?;
+        total += 1;
+        if g.instruction.is_empty() {
+            empty.push(g.id.clone());
+        }
+        if let Some(min) = provenance.min_score {
+            if !g.score.is_some_and(|s| s >= min) {
+                dropped += 1;
+                continue;
+            }
+        }
+        kept.push_str(line);
+        kept.push('\n');
+    }
+    write_atomic(out, kept.as_bytes())?;
+    provenance.dropped_below_min_score = provenance.min_score.map(|_| dropped);
+    provenance.empty_instructions = Some(empty.len());
+    let provenance_path = PathBuf::from(format!("{}.provenance.json", out.display()));
+    write_atomic(
+        &provenance_path,
+        serde_json::to_string_pretty(&provenance)
+            .expect("provenance serialises")
+            .as_bytes(),
+    )?;
+    Ok(Summary {
+        out: out.to_owned(),
+        provenance: provenance_path,
+        total,
+        kept: total - dropped,
+        min_score: provenance.min_score,
+        empty,
+    })
+}

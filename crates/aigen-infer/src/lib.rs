@@ -1,0 +1,13 @@
+//! Inference for aigen: a trained model directory ([`model`]), the prompt a trajectory becomes
+//! ([`conditioning`]), and generation jobs that resume, shard and merge to the same bytes
+//! ([`job`]). The training crate builds its prompts here too; nothing here needs it.
+
+pub mod conditioning;
+pub mod error;
+pub mod job;
+pub mod model;
+pub mod seed;
+
+pub use error::{InferError, Result};
+pub use job::{Job, JobSettings, Provenance, Summary};
+pub use model::{GenerateOptions, Model};
