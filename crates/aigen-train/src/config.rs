@@ -493,8 +493,15 @@ impl TrainConfig {
             key,
             message,
         };
-        let user: toml::Table =
-            toml::from_str(text).map_err(|e| cfg_err("<file>".into(), e.message().to_owned()))?;
+        let user: toml::Table = toml::from_str(text).map_err(|e| {
+            let at = e.span().map_or(String::new(), |span| {
+                let before = &text[..span.start.min(text.len())];
+                let line = before.matches('\n').count() + 1;
+                let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+                format!("line {line}, column {column}: ")
+            });
+            cfg_err("<file>".into(), format!("{at}{}", e.message()))
+        })?;
         if let Some(toml::Value::Table(prefix)) = user.get("prefix") {
             if prefix.contains_key("target_first") {
                 return Err(cfg_err(
@@ -540,6 +547,23 @@ impl TrainConfig {
                 message: message.into(),
             })
         };
+        for (key, positions) in [
+            ("generator.positions", self.generator.positions),
+            ("discriminator.positions", self.discriminator.positions),
+        ] {
+            let text = self.mle.max_instruction_tokens as i64;
+            // Not a full check (prompts vary by item; the trainer checks those before the run
+            // directory exists), but it names the key for the clear mistakes.
+            if positions < text {
+                return bad(
+                    key,
+                    &format!(
+                        "{positions} positions cannot hold an instruction of up to \
+                         mle.max_instruction_tokens = {text} tokens, let alone a prompt"
+                    ),
+                );
+            }
+        }
         if self.generator.hidden % self.generator.heads != 0 {
             return bad("generator.hidden", "must be a multiple of generator.heads");
         }
@@ -669,11 +693,49 @@ impl TrainConfig {
     }
 }
 
-/// Deep merge: tables merge key by key, everything else is replaced.
+/// The first key (dotted, in file order) whose value differs between two resolved
+/// configurations, with both values: what `--resume` reports when the configuration changed.
+pub fn first_difference(old_toml: &str, new_toml: &str) -> Option<(String, String, String)> {
+    fn walk(prefix: &str, a: &toml::Table, b: &toml::Table) -> Option<(String, String, String)> {
+        let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+        for k in keys {
+            let key = if prefix.is_empty() {
+                k.clone()
+            } else {
+                format!("{prefix}.{k}")
+            };
+            match (a.get(k), b.get(k)) {
+                (Some(toml::Value::Table(x)), Some(toml::Value::Table(y))) => {
+                    if let Some(d) = walk(&key, x, y) {
+                        return Some(d);
+                    }
+                }
+                (x, y) if x != y => {
+                    let show =
+                        |v: Option<&toml::Value>| v.map_or("(absent)".into(), |v| v.to_string());
+                    return Some((key, show(x), show(y)));
+                }
+                _ => {}
+            }
+        }
+        None
+    }
+    let a: toml::Table = toml::from_str(old_toml).ok()?;
+    let b: toml::Table = toml::from_str(new_toml).ok()?;
+    walk("", &a, &b)
+}
+
+/// Deep merge: tables merge key by key, everything else is replaced. A table that names
+/// another `kind` than the preset's (`[tokenizer] kind = "gpt2"` over a BPE preset) replaces
+/// it whole: the preset's keys belong to its kind, and the user never wrote them.
 fn merge(base: &mut toml::Table, over: toml::Table) {
     for (k, v) in over {
         match (base.get_mut(&k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (Some(toml::Value::Table(b)), toml::Value::Table(o))
+                if o.get("kind").is_none_or(|kind| b.get("kind") == Some(kind)) =>
+            {
+                merge(b, o)
+            }
             (_, v) => {
                 base.insert(k, v);
             }
@@ -806,6 +868,9 @@ mod tests {
                 "discriminator.pooling",
             ),
             ("mle", "steps = 0", "mle.steps"),
+            ("generator", "positions = 8", "generator.positions"),
+            ("discriminator", "positions = 8", "discriminator.positions"),
+            ("mle", "lr = nan", "mle.lr"),
         ] {
             let e = parse(&format!("preset = \"demo\"\n[{section}]\n{line}\n"))
                 .unwrap_err()
@@ -815,6 +880,34 @@ mod tests {
         let c = parse("preset = \"demo\"\n[mle]\nsteps = 0\n[adversarial]\ninit_from = \"m\"\nstraight_through = true\nd_accuracy_band = [0.6, 0.9]\nloss = \"relativistic\"\n[discriminator]\npooling = \"text\"\n").unwrap();
         assert_eq!(c.adversarial.loss, AdversarialLoss::Relativistic);
         assert_eq!(c.discriminator.pooling, Pooling::Text);
+        let old = TrainConfig::preset("demo").unwrap().to_toml();
+        let mut new = TrainConfig::preset("demo").unwrap();
+        new.adversarial.lr_generator = 0.5;
+        let (key, was, now) = first_difference(&old, &new.to_toml()).unwrap();
+        assert_eq!(
+            (key.as_str(), was.as_str(), now.as_str()),
+            ("adversarial.lr_generator", "0.0001", "0.5")
+        );
+        assert!(first_difference(&old, &old).is_none());
+        // A syntax error says where; another tokenizer kind replaces the preset's table.
+        let e = parse("preset = \"demo\"\n[mle]\nsteps = = 3\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("line 3, column"), "{e}");
+        let c = parse("preset = \"cpu\"\n[tokenizer]\nkind = \"gpt2\"\n").unwrap();
+        assert_eq!(c.tokenizer, TokenizerConfig::Gpt2 { dir: None });
+        let c = parse("preset = \"cpu\"\n[tokenizer]\nvocab_size = 900\n").unwrap();
+        assert!(matches!(
+            c.tokenizer,
+            TokenizerConfig::Bpe {
+                vocab_size: 900,
+                min_frequency: 2
+            }
+        ));
+        let e = parse("preset = \"demo\"\ndevice = \"cuda:x\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`device`") && e.contains("cuda:x"), "{e}");
         // Configurations written before these keys existed keep their old meaning.
         let old = parse("preset = \"demo\"\n").unwrap().adversarial;
         assert!(old.rollout_dropout && !old.exclude_capped && old.samples_per_item == 1);

@@ -22,11 +22,21 @@ pub struct RunDir {
 }
 
 impl RunDir {
+    /// Creates the directory (and `checkpoints/`).
     pub fn new(root: &Path) -> Result<RunDir> {
-        std::fs::create_dir_all(root.join("checkpoints")).map_err(TrainError::io(root))?;
-        Ok(RunDir {
+        RunDir::at(root).create()
+    }
+
+    /// The run directory at `root`, without creating anything (to look for checkpoints first).
+    pub fn at(root: &Path) -> RunDir {
+        RunDir {
             root: root.to_owned(),
-        })
+        }
+    }
+
+    pub fn create(self) -> Result<RunDir> {
+        std::fs::create_dir_all(self.checkpoints()).map_err(TrainError::io(&self.root))?;
+        Ok(self)
     }
 
     pub fn checkpoints(&self) -> PathBuf {

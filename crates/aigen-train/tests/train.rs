@@ -229,7 +229,51 @@ fn resume_is_bit_exact_with(config: TrainConfig) {
     let e = Trainer::new(other, resumed.path(), true).err().unwrap();
     assert!(
         matches!(e, TrainError::Checkpoint { .. })
-            && e.to_string().contains("another configuration"),
+            && e.to_string().contains("another configuration")
+            && e.to_string().contains("key `seed` was 0 there, is 99 now"),
         "{e}"
     );
+}
+
+/// A checkpoint whose weights or optimiser state changed after it was written is refused on
+/// `--resume`, naming the file; a refused start leaves no run directory behind.
+#[test]
+fn damaged_checkpoints_are_refused_and_refused_starts_leave_nothing() {
+    let config = tiny(8, 0);
+    let dir = train_in_pieces(&config, &[Some(4)]);
+    let latest: serde_json::Value =
+        serde_json::from_slice(&read(&dir.path().join("checkpoints/latest.json"))).unwrap();
+    let checkpoint = dir
+        .path()
+        .join("checkpoints")
+        .join(latest["dir"].as_str().unwrap());
+    for file in ["adam_discriminator.safetensors", "generator.safetensors"] {
+        let path = checkpoint.join(file);
+        let good = read(&path);
+        let mut bad = good.clone();
+        let last = bad.len() - 1;
+        bad[last] ^= 1; // one bit of the last tensor's data: still a valid safetensors file
+        std::fs::write(&path, &bad).unwrap();
+        let e = Trainer::new(config.clone(), dir.path(), true)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains(file) && e.contains("damaged"), "{e}");
+        std::fs::write(&path, &good).unwrap();
+    }
+    Trainer::new(config.clone(), dir.path(), true).unwrap();
+
+    let fresh = tempfile::tempdir().unwrap();
+    let run = fresh.path().join("run");
+    let mut c = config.clone();
+    c.device = "cuda:7".into();
+    assert!(Trainer::new(c, &run, false).is_err());
+    let mut c = config;
+    c.generator.positions = 70; // above max_instruction_tokens, below prompt + instruction
+    let e = Trainer::new(c, &run, false).err().unwrap().to_string();
+    assert!(
+        e.contains("generator.positions") && e.contains("too few"),
+        "{e}"
+    );
+    assert!(!run.exists(), "a refused start made {}", run.display());
 }

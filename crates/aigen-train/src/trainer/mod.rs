@@ -188,6 +188,53 @@ fn discriminator_config(
     })
 }
 
+/// Every training example (prompt + instruction + EOS) and every validation prompt (+
+/// `eval.max_new_tokens`) must fit the generator's positions: found here, before the run
+/// directory exists, instead of at the first batch or evaluation that holds a long one.
+fn check_positions(
+    config: &TrainConfig,
+    data: &TrainingData,
+    prefix: &PrefixConfig,
+    vocab: i64,
+) -> Result<()> {
+    let positions = config.generator.positions as usize;
+    let mut prompt_len: HashMap<(usize, usize, usize), usize> = HashMap::new();
+    let mut len = |x: &TrajectoryInput| -> Result<usize> {
+        let key = (x.geometry.len(), x.object_tokens.len(), x.visual.len());
+        if let Some(&n) = prompt_len.get(&key) {
+            return Ok(n);
+        }
+        let n = PrefixBatch::new(std::slice::from_ref(x), prefix, vocab)?.len;
+        prompt_len.insert(key, n);
+        Ok(n)
+    };
+    let too_long = |what: String| TrainError::Config {
+        path: "<config>".into(),
+        key: "generator.positions".into(),
+        message: format!("{positions} positions are too few: {what}"),
+    };
+    for e in &data.train {
+        // The generator reads the prompt, BOS included, and the instruction but not its EOS.
+        let need = len(&e.input)? + e.target.len();
+        if need > positions {
+            return Err(too_long(format!(
+                "{} example {} needs {need} (prompt and instruction)",
+                data.train_file, e.instr_id
+            )));
+        }
+    }
+    for v in &data.val {
+        let need = len(&v.input)? + config.eval.max_new_tokens;
+        if need > positions {
+            return Err(too_long(format!(
+                "{} item {} needs {need} (prompt and eval.max_new_tokens)",
+                data.val_file, v.key
+            )));
+        }
+    }
+    Ok(())
+}
+
 impl Trainer {
     /// Prepares a run in `run_dir`. With `resume`, continues from its newest checkpoint (whose
     /// configuration must equal `config`); without, the directory must hold no checkpoint.
@@ -197,8 +244,11 @@ impl Trainer {
         if config.threads > 0 {
             tch::set_num_threads(config.threads as i32);
         }
+        // Everything that can be refused is checked before the run directory is made, so a
+        // refused start leaves nothing behind that looks like a run.
+        let device = config.tch_device()?;
         let init = checkpoint::InitModel::open(&config)?;
-        let run = RunDir::new(run_dir)?;
+        let run = RunDir::at(run_dir);
         let checkpoint = run.latest_checkpoint()?;
         if checkpoint.is_some() && !resume {
             return Err(TrainError::Checkpoint {
@@ -227,7 +277,6 @@ impl Trainer {
             .ok_or_else(|| {
                 TrainError::Dataset("the tokenizer has no <|endoftext|> token".into())
             })?;
-        let device = config.tch_device()?;
         let vw = data.conditioning.visual_width() as i64;
         let rng_guard = aigen_model::torch_rng_lock();
         tch::manual_seed(mix(config.seed, &[0xA11CE]) as i64);
@@ -238,6 +287,8 @@ impl Trainer {
             discriminator.init_from_bert(dir)?;
         }
         drop(rng_guard);
+        check_positions(&config, &data, &generator.config.prefix, vocab)?;
+        let run = run.create()?;
         let (opt_g, opt_d) =
             checkpoint::optimisers(&config, Stage::Mle, &generator, &discriminator);
         let train_tokens = aigen_metrics::tokenize::ptb::tokenize_call(&data.train_sentences);
