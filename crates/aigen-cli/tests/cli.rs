@@ -116,6 +116,259 @@ fn validate_exit_codes() {
     assert!(text(&out.stderr).contains("--connectivity"));
 }
 
+/// Hostile inputs of #18 without a model: each is unusable input (exit 2) with the file and
+/// record named, never a clean exit or a score.
+#[test]
+fn bad_inputs_are_unusable_input_not_results() {
+    let dir = tempfile::tempdir().unwrap();
+    demo(dir.path());
+    let root = dir.path().to_str().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_owned();
+    let expect_2 = |o: Output, says: &[&str]| {
+        let err = text(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        for s in says {
+            assert!(err.contains(s), "no `{s}` in: {err}");
+        }
+    };
+    // An empty annotation list is not a clean file, and its statistics are not zeros.
+    std::fs::write(p("empty.json"), "[]").unwrap();
+    for cmd in ["validate", "stats"] {
+        expect_2(
+            aigen(&["data", cmd, "--data-root", root, &p("empty.json")]),
+            &["empty.json: no records"],
+        );
+    }
+    // An empty connectivity directory is unusable, not a finding per record.
+    std::fs::create_dir(p("no-graphs")).unwrap();
+    expect_2(
+        aigen(&[
+            "data",
+            "validate",
+            "--connectivity",
+            &p("no-graphs"),
+            &p("R2R/R2R_train.json"),
+        ]),
+        &["no-graphs", "no <scan>_connectivity.json"],
+    );
+    // The demo world trains with --dataset reverie (it has REVERIE/data_v2/).
+    assert!(dir
+        .path()
+        .join("REVERIE/data_v2/REVERIE_train.json")
+        .is_file());
+
+    // nav-eval: a reference path that jumps between unconnected viewpoints is refused (it was
+    // scored), and so is an instruction index the split does not have.
+    let split = p("R2R/R2R_val_unseen.json");
+    let mut records: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&split).unwrap()).unwrap();
+    let predictions: Vec<serde_json::Value> = records
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|r| {
+            let n = r["instructions"].as_array().unwrap().len();
+            (0..n).map(move |k| {
+                let trajectory: Vec<serde_json::Value> = r["path"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|v| serde_json::json!([v, 0.0, 0.0]))
+                    .collect();
+                serde_json::json!({"instr_id": format!("{}_{k}", r["path_id"]), "trajectory": trajectory})
+            })
+        })
+        .collect();
+    std::fs::write(
+        p("preds.json"),
+        serde_json::to_string(&predictions).unwrap(),
+    )
+    .unwrap();
+    let o = aigen(&[
+        "nav-eval",
+        &p("preds.json"),
+        "--split",
+        &split,
+        "--data-root",
+        root,
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    let path = records[0]["path"].as_array().unwrap().clone();
+    records[0]["path"] = serde_json::json!([path[0], path[path.len() - 1]]);
+    std::fs::write(p("jumped.json"), records.to_string()).unwrap();
+    expect_2(
+        aigen(&[
+            "nav-eval",
+            &p("preds.json"),
+            "--split",
+            &p("jumped.json"),
+            "--data-root",
+            root,
+        ]),
+        &[
+            "reference split is not valid",
+            "jumped.json: record",
+            "path[1]",
+        ],
+    );
+    let mut extra = predictions.clone();
+    let mut ghost = predictions[0].clone();
+    ghost["instr_id"] = serde_json::json!(format!("{}_7", records[0]["path_id"]));
+    extra.push(ghost);
+    std::fs::write(p("extra.json"), serde_json::to_string(&extra).unwrap()).unwrap();
+    expect_2(
+        aigen(&[
+            "nav-eval",
+            &p("extra.json"),
+            "--split",
+            &split,
+            "--data-root",
+            root,
+        ]),
+        &[
+            "not instructions of",
+            &format!("{}_7", records[0]["path_id"]),
+        ],
+    );
+
+    // Training configs: a TOML syntax error says where; positions too small for the data is
+    // refused naming the key, before a run directory exists.
+    std::fs::write(p("bad.toml"), "preset = \"demo\"\n[mle]\nsteps = = 3\n").unwrap();
+    #[cfg(feature = "model")]
+    {
+        expect_2(
+            aigen(&["train", "--config", &p("bad.toml"), "--out", &p("run-bad")]),
+            &["bad.toml", "line 3, column"],
+        );
+        std::fs::write(
+            p("pos.toml"),
+            "preset = \"demo\"\n[generator]\npositions = 8\n",
+        )
+        .unwrap();
+        expect_2(
+            aigen(&["train", "--config", &p("pos.toml"), "--out", &p("run-pos")]),
+            &["generator.positions"],
+        );
+        expect_2(
+            aigen(&[
+                "train",
+                "--preset",
+                "demo",
+                "--out",
+                &p("run-dev"),
+                "--device",
+                "cuda:x",
+            ]),
+            &["device", "cuda:x"],
+        );
+        assert!(!dir.path().join("run-pos").exists() && !dir.path().join("run-dev").exists());
+    }
+}
+
+/// Model directories of #18 that once gave complete-looking wrong output: refused at load,
+/// naming the tensor or the file.
+#[cfg(feature = "model")]
+#[test]
+fn bad_models_are_refused_at_load() {
+    let dir = tempfile::tempdir().unwrap();
+    demo(dir.path());
+    let model = tiny_model(dir.path());
+    let root = dir.path().to_str().unwrap().to_owned();
+    let input = dir.path().join("REVERIE/REVERIE_val_unseen.json");
+    let generate = |model: &Path, extra: &[&str]| {
+        let out = dir.path().join("out.jsonl");
+        let mut a = generate_args(model, &input, &root, &out);
+        a.extend(extra.iter().map(|s| s.to_string()));
+        let o = aigen(&a.iter().map(String::as_str).collect::<Vec<_>>());
+        (o.status.code(), text(&o.stderr), out.exists())
+    };
+    let copy = |name: &str| {
+        let to = dir.path().join(name);
+        std::fs::create_dir_all(to.join("discriminator")).unwrap();
+        for f in [
+            "model.safetensors",
+            "aigen_generator.json",
+            "tokenizer.json",
+            "train_config.toml",
+            "discriminator/model.safetensors",
+            "discriminator/aigen_discriminator.json",
+        ] {
+            std::fs::copy(model.join(f), to.join(f)).unwrap();
+        }
+        to
+    };
+    // One NaN in a LayerNorm weight: it wrote a file of empty instructions with exit 0.
+    let nan = copy("nan");
+    let weights = nan.join("model.safetensors");
+    let mut bytes = std::fs::read(&weights).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let (name, info) = header
+        .as_object()
+        .unwrap()
+        .iter()
+        .find(|(k, _)| k.contains("ln_f.weight"))
+        .unwrap();
+    let at = 8 + n + info["data_offsets"][0].as_u64().unwrap() as usize;
+    bytes[at..at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+    std::fs::write(&weights, bytes).unwrap();
+    let (code, err, wrote) = generate(&nan, &[]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains(name.as_str()) && err.contains("NaN"), "{err}");
+    assert!(!wrote);
+    // A tokenizer of another vocabulary, and one that is not a tokenizer at all.
+    let foreign = copy("foreign");
+    let o = aigen(&[
+        "tokenizer",
+        "train",
+        dir.path().join("R2R/R2R_train.json").to_str().unwrap(),
+        "--vocab-size",
+        "300",
+        "--out",
+        foreign.join("tokenizer.json").to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let (code, err, _) = generate(&foreign, &[]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("tokenizer.json does not match the model"),
+        "{err}"
+    );
+    std::fs::write(foreign.join("tokenizer.json"), "{\"version\": 1}").unwrap();
+    let (code, err, _) = generate(&foreign, &[]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("not a Hugging Face tokenizer.json"), "{err}");
+    // A bad safetensors header names the tensor.
+    let broken = copy("broken");
+    let weights = broken.join("model.safetensors");
+    let mut bytes = std::fs::read(&weights).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header = String::from_utf8(bytes[8..8 + n].to_vec()).unwrap();
+    let edited = header.replacen("\"F32\"", "\"Q4\" ", 1); // same length
+    bytes.splice(8..8 + n, edited.into_bytes());
+    std::fs::write(&weights, bytes).unwrap();
+    let (code, err, _) = generate(&broken, &[]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("tensor `") && err.contains("unknown dtype `Q4`"),
+        "{err}"
+    );
+    // Numbers and devices that cannot be honoured.
+    for (extra, says) in [
+        (
+            &["--strategy", "sample", "--temperature", "nan"][..],
+            "--temperature NaN",
+        ),
+        (&["--temperature", "nan"][..], "--temperature NaN"),
+        (&["--device", "cuda:x"][..], "`cuda:x` is not a device"),
+        (&["--min-score", "nan"][..], "--min-score NaN"),
+    ] {
+        let (code, err, _) = generate(&model, extra);
+        assert_eq!(code, Some(2), "{extra:?}: {err}");
+        assert!(err.contains(says), "{extra:?}: {err}");
+    }
+}
+
 #[test]
 fn stats_json() {
     let dir = tempfile::tempdir().unwrap();
@@ -344,6 +597,23 @@ fn report_writes_a_checked_site() {
     );
 }
 
+/// `aigen generate` of `model` on `input` into `out`.
+#[cfg(feature = "model")]
+fn generate_args(model: &Path, input: &Path, root: &str, out: &Path) -> Vec<String> {
+    let path = |p: &Path| p.to_str().unwrap().to_owned();
+    vec![
+        "generate".into(),
+        "--model".into(),
+        path(model),
+        "--input".into(),
+        path(input),
+        "--data-root".into(),
+        root.into(),
+        "--out".into(),
+        path(out),
+    ]
+}
+
 /// Trains a tiny demo model once per test binary run (in `dir`), returning its `best/`.
 #[cfg(feature = "model")]
 fn tiny_model(dir: &Path) -> std::path::PathBuf {
@@ -372,23 +642,9 @@ fn generate_resumes_after_kill_9_and_shards_merge_to_the_same_bytes() {
     let input = dir.path().join("REVERIE/REVERIE_train.json");
     let root = dir.path().to_str().unwrap().to_owned();
     let gen_args = |out: &Path| -> Vec<String> {
-        [
-            "generate",
-            "--model",
-            model.to_str().unwrap(),
-            "--input",
-            input.to_str().unwrap(),
-            "--data-root",
-            &root,
-            "--out",
-            out.to_str().unwrap(),
-            "--chunk-size",
-            "2",
-            "--score",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect()
+        let mut a = generate_args(&model, &input, &root, out);
+        a.extend(["--chunk-size", "2", "--score"].map(String::from));
+        a
     };
     let straight = dir.path().join("straight.jsonl");
     let o = aigen(

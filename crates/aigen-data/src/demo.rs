@@ -223,7 +223,8 @@ impl DemoWorld {
     }
 
     /// Writes the world in the layout of `../shared/data`:
-    /// `Matterport3D/connectivity/`, `REVERIE/`, `R2R/`, plus `README.txt`.
+    /// `Matterport3D/connectivity/`, `REVERIE/` (and `REVERIE/data_v2/`), `R2R/`, plus
+    /// `README.txt`.
     pub fn write(&self, dir: &Path) -> Result<()> {
         let conn_dir = dir.join("Matterport3D/connectivity");
         for (scan, v) in &self.connectivity {
@@ -241,11 +242,15 @@ impl DemoWorld {
             &dir.join("REVERIE/BBoxes.json"),
             self.objects.to_reverie_merged_json().to_string().as_bytes(),
         )?;
+        // Both REVERIE layouts of the real data: the v1 files and `data_v2/`, which is what
+        // `--dataset reverie` trains on (the demo's splits are the same in both).
         for (split, v) in &self.reverie {
-            write_atomic(
-                &dir.join(format!("REVERIE/REVERIE_{split}.json")),
-                pretty(v).as_bytes(),
-            )?;
+            for sub in ["", "data_v2/"] {
+                write_atomic(
+                    &dir.join(format!("REVERIE/{sub}REVERIE_{split}.json")),
+                    pretty(v).as_bytes(),
+                )?;
+            }
         }
         for (split, v) in &self.r2r {
             write_atomic(

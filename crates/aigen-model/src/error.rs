@@ -34,6 +34,10 @@ pub enum ModelError {
         expected: Vec<i64>,
         found: Vec<i64>,
     },
+    #[error(
+        "{path}: tensor `{tensor}` holds NaN or infinite values (a diverged or damaged model)"
+    )]
+    NotFinite { path: PathBuf, tensor: String },
     #[error("{path}: tensor `{tensor}` has unsupported dtype {dtype}")]
     UnsupportedDtype {
         path: PathBuf,

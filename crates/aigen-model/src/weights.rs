@@ -59,7 +59,8 @@ pub fn read_all(path: &Path, device: Device) -> Result<BTreeMap<String, Tensor>>
     let bytes = std::fs::read(path).map_err(|e| ModelError::io(path, e))?;
     let st = SafeTensors::deserialize(&bytes).map_err(|e| ModelError::Safetensors {
         path: path.to_path_buf(),
-        message: e.to_string(),
+        message: aigen_data::features::safetensors::explain_invalid(&bytes)
+            .unwrap_or_else(|| e.to_string()),
     })?;
     let mut out = BTreeMap::new();
     for (name, view) in st.tensors() {
@@ -111,6 +112,20 @@ pub fn load(
                 expected: dst.size(),
                 found: src.size(),
             });
+        }
+        // A NaN or infinite weight decodes to empty or garbage output without an error
+        // anywhere downstream: refuse it here, by name.
+        if src.is_floating_point() {
+            let finite = src
+                .f_isfinite()
+                .and_then(|f| f.f_all())
+                .ctx(&format!("{}: checking `{key}`", path.display()))?;
+            if !bool::try_from(&finite).unwrap_or(false) {
+                return Err(ModelError::NotFinite {
+                    path: path.to_path_buf(),
+                    tensor: key.clone(),
+                });
+            }
         }
         let mut dst = dst.shallow_clone();
         dst.f_copy_(&src.to_kind(dst.kind()).to_device(dst.device()))
@@ -191,4 +206,29 @@ pub fn named_vars(vs: &VarStore) -> Vec<(String, Tensor)> {
     let mut v: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
     v.sort_by(|a, b| a.0.cmp(&b.0));
     v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn non_finite_weights_are_refused_by_name() {
+        let d = tempfile::tempdir().unwrap();
+        let vs = VarStore::new(Device::Cpu);
+        let _w = (vs.root() / "ln").var("weight", &[3], tch::nn::Init::Const(1.0));
+        let path = d.path().join("w.safetensors");
+        let bad = Tensor::from_slice(&[1.0f32, f32::NAN, 1.0]);
+        save(&path, &[("ln.weight".into(), bad)]).unwrap();
+        let e = load(&vs, &path, |k| KeyUse::Var(k.into()), |_| false)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`ln.weight`") && e.contains("NaN"), "{e}");
+        save(
+            &path,
+            &[("ln.weight".into(), Tensor::from_slice(&[2.0f32; 3]))],
+        )
+        .unwrap();
+        load(&vs, &path, |k| KeyUse::Var(k.into()), |_| false).unwrap();
+    }
 }

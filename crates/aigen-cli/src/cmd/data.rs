@@ -24,16 +24,8 @@ pub struct Sources {
     /// R2R or REVERIE annotation files (JSON lists).
     #[arg(required = true)]
     pub files: Vec<PathBuf>,
-    /// Directory of `<scan>_connectivity.json` files [default: <data-root>/Matterport3D/connectivity].
-    #[arg(long)]
-    pub connectivity: Option<PathBuf>,
-    /// REVERIE object boxes (merged `BBoxes.json`, or a directory of per-viewpoint files)
-    /// [default: <data-root>/REVERIE/BBoxes.json when it exists].
-    #[arg(long)]
-    pub bboxes: Option<PathBuf>,
-    /// Root of a data directory laid out like `../shared/data` (or the demo world).
-    #[arg(long, env = "AIGEN_DATA")]
-    pub data_root: Option<PathBuf>,
+    #[command(flatten)]
+    pub data: super::DataArgs,
     /// Print findings as JSON lines instead of text.
     #[arg(long)]
     pub json: bool,
@@ -47,12 +39,12 @@ pub struct StatsArgs {
 
 impl Sources {
     fn graphs(&self) -> anyhow::Result<GraphSet> {
-        let dir = super::connectivity_dir(self.connectivity.as_deref(), self.data_root.as_deref())?;
-        Ok(GraphSet::new(dir))
+        Ok(GraphSet::new(self.data.connectivity_dir()?))
     }
 
     fn objects(&self) -> anyhow::Result<Option<ObjectTable>> {
-        super::bboxes_path(self.bboxes.as_deref(), self.data_root.as_deref())
+        self.data
+            .bboxes_path()
             .map(|p| super::load_objects(&p))
             .transpose()
     }
@@ -60,6 +52,19 @@ impl Sources {
 
 fn name(p: &Path) -> String {
     p.display().to_string()
+}
+
+/// An annotation file's episodes; an empty list is unusable input, not a clean file (its
+/// statistics would be zeros and its validation vacuous).
+fn load_some(file: &Path) -> anyhow::Result<Vec<aigen_data::Episode>> {
+    let episodes = load_episodes(file)?;
+    if episodes.is_empty() {
+        anyhow::bail!(
+            "{}: no records (an empty list): nothing to check",
+            file.display()
+        );
+    }
+    Ok(episodes)
 }
 
 pub fn run(c: DataCommand) -> anyhow::Result<Outcome> {
@@ -74,7 +79,7 @@ fn validate(s: &Sources) -> anyhow::Result<Outcome> {
     let objects = s.objects()?;
     let mut total = 0;
     for file in &s.files {
-        let episodes = load_episodes(file)?;
+        let episodes = load_some(file)?;
         let findings = validate_episodes(&name(file), &episodes, &mut graphs, objects.as_ref())?;
         for f in &findings {
             if s.json {
@@ -108,7 +113,7 @@ fn stats(s: &Sources) -> anyhow::Result<Outcome> {
     let objects = s.objects()?;
     let mut all: Vec<FileStats> = Vec::new();
     for file in &s.files {
-        let episodes = load_episodes(file)?;
+        let episodes = load_some(file)?;
         all.push(file_stats(
             &name(file),
             &episodes,

@@ -36,7 +36,8 @@ pub struct DataArgs {
     /// Connectivity directory [default: <data-root>/Matterport3D/connectivity].
     #[arg(long)]
     pub connectivity: Option<PathBuf>,
-    /// Object boxes [default: <data-root>/REVERIE/BBoxes.json].
+    /// REVERIE object boxes (merged `BBoxes.json`, or a directory of per-viewpoint files)
+    /// [default: <data-root>/REVERIE/BBoxes.json when it exists].
     #[arg(long)]
     pub bboxes: Option<PathBuf>,
 }

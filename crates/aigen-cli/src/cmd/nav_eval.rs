@@ -17,16 +17,8 @@ pub struct Args {
     /// The annotation file the agent ran on (R2R or REVERIE, with ground-truth paths).
     #[arg(long)]
     pub split: PathBuf,
-    /// Directory of `<scan>_connectivity.json` files [default: <data-root>/Matterport3D/connectivity].
-    #[arg(long)]
-    pub connectivity: Option<PathBuf>,
-    /// REVERIE object boxes (merged `BBoxes.json`, or a directory of per-viewpoint files), which
-    /// say where each target is visible [default: <data-root>/REVERIE/BBoxes.json].
-    #[arg(long)]
-    pub bboxes: Option<PathBuf>,
-    /// Root of a data directory laid out like `../shared/data` (or the demo world).
-    #[arg(long, env = "AIGEN_DATA")]
-    pub data_root: Option<PathBuf>,
+    #[command(flatten)]
+    pub data: super::DataArgs,
     /// Also write the scores as JSON to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -37,13 +29,13 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let started = Instant::now();
-    let graphs_dir =
-        super::connectivity_dir(args.connectivity.as_deref(), args.data_root.as_deref())?;
+    let graphs_dir = args.data.connectivity_dir()?;
     let episodes = load_episodes(&args.split)?;
+    let mut graphs = GraphSet::new(graphs_dir);
+    check_reference(&args.split, &episodes, &mut graphs)?;
     let dataset = episodes.first().map(|e| e.dataset);
     let objects = if dataset == Some(Dataset::Reverie) {
-        let Some(path) = super::bboxes_path(args.bboxes.as_deref(), args.data_root.as_deref())
-        else {
+        let Some(path) = args.data.bboxes_path() else {
             bail!(
                 "{} is a REVERIE split: give --bboxes <BBoxes.json> (where targets are visible)",
                 args.split.display()
@@ -55,7 +47,6 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     };
     let evaluator = NavEvaluator::new(&args.split, &episodes, objects.as_ref())?;
     let predictions = load_predictions(&args.predictions)?;
-    let mut graphs = GraphSet::new(graphs_dir);
     let report = evaluator.evaluate(&args.predictions, &predictions, &mut graphs)?;
     tracing::info!(
         "scored {} trajectories in {:.0?}",
@@ -84,6 +75,36 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         tracing::info!("wrote {}", out.display());
     }
     Ok(Outcome::Ok)
+}
+
+/// The reference paths are checked as `aigen data validate` checks them: a ground-truth path
+/// through unknown or unconnected viewpoints, or with a wrong `distance`, would be scored as if
+/// it were right (nDTW against a path that jumps). Target visibility is the evaluator's own check.
+fn check_reference(
+    split: &std::path::Path,
+    episodes: &[aigen_data::Episode],
+    graphs: &mut GraphSet,
+) -> anyhow::Result<()> {
+    use aigen_data::validate::{validate_episodes, FindingKind};
+    let findings: Vec<_> = validate_episodes(&split.display().to_string(), episodes, graphs, None)?
+        .into_iter()
+        .filter(|f| {
+            matches!(
+                f.kind,
+                FindingKind::UnknownScan
+                    | FindingKind::UnknownViewpoint
+                    | FindingKind::NotConnected
+                    | FindingKind::DistanceMismatch
+            )
+        })
+        .collect();
+    if let Some(first) = findings.first() {
+        bail!(
+            "the reference split is not valid ({} finding(s); `aigen data validate` lists them all), e.g. {first}",
+            findings.len()
+        );
+    }
+    Ok(())
 }
 
 fn print_table(args: &Args, report: &NavReport) {

@@ -29,16 +29,8 @@ pub struct Args {
     /// view of each step is copied into the site.
     #[arg(long)]
     pub images: Option<PathBuf>,
-    /// Directory of `<scan>_connectivity.json` files [default: <data-root>/Matterport3D/connectivity].
-    #[arg(long)]
-    pub connectivity: Option<PathBuf>,
-    /// REVERIE object boxes (merged `BBoxes.json`, or a directory of per-viewpoint files)
-    /// [default: <data-root>/REVERIE/BBoxes.json when it exists].
-    #[arg(long)]
-    pub bboxes: Option<PathBuf>,
-    /// Root of a data directory laid out like `../shared/data` (or the demo world).
-    #[arg(long, env = "AIGEN_DATA")]
-    pub data_root: Option<PathBuf>,
+    #[command(flatten)]
+    pub data: super::DataArgs,
     /// Metrics (comma-separated): bleu, meteor, rouge_l, cider_d, spice.
     #[arg(long, value_delimiter = ',', default_value = "bleu,rouge_l,cider_d")]
     pub metrics: Vec<Metric>,
@@ -66,9 +58,8 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let started = Instant::now();
-    let connectivity =
-        super::connectivity_dir(args.connectivity.as_deref(), args.data_root.as_deref())?;
-    let objects = match super::bboxes_path(args.bboxes.as_deref(), args.data_root.as_deref()) {
+    let connectivity = args.data.connectivity_dir()?;
+    let objects = match args.data.bboxes_path() {
         Some(p) => Some(super::load_objects(&p)?),
         None => None,
     };

@@ -43,7 +43,8 @@ impl SafetensorsStore {
         // rewritten while open; feature files are written once and then only read.
         let map = unsafe { Mmap::map(&file) }.map_err(|e| io_error(path, e))?;
         let (header_len, metadata) = SafeTensors::read_metadata(&map).map_err(|e| {
-            DataError::invalid(&source, format!("not a valid safetensors file: {e}"))
+            let why = explain_invalid(&map).unwrap_or_else(|| e.to_string());
+            DataError::invalid(&source, format!("not a valid safetensors file: {why}"))
         })?;
         let data_start = header_len + 8;
         let mut named: Vec<_> = metadata.tensors().into_iter().collect();
@@ -98,6 +99,61 @@ impl SafetensorsStore {
             by_key,
         })
     }
+}
+
+/// Which tensor of a safetensors file the `safetensors` crate refused, and why: its errors
+/// (`TensorInvalidInfo`, `InvalidOffset`) do not say. Reads the header as the format defines
+/// it (8-byte little-endian length, then a JSON map of name -> dtype, shape, data_offsets) and
+/// checks each entry; `None` when it finds nothing (the caller keeps the crate's message).
+pub fn explain_invalid(bytes: &[u8]) -> Option<String> {
+    let len = u64::from_le_bytes(bytes.get(..8)?.try_into().ok()?) as usize;
+    let header = bytes.get(8..8usize.checked_add(len)?)?;
+    let data_len = bytes.len() - 8 - len;
+    let map: serde_json::Map<String, serde_json::Value> = serde_json::from_slice(header).ok()?;
+    for (name, info) in &map {
+        if name == "__metadata__" {
+            continue;
+        }
+        let bad = |why: String| Some(format!("tensor `{name}`: {why}"));
+        let dtype = info.get("dtype").and_then(|d| d.as_str()).unwrap_or("");
+        let size = match dtype {
+            "BOOL" | "U8" | "I8" | "F8_E5M2" | "F8_E4M3" => 1,
+            "I16" | "U16" | "F16" | "BF16" => 2,
+            "I32" | "U32" | "F32" => 4,
+            "I64" | "U64" | "F64" => 8,
+            other => return bad(format!("unknown dtype `{other}`")),
+        };
+        let shape: Option<Vec<u64>> = info
+            .get("shape")
+            .and_then(|s| s.as_array())
+            .and_then(|a| a.iter().map(|d| d.as_u64()).collect());
+        let Some(shape) = shape else {
+            return bad("`shape` is not a list of sizes".into());
+        };
+        let offsets: Option<Vec<u64>> = info
+            .get("data_offsets")
+            .and_then(|s| s.as_array())
+            .and_then(|a| a.iter().map(|d| d.as_u64()).collect());
+        let Some(&[start, end]) = offsets.as_deref() else {
+            return bad("`data_offsets` is not [start, end]".into());
+        };
+        if start > end || end as usize > data_len {
+            return bad(format!(
+                "data_offsets [{start}, {end}] outside the {data_len} data bytes"
+            ));
+        }
+        let elements = shape.iter().try_fold(1u64, |n, &d| n.checked_mul(d));
+        if elements.and_then(|n| n.checked_mul(size)) != Some(end - start) {
+            return bad(format!(
+                "shape {shape:?} of {dtype} needs {} bytes, data_offsets give {}",
+                elements
+                    .and_then(|n| n.checked_mul(size))
+                    .map_or("too many".into(), |n| n.to_string()),
+                end - start
+            ));
+        }
+    }
+    None
 }
 
 /// Little-endian elements of `bytes` as f32 (f64 is rounded to nearest, as numpy's astype).
@@ -163,6 +219,44 @@ impl FeatureStore for SafetensorsStore {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn invalid_headers_name_the_tensor() {
+        let file = |header: &str, data: usize| {
+            let mut b = (header.len() as u64).to_le_bytes().to_vec();
+            b.extend_from_slice(header.as_bytes());
+            b.extend(std::iter::repeat_n(0u8, data));
+            b
+        };
+        let good = r#"{"s_v":{"dtype":"F32","shape":[36,2],"data_offsets":[0,288]}}"#;
+        assert_eq!(super::explain_invalid(&file(good, 288)), None);
+        for (header, data, says) in [
+            (
+                r#"{"s_v":{"dtype":"F32","shape":[36,2],"data_offsets":[0,280]}}"#,
+                288,
+                "needs 288 bytes",
+            ),
+            (
+                r#"{"s_v":{"dtype":"F32","shape":[36,2],"data_offsets":[8,296]}}"#,
+                288,
+                "outside the 288",
+            ),
+            (
+                r#"{"s_v":{"dtype":"Q4","shape":[36,2],"data_offsets":[0,288]}}"#,
+                288,
+                "unknown dtype `Q4`",
+            ),
+            (
+                r#"{"s_v":{"dtype":"F32","shape":[-1],"data_offsets":[0,288]}}"#,
+                288,
+                "`shape`",
+            ),
+        ] {
+            let why = super::explain_invalid(&file(header, data)).unwrap();
+            assert!(why.contains("tensor `s_v`") && why.contains(says), "{why}");
+        }
+        assert_eq!(super::explain_invalid(b"junk"), None);
+    }
+
     use super::*;
 
     #[test]

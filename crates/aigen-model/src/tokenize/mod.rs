@@ -49,7 +49,35 @@ impl TextTokenizer {
     /// truncation settings are dropped: one text gives its full ids, and length limits are the
     /// caller's explicit decision, never a silent cut.
     pub fn from_json(path: &Path) -> Result<Self> {
-        let mut inner = Tokenizer::from_file(path).map_err(|e| tok_err(path, e))?;
+        // The tokenizers crate reports a wrong file as a serde message about its internal enums
+        // ("data did not match any variant of untagged enum ModelWrapper"): check the shape
+        // first and say what is wrong in the file's terms.
+        let text = std::fs::read(path).map_err(|e| ModelError::io(path, e))?;
+        let value: serde_json::Value = serde_json::from_slice(&text).map_err(|e| {
+            tok_err(
+                path,
+                format!("not JSON (line {}, column {}): {e}", e.line(), e.column()),
+            )
+        })?;
+        let model = value.get("model").and_then(|m| m.as_object());
+        let Some(model) = model else {
+            return Err(tok_err(
+                path,
+                "not a Hugging Face tokenizer.json: no `model` object",
+            ));
+        };
+        if !model.contains_key("vocab") {
+            return Err(tok_err(
+                path,
+                "not a Hugging Face tokenizer.json: `model` has no `vocab`",
+            ));
+        }
+        let mut inner = Tokenizer::from_bytes(&text).map_err(|e| {
+            tok_err(
+                path,
+                format!("a tokenizer.json that the tokenizers library cannot read: {e}"),
+            )
+        })?;
         inner.with_padding(None);
         inner.with_truncation(None).map_err(|e| tok_err(path, e))?;
         Ok(TextTokenizer {
@@ -176,6 +204,25 @@ fn tok_err(path: &Path, e: impl std::fmt::Display) -> ModelError {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn wrong_files_say_what_is_wrong() {
+        let d = tempfile::tempdir().unwrap();
+        for (text, says) in [
+            ("\u{0}garbage", "not JSON (line 1"),
+            ("[1, 2]", "no `model` object"),
+            ("{\"model\": {\"type\": \"BPE\"}}", "`model` has no `vocab`"),
+            ("{\"model\": {\"vocab\": 3}}", "cannot read"),
+        ] {
+            let p = d.path().join("tokenizer.json");
+            std::fs::write(&p, text).unwrap();
+            let e = TextTokenizer::from_json(&p).err().unwrap().to_string();
+            assert!(
+                e.contains("tokenizer.json") && e.contains(says),
+                "{text}: {e}"
+            );
+        }
+    }
 
     #[test]
     fn trained_bpe_round_trips_and_saves() {
