@@ -340,3 +340,85 @@ pub fn merge(shard_dir: &Path, out: &Path) -> Result<Summary> {
         empty,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn line(id: usize, instruction: &str, score: f64) -> String {
+        format!(
+            r#"{{"id":"{id}","scan":"s","path":["a","b"],"heading":0.0,"instruction":"{instruction}","score":{score}}}"#
+        )
+    }
+
+    /// A shard directory as `Job::plan` and `run_chunk` leave it, without a model.
+    fn planned(dir: &Path, min_score: Option<f64>, lines: &[String]) {
+        let provenance = Provenance {
+            aigen_version: "test".into(),
+            model: "m".into(),
+            model_weights_sha256: "0".repeat(64),
+            setting: "known_goal".into(),
+            input: "i".into(),
+            input_sha256: "1".repeat(64),
+            decoding: "greedy".into(),
+            seed: 0,
+            score: true,
+            candidates: 1,
+            min_score,
+            chunk_size: 2,
+            dropped_below_min_score: None,
+            empty_instructions: None,
+        };
+        let shards = ShardDir::open(
+            dir,
+            ShardPlan {
+                fingerprint: provenance.fingerprint(),
+                total_items: lines.len(),
+                chunk_size: 2,
+            },
+        )
+        .unwrap();
+        let text = serde_json::to_string(&provenance).unwrap();
+        write_atomic(&dir.join("provenance.json"), text.as_bytes()).unwrap();
+        for c in shards.pending(None, false).unwrap() {
+            shards
+                .write_chunk(c, &lines[shards.plan().chunk_range(c)])
+                .unwrap();
+        }
+    }
+
+    #[test]
+    fn merge_applies_the_recorded_filter_and_counts_empty_instructions() {
+        let d = tempfile::tempdir().unwrap();
+        let lines = [
+            line(0, "go left", 0.9),
+            line(1, "", 0.8),
+            line(2, "stop", 0.1),
+        ];
+        let dir = d.path().join("out.jsonl.shards");
+        planned(&dir, Some(0.5), &lines);
+        let out = d.path().join("out.jsonl");
+        let s = merge(&dir, &out).unwrap();
+        assert_eq!(
+            (s.total, s.kept, s.empty.clone()),
+            (3, 2, vec!["1".to_string()])
+        );
+        assert_eq!(
+            std::fs::read_to_string(&out).unwrap(),
+            format!("{}\n{}\n", lines[0], lines[1])
+        );
+        let p: Provenance =
+            serde_json::from_str(&std::fs::read_to_string(&s.provenance).unwrap()).unwrap();
+        assert_eq!(
+            (p.dropped_below_min_score, p.empty_instructions),
+            (Some(1), Some(1))
+        );
+        // A provenance edited to drop the filter no longer matches the plan's fingerprint.
+        let edited = std::fs::read_to_string(dir.join("provenance.json"))
+            .unwrap()
+            .replace("\"min_score\":0.5", "\"min_score\":null");
+        std::fs::write(dir.join("provenance.json"), edited).unwrap();
+        let e = merge(&dir, &out).unwrap_err().to_string();
+        assert!(e.contains("does not belong"), "{e}");
+    }
+}
