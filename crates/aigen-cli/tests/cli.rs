@@ -422,11 +422,7 @@ fn sample_paths_on_the_demo_world_is_seeded() {
 }
 
 fn env_dir(var: &str) -> Option<std::path::PathBuf> {
-    let v = std::env::var_os(var).map(std::path::PathBuf::from);
-    if v.is_none() {
-        eprintln!("SKIPPED: {var} not set; real-data test not run");
-    }
-    v
+    aigen_testutil::env_dir(var, "real-data test")
 }
 
 /// One generated-instruction line per text, on a dummy two-viewpoint path.

@@ -86,8 +86,7 @@ fn shipped_models_are_complete_and_match_their_cards() {
 
 #[test]
 fn shipped_models_reproduce_their_card_scores_on_50_items() {
-    let Some(data) = std::env::var_os("AIGEN_DATA").map(PathBuf::from) else {
-        eprintln!("SKIPPED: AIGEN_DATA not set; shipped models not regenerated on real data");
+    let Some(data) = aigen_testutil::real_data("shipped models regenerated on real data") else {
         return;
     };
     let tmp = tempfile::tempdir().unwrap();

@@ -13,13 +13,7 @@ use aigen_data::{DataError, GraphSet, ScanId, ViewpointId};
 use std::path::{Path, PathBuf};
 
 fn real_data() -> Option<PathBuf> {
-    match std::env::var_os("AIGEN_DATA") {
-        Some(p) => Some(PathBuf::from(p)),
-        None => {
-            eprintln!("SKIPPED: AIGEN_DATA not set; real-data test not run");
-            None
-        }
-    }
+    aigen_testutil::real_data("real-data test")
 }
 
 fn small_demo() -> DemoWorld {

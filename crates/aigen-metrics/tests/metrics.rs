@@ -6,13 +6,7 @@ use serde_json::Value;
 use std::path::PathBuf;
 
 fn data_dir() -> Option<PathBuf> {
-    match std::env::var_os("AIGEN_DATA") {
-        Some(d) => Some(PathBuf::from(d)),
-        None => {
-            eprintln!("SKIPPED: AIGEN_DATA not set");
-            None
-        }
-    }
+    aigen_testutil::real_data("real-data metrics test")
 }
 
 fn read_json(path: &std::path::Path) -> Value {

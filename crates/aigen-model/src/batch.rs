@@ -3,7 +3,7 @@
 //! tensors the model reads.
 
 use crate::error::{ModelError, Result};
-use crate::prefix::PrefixConfig;
+use serde::{Deserialize, Serialize};
 use tch::{Device, Kind, Tensor};
 
 /// Geometry of one trajectory step, as the data crate computes it.
@@ -54,6 +54,41 @@ pub const SEGMENT_OBJECT: i64 = 1;
 pub const SEGMENT_GEOMETRY: i64 = 2;
 pub const SEGMENT_TEXT: i64 = 3;
 pub const SEGMENTS: i64 = 4;
+
+/// Which modalities enter the prefix and how wide the visual features are: the layout that
+/// batches are built for, so it lives here and [`crate::prefix`] (which embeds them) imports it,
+/// not the other way round.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PrefixConfig {
+    /// Width F of the per-step visual features (2048 for ResNet-152 pool5).
+    pub visual_width: i64,
+    pub use_visual: bool,
+    pub use_objects: bool,
+    pub use_geometry: bool,
+}
+
+impl PrefixConfig {
+    /// The paper's AIGeN: ResNet-152 features, object names, and (our addition) geometry.
+    pub fn paper() -> Self {
+        PrefixConfig {
+            visual_width: 2048,
+            use_visual: true,
+            use_objects: true,
+            use_geometry: true,
+        }
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        if self.visual_width <= 0 {
+            return Err(ModelError::config(
+                "prefix.visual_width",
+                "must be positive",
+            ));
+        }
+        Ok(())
+    }
+}
 
 /// A batch of flattened, left-padded prefixes (see [`crate::prefix`] for the order).
 ///

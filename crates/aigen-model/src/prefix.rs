@@ -17,45 +17,12 @@
 //! off (the paper's ablations); BOS is always there. Padding lives at the left so that every
 //! row's BOS is at position P-1 and decoding starts in lockstep.
 
+pub use crate::batch::PrefixConfig;
 use crate::batch::{PrefixTensors, GEOMETRY_FEATURES, SEGMENTS, SEGMENT_TEXT};
 use crate::error::{ModelError, Result};
 use crate::layers::{embedding, LayerNorm, Linear};
-use serde::{Deserialize, Serialize};
 use tch::nn::Path;
 use tch::Tensor;
-
-/// Which modalities enter the prefix and how wide the visual features are.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PrefixConfig {
-    /// Width F of the per-step visual features (2048 for ResNet-152 pool5).
-    pub visual_width: i64,
-    pub use_visual: bool,
-    pub use_objects: bool,
-    pub use_geometry: bool,
-}
-
-impl PrefixConfig {
-    /// The paper's AIGeN: ResNet-152 features, object names, and (our addition) geometry.
-    pub fn paper() -> Self {
-        PrefixConfig {
-            visual_width: 2048,
-            use_visual: true,
-            use_objects: true,
-            use_geometry: true,
-        }
-    }
-
-    pub fn validate(&self) -> Result<()> {
-        if self.visual_width <= 0 {
-            return Err(ModelError::config(
-                "prefix.visual_width",
-                "must be positive",
-            ));
-        }
-        Ok(())
-    }
-}
 
 /// Parameters `visual_proj`, `visual_ln`, `geometry_proj`, `segment` (under the caller's path).
 #[derive(Debug)]

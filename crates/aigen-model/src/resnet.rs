@@ -662,13 +662,7 @@ mod tests {
     }
 
     fn data_dir() -> Option<PathBuf> {
-        match std::env::var_os("AIGEN_DATA") {
-            Some(d) => Some(PathBuf::from(d)),
-            None => {
-                eprintln!("SKIPPED: AIGEN_DATA not set");
-                None
-            }
-        }
+        aigen_testutil::real_data("real-data ResNet test")
     }
 
     #[test]

@@ -151,8 +151,7 @@ fn bert_matches_transformers_hidden_and_every_gradient() {
 /// (`model_hf_parity.py::minilm`) on sample sentences.
 #[test]
 fn minilm_matches_transformers_on_sample_sentences() {
-    let Some(models) = std::env::var_os("AIGEN_MODELS") else {
-        eprintln!("SKIPPED: AIGEN_MODELS not set (MiniLM real-data parity)");
+    let Some(models) = aigen_testutil::env_dir("AIGEN_MODELS", "MiniLM real-data parity") else {
         return;
     };
     let dir = Path::new(&models).join("all-MiniLM-L6-v2");
@@ -806,8 +805,7 @@ mod bad_input {
 #[test]
 fn tokenizers_match_transformers_ids() {
     use aigen_model::tokenize::TextTokenizer;
-    let Some(models) = std::env::var_os("AIGEN_MODELS") else {
-        eprintln!("SKIPPED: AIGEN_MODELS not set (tokenizer parity)");
+    let Some(models) = aigen_testutil::env_dir("AIGEN_MODELS", "tokenizer parity") else {
         return;
     };
     let models = Path::new(&models);

@@ -646,8 +646,8 @@ fn browser_renders_index_and_item_page() {
 
 #[test]
 fn real_data_page_with_sample_views() {
-    let Some(root) = std::env::var_os("AIGEN_DATA").map(PathBuf::from) else {
-        eprintln!("SKIPPED: AIGEN_DATA not set (real-data report page with the sample views)");
+    let Some(root) = aigen_testutil::real_data("real-data report page with the sample views")
+    else {
         return;
     };
     let sample_vp = "10c252c90fa24ef3b698c6f54d984c5c";

@@ -358,13 +358,7 @@ fn reverie_spl_floor() {
 }
 
 fn data_dir() -> Option<PathBuf> {
-    match std::env::var_os("AIGEN_DATA") {
-        Some(d) => Some(PathBuf::from(d)),
-        None => {
-            eprintln!("SKIPPED: AIGEN_DATA not set");
-            None
-        }
-    }
+    aigen_testutil::real_data("real-data navigation test")
 }
 
 /// The official shortest-path agent on R2R val_unseen: every trajectory ends at the goal.
