@@ -3,6 +3,8 @@
 
 #[path = "data/features.rs"]
 mod features;
+#[path = "data/fuzz.rs"]
+mod fuzz;
 
 use aigen_data::annotations::{load_episodes, Dataset};
 use aigen_data::demo::{DemoConfig, DemoWorld};
