@@ -12,6 +12,12 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
         .collect()
 }
 
+/// The first 12 characters of a digest, for messages; safe on any recorded string (a
+/// damaged record may hold anything, multi-byte characters included).
+pub fn short(digest: &str) -> String {
+    digest.chars().take(12).collect()
+}
+
 /// The digest of a whole file.
 pub fn sha256_file(path: &Path) -> Result<String> {
     let bytes = std::fs::read(path).map_err(|source| DataError::Io {

@@ -13,7 +13,7 @@
 //! runner (a Slurm array) can split the work over one shared directory; `merge` checks that
 //! every chunk is finished and intact and joins them in order.
 
-use crate::digest::sha256_hex;
+use crate::digest::{sha256_hex, short};
 use crate::error::{DataError, Result};
 use crate::json::{self, write_atomic};
 use serde::{Deserialize, Serialize};
@@ -176,10 +176,10 @@ impl ShardDir {
             return damaged(format!(
                 "{} bytes, {items} lines, SHA-256 {}; recorded {} bytes, {} lines, SHA-256 {}",
                 bytes.len(),
-                &sha256[..12],
+                short(&sha256),
                 record.bytes,
                 record.items,
-                &record.sha256[..record.sha256.len().min(12)]
+                short(&record.sha256)
             ));
         }
         (ChunkState::Done, bytes)

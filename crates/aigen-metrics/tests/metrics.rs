@@ -492,3 +492,31 @@ fn snowball_english_stems_as_the_jar() {
         assert_eq!(stem(w), s, "stem({w})");
     }
 }
+
+/// Property test (#18 item 4): the predictions reader returns an error or predictions, never
+/// panics, on byte edits and JSON mutations of both result formats.
+mod fuzz {
+    use aigen_metrics::nav::{load_predictions, predictions_from_value};
+    use aigen_testutil::fuzz::{apply, edits, json_mutation, mutate_json};
+    use proptest::prelude::*;
+    use std::path::Path;
+
+    const SEED: &str = r#"[{"instr_id":"7_0","trajectory":[["a",0.5,0],["a",1.0,0.0],["b",1,0]]},
+        {"instr_id":"7_15_1","trajectory":[["a"],["b","c"]],"pred_objid":15},
+        {"instr_id":"7_15_2","trajectory":["a","b"],"pred_objid":"15"}]"#;
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 256, failure_persistence: None, ..ProptestConfig::default() })]
+
+        #[test]
+        fn predictions_never_panic(e in edits(), m in json_mutation()) {
+            let dir = tempfile::tempdir().unwrap();
+            let p = dir.path().join("preds.json");
+            std::fs::write(&p, apply(SEED.as_bytes(), &e)).unwrap();
+            let _ = load_predictions(&p);
+            let mut v: serde_json::Value = serde_json::from_str(SEED).unwrap();
+            mutate_json(&mut v, &m.0, m.1);
+            let _ = predictions_from_value(Path::new("preds.json"), &v);
+        }
+    }
+}

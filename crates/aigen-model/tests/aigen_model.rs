@@ -850,3 +850,66 @@ fn tokenizers_match_transformers_ids() {
     );
     assert!(bert.check_fits(1000, "bert.vocab_size").is_err());
 }
+
+/// Property tests (#18 item 4): the tokenizer and weights readers give an error or a value on
+/// byte edits of real files (a trained BPE's tokenizer.json, a saved model's safetensors),
+/// never a panic.
+mod fuzz {
+    use aigen_model::tokenize::TextTokenizer;
+    use aigen_model::weights::{read_all, save};
+    use aigen_testutil::fuzz::{apply, edits, json_mutation, mutate_json};
+    use proptest::prelude::*;
+    use std::sync::OnceLock;
+    use tch::{Device, Tensor};
+
+    fn seeds() -> &'static (Vec<u8>, Vec<u8>) {
+        static SEEDS: OnceLock<(Vec<u8>, Vec<u8>)> = OnceLock::new();
+        SEEDS.get_or_init(|| {
+            let dir = tempfile::tempdir().unwrap();
+            let corpus = ["walk past the sofa and turn left", "stop at the kitchen"];
+            let t = TextTokenizer::train_bpe(corpus.iter().cycle().take(40), 290, 2).unwrap();
+            t.save(&dir.path().join("tokenizer.json")).unwrap();
+            let w = dir.path().join("w.safetensors");
+            save(
+                &w,
+                &[
+                    (
+                        "a.weight".into(),
+                        Tensor::from_slice(&[1.0f32, 2.0, 3.0, 4.0]).view([2, 2]),
+                    ),
+                    ("b.bias".into(), Tensor::from_slice(&[0.5f64, -1.0])),
+                    ("c.ids".into(), Tensor::from_slice(&[3i64])),
+                ],
+            )
+            .unwrap();
+            (
+                std::fs::read(dir.path().join("tokenizer.json")).unwrap(),
+                std::fs::read(w).unwrap(),
+            )
+        })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 128, failure_persistence: None, ..ProptestConfig::default() })]
+
+        #[test]
+        fn tokenizer_and_weights_never_panic(e in edits(), m in json_mutation()) {
+            let (tokenizer, weights) = seeds();
+            let dir = tempfile::tempdir().unwrap();
+            let p = dir.path().join("tokenizer.json");
+            std::fs::write(&p, apply(tokenizer, &e)).unwrap();
+            if let Ok(t) = TextTokenizer::from_json(&p) {
+                let _ = t.encode("walk past the sofa");
+            }
+            let mut v: serde_json::Value = serde_json::from_slice(tokenizer).unwrap();
+            mutate_json(&mut v, &m.0, m.1);
+            std::fs::write(&p, v.to_string()).unwrap();
+            if let Ok(t) = TextTokenizer::from_json(&p) {
+                let _ = t.encode("walk past the sofa");
+            }
+            let w = dir.path().join("w.safetensors");
+            std::fs::write(&w, apply(weights, &e)).unwrap();
+            let _ = read_all(&w, Device::Cpu);
+        }
+    }
+}

@@ -1,6 +1,8 @@
 //! Helpers for aigen's tests, shared instead of copied into every crate. A dev-dependency
 //! only: nothing here ships.
 
+pub mod fuzz;
+
 use std::path::PathBuf;
 
 /// The directory named by the environment variable `var` (`AIGEN_DATA`, `AIGEN_MODELS`), or

@@ -277,3 +277,57 @@ fn damaged_checkpoints_are_refused_and_refused_starts_leave_nothing() {
     );
     assert!(!run.exists(), "a refused start made {}", run.display());
 }
+
+/// Property tests (#18 item 4): the config reader and the checkpoint manifest check give an
+/// error or a value on byte edits and value replacements of real files, never a panic.
+mod fuzz {
+    use aigen_testutil::fuzz::{apply, edits, odd_value};
+    use aigen_train::trainer::verify_checkpoint;
+    use aigen_train::TrainConfig;
+    use proptest::prelude::*;
+    use std::path::Path;
+
+    /// A JSON value as a TOML value, where TOML has one.
+    fn to_toml(v: serde_json::Value) -> Option<toml::Value> {
+        toml::Value::try_from(v).ok()
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 256, failure_persistence: None, ..ProptestConfig::default() })]
+
+        #[test]
+        fn configs_never_panic(e in edits(), preset in 0usize..3, key in any::<usize>(), value in odd_value()) {
+            let name = TrainConfig::PRESETS[preset];
+            let text = TrainConfig::preset(name).unwrap().to_toml();
+            let bytes = apply(text.as_bytes(), &e);
+            let _ = TrainConfig::from_toml_str(Path::new("c.toml"), &String::from_utf8_lossy(&bytes));
+            // One key of one table set to a value of another type or range.
+            let mut table: toml::Table = toml::from_str(&text).unwrap();
+            let sections: Vec<String> = table.keys().cloned().collect();
+            let section = &sections[key % sections.len()];
+            if let (Some(toml::Value::Table(t)), Some(v)) = (table.get_mut(section), to_toml(value)) {
+                if !t.is_empty() {
+                    let k = t.keys().nth(key / 7 % t.len()).unwrap().clone();
+                    t.insert(k, v);
+                }
+            }
+            let _ = TrainConfig::from_toml_str(Path::new("c.toml"), &toml::to_string(&table).unwrap());
+        }
+
+        #[test]
+        fn checkpoint_manifests_never_panic(e in edits()) {
+            let dir = tempfile::tempdir().unwrap();
+            let files = ["generator.safetensors", "discriminator.safetensors", "adam_generator.safetensors", "adam_discriminator.safetensors", "state.json"];
+            let mut sha = serde_json::Map::new();
+            for f in files {
+                std::fs::write(dir.path().join(f), f).unwrap();
+                sha.insert(f.into(), aigen_data::digest::sha256_hex(f.as_bytes()).into());
+            }
+            let manifest = serde_json::json!({ "sha256": sha }).to_string();
+            std::fs::write(dir.path().join("manifest.json"), &manifest).unwrap();
+            prop_assert!(verify_checkpoint(dir.path()).is_ok());
+            std::fs::write(dir.path().join("manifest.json"), apply(manifest.as_bytes(), &e)).unwrap();
+            let _ = verify_checkpoint(dir.path());
+        }
+    }
+}

@@ -6,7 +6,7 @@ use super::{Stage, Trainer};
 use crate::config::TrainConfig;
 use crate::error::{Result, TrainError};
 use crate::optim::Adam;
-use aigen_data::digest::sha256_file;
+use aigen_data::digest::{sha256_file, short};
 use aigen_model::discriminator::Discriminator;
 use aigen_model::generator::Generator;
 use aigen_model::model_dir;
@@ -35,7 +35,7 @@ struct Manifest {
 
 /// Checks a checkpoint's files against its manifest; a checkpoint written before manifests
 /// existed is loaded with a warning (it has nothing to check against).
-pub(super) fn verify_checkpoint(dir: &Path) -> Result<()> {
+pub fn verify_checkpoint(dir: &Path) -> Result<()> {
     let path = dir.join(MANIFEST);
     if !path.exists() {
         tracing::warn!(
@@ -60,8 +60,8 @@ pub(super) fn verify_checkpoint(dir: &Path) -> Result<()> {
             return Err(bad(format!(
                 "{file} is damaged (SHA-256 {} recorded, {} now): resume from another \
                  checkpoint (point checkpoints/latest.json at it) or start over",
-                &recorded[..recorded.len().min(12)],
-                &now[..12]
+                short(recorded),
+                short(&now)
             )));
         }
     }

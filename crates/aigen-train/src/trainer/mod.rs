@@ -36,6 +36,7 @@ use aigen_model::discriminator::{Discriminator, DiscriminatorConfig};
 use aigen_model::generator::{Generator, GeneratorConfig};
 use aigen_model::prefix::PrefixConfig;
 use aigen_model::tokenize::TextTokenizer;
+pub use checkpoint::verify_checkpoint;
 pub use losses::masked_cross_entropy;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
