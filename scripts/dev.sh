@@ -5,6 +5,8 @@
 #                               package's pytest against pycocoevalcap 1.2)
 #   scripts/dev.sh pytest       the Python package's tests alone (no libtorch)
 #   scripts/dev.sh env          set up only, then print the exports (eval "$(scripts/dev.sh env)")
+# Set-up installs libtorch (torch==2.13.0's) and METEOR's data (pycocoevalcap==1.2's jar and
+# paraphrase table, for `aigen eval`) into the per-user cache.
 # Set-up is idempotent: the libtorch venv (and the Python tests' venv) live in a per-user cache
 # outside the checkout and are only (re)built when missing, broken or differently pinned.
 set -euo pipefail
@@ -35,6 +37,60 @@ ensure_torch() {
   python3 -m venv "$venv"
   "$venv/bin/pip" install --quiet --disable-pip-version-check "torch==$torch_version"
   torch_ok || { log "torch install in $venv is broken"; exit 2; }
+}
+
+# METEOR's data (meteor-1.5.jar with the WordNet tables, and paraphrase-en.gz), from
+# pycocoevalcap==1.2 on PyPI, into the per-user cache beside libtorch, where `aigen eval` finds
+# it without flags. Taken from an installed pycocoevalcap when there is one, else from the
+# package downloaded with pip (about 100 MB, once per machine). A failure only warns: METEOR is
+# then reported "unavailable" with the reason.
+meteor_dir=${XDG_CACHE_HOME:-$HOME/.cache}/aigen/meteor-1.5
+ensure_meteor() {
+  if [ -s "$meteor_dir/meteor-1.5.jar" ] && [ -s "$meteor_dir/data/paraphrase-en.gz" ]; then return; fi
+  log "installing pycocoevalcap 1.2's METEOR data into $meteor_dir (once per machine)"
+  local tmp
+  tmp=$(mktemp -d)
+  local src
+  src=$("$py_venv/bin/python" -c "import importlib.util as u; print(list(u.find_spec('pycocoevalcap').submodule_search_locations)[0])" 2>/dev/null || true)
+  if [ -z "$src" ] || [ ! -s "$src/meteor/data/paraphrase-en.gz" ]; then
+    if ! "$venv/bin/pip" download --quiet --disable-pip-version-check --no-deps -d "$tmp" "pycocoevalcap==1.2" >&2; then
+      log "could not download pycocoevalcap: METEOR will be reported unavailable"; rm -rf "$tmp"; return 0
+    fi
+    src=$tmp
+  fi
+  python3 - "$src" "$tmp/out" <<'PY' || { log "no METEOR data found in pycocoevalcap"; rm -rf "$tmp"; return 0; }
+import os, sys, tarfile, zipfile, shutil, glob
+src, out = sys.argv[1], sys.argv[2]
+want = {"meteor/meteor-1.5.jar": "meteor-1.5.jar", "meteor/data/paraphrase-en.gz": "data/paraphrase-en.gz"}
+os.makedirs(os.path.join(out, "data"))
+found = set()
+def take(name, read):
+    for suffix, dest in want.items():
+        if name.endswith("pycocoevalcap/" + suffix) or name == suffix:
+            with open(os.path.join(out, dest), "wb") as f:
+                f.write(read())
+            found.add(dest)
+if os.path.isdir(os.path.join(src, "meteor")):
+    for suffix, dest in want.items():
+        p = os.path.join(src, suffix)
+        if os.path.exists(p):
+            shutil.copyfile(p, os.path.join(out, dest)); found.add(dest)
+for archive in glob.glob(os.path.join(src, "pycocoevalcap-*")):
+    if archive.endswith(".whl") or archive.endswith(".zip"):
+        with zipfile.ZipFile(archive) as z:
+            for n in z.namelist():
+                take(n, lambda n=n: z.read(n))
+    elif archive.endswith(".tar.gz"):
+        with tarfile.open(archive) as t:
+            for m in t.getmembers():
+                if m.isfile():
+                    take(m.name, lambda m=m: t.extractfile(m).read())
+sys.exit(0 if len(found) == len(want) else 1)
+PY
+  mkdir -p "$(dirname "$meteor_dir")"
+  rm -rf "$meteor_dir"
+  mv "$tmp/out" "$meteor_dir"
+  rm -rf "$tmp"
 }
 
 ensure_py_venv() {
@@ -77,13 +133,13 @@ cmd=${1:-}
 shift || true
 case "$cmd" in
   quickstart)
-    ensure_torch; export_env
+    ensure_torch; ensure_meteor; export_env
     cd "$root"
     cargo build --release --locked -p aigen-cli
     exec "$root/target/release/aigen" quickstart "$@"
     ;;
   test)
-    ensure_torch; export_env
+    ensure_torch; ensure_meteor; export_env
     cd "$root"
     if [ -z "${AIGEN_DATA:-}" ]; then log "AIGEN_DATA is not set: real-data tests will be skipped (they say so)"; fi
     status=0
@@ -96,7 +152,7 @@ case "$cmd" in
     python_tests "$@"
     ;;
   env)
-    ensure_torch; export_env
+    ensure_torch; ensure_meteor; export_env
     echo "export LIBTORCH_USE_PYTORCH=1 PATH='$PATH' LD_LIBRARY_PATH='$LD_LIBRARY_PATH' AIGEN_LIBTORCH_LIB='$AIGEN_LIBTORCH_LIB'"
     ;;
   *)

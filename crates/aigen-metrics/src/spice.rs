@@ -15,7 +15,13 @@ const CORENLP: [&str; 2] = [
 pub fn locate_jar(explicit: Option<&Path>) -> Result<PathBuf, String> {
     let jar = match explicit {
         Some(p) => p.to_path_buf(),
-        None => crate::meteor::pycocoevalcap_dir()?
+        None => crate::meteor::pycocoevalcap_dir()
+            .map_err(|e| {
+                format!(
+                    "SPICE needs spice-1.0.jar with Stanford CoreNLP 3.6.0, which the set-up does \
+                     not install (pass --spice-jar): {e}"
+                )
+            })?
             .join("spice")
             .join("spice-1.0.jar"),
     };

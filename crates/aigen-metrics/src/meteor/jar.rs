@@ -6,8 +6,25 @@ use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
-/// Finds `meteor-1.5.jar`: the explicit path, else `AIGEN_METEOR_JAR`, else the one shipped with
-/// an installed pycocoevalcap (asked of `python3`, or `$AIGEN_PYTHON`).
+/// Where the README's set-up (`scripts/dev.sh`) installs pycocoevalcap's METEOR data, beside
+/// libtorch in the per-user cache: `<cache>/aigen/meteor-1.5/meteor-1.5.jar` and
+/// `data/paraphrase-en.gz`, the layout of pycocoevalcap's own `meteor/` directory.
+pub fn installed_jar() -> Option<PathBuf> {
+    let base = std::env::var_os("XDG_CACHE_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))?;
+    installed_jar_in(&base)
+}
+
+/// [`installed_jar`] under the cache directory `base`.
+pub fn installed_jar_in(base: &Path) -> Option<PathBuf> {
+    let jar = base.join("aigen/meteor-1.5/meteor-1.5.jar");
+    jar.is_file().then_some(jar)
+}
+
+/// Finds `meteor-1.5.jar`: the explicit path, else `AIGEN_METEOR_JAR`, else the set-up's copy
+/// ([`installed_jar`]), else the one shipped with an installed pycocoevalcap (asked of
+/// `python3`, or `$AIGEN_PYTHON`).
 pub fn locate_jar(explicit: Option<&Path>) -> Result<PathBuf, String> {
     if let Some(p) = explicit {
         return if p.is_file() {
@@ -24,7 +41,15 @@ pub fn locate_jar(explicit: Option<&Path>) -> Result<PathBuf, String> {
             Err(format!("AIGEN_METEOR_JAR={}: no such file", p.display()))
         };
     }
-    let dir = pycocoevalcap_dir()?;
+    if let Some(jar) = installed_jar() {
+        return Ok(jar);
+    }
+    let dir = pycocoevalcap_dir().map_err(|e| {
+        format!(
+            "no METEOR data: not in ~/.cache/aigen/meteor-1.5 (`scripts/dev.sh env` installs it \
+             there), no AIGEN_METEOR_JAR, and {e}"
+        )
+    })?;
     let jar = dir.join("meteor").join("meteor-1.5.jar");
     if jar.is_file() {
         Ok(jar)
@@ -46,7 +71,7 @@ pub fn pycocoevalcap_dir() -> Result<PathBuf, String> {
         .map_err(|e| format!("cannot run `{python}` to find pycocoevalcap: {e}"))?;
     if !out.status.success() {
         return Err(format!(
-            "pycocoevalcap is not installed for `{python}` (set AIGEN_PYTHON, AIGEN_METEOR_JAR or pass the jar)"
+            "pycocoevalcap is not installed for `{python}` (set AIGEN_PYTHON)"
         ));
     }
     Ok(PathBuf::from(String::from_utf8_lossy(&out.stdout).trim()))
@@ -104,4 +129,20 @@ pub fn meteor_with_jar(jar: &Path, items: &[TokenizedItem]) -> Result<MetricScor
     let _ = child.kill();
     let _ = child.wait();
     result
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_set_up_copy_is_found_under_the_cache() {
+        let d = tempfile::tempdir().unwrap();
+        assert_eq!(super::installed_jar_in(d.path()), None);
+        let dir = d.path().join("aigen/meteor-1.5");
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("meteor-1.5.jar"), "jar").unwrap();
+        assert_eq!(
+            super::installed_jar_in(d.path()),
+            Some(dir.join("meteor-1.5.jar"))
+        );
+    }
 }

@@ -12,7 +12,7 @@ mod jar;
 pub mod normalize;
 pub mod stem;
 
-pub use jar::{locate_jar, meteor_with_jar, pycocoevalcap_dir};
+pub use jar::{installed_jar, locate_jar, meteor_with_jar, pycocoevalcap_dir};
 
 use crate::{MetricScore, TokenizedItem};
 use align::{align, java_hash, Lexicon, Params, ParaphraseLookup, Stats, Word, EN, NO_PARAPHRASE};
@@ -29,7 +29,8 @@ pub struct DataPaths {
     pub paraphrase: PathBuf,
 }
 
-/// Finds the jar (explicit path, `AIGEN_METEOR_JAR`, or an installed pycocoevalcap's) and the
+/// Finds the jar (explicit path, `AIGEN_METEOR_JAR`, the set-up's copy in the per-user cache, or
+/// an installed pycocoevalcap's) and the
 /// paraphrase table (explicit, `AIGEN_METEOR_PARAPHRASE`, or `data/paraphrase-en.gz` beside the
 /// jar, where pycocoevalcap ships it). `Err` is the reason METEOR is unavailable.
 pub fn locate_data(jar: Option<&Path>, paraphrase: Option<&Path>) -> Result<DataPaths, String> {
