@@ -15,7 +15,6 @@ use aigen_data::validate::validate_episodes;
 use aigen_data::GraphSet;
 use aigen_testutil::fuzz::{apply, edits, json_mutation, mutate_json};
 use proptest::prelude::*;
-use serde_json::Value;
 use std::path::Path;
 use std::sync::OnceLock;
 
