@@ -19,9 +19,12 @@ main() {
         "reverie known-goal models/reverie-speaker-known-goal"
         "r2r r2r models/r2r-speaker"
     )
+    # The adversarial variants of docs/results.md at the end of their 300 steps (`final/`: their
+    # `best/` is the starting speaker itself wherever no evaluation beat it); v7 and v8 were
+    # stopped before the end and have no `final/`.
     for v in v0-original v1-straight-through v2-symmetric-length v3-balance v4-matching \
-        v7-trained-d v8-pretrained-d c0-ce-only; do
-        local dir=experiments/runs/reverie-adv-$v/best
+        c0-ce-only; do
+        local dir=experiments/runs/reverie-adv-$v/final
         [ -f "$dir/model.safetensors" ] && speakers+=("reverie adv-$v $dir")
     done
     for entry in "${speakers[@]}"; do
@@ -35,7 +38,8 @@ main() {
             [ "$dec" = sampled ] && flags=(--strategy sample --top-p 0.9 --seed 0)
             [ -f "$gen" ] || "$aigen" generate --model "$model" --input "$split" \
                 --data-root "$AIGEN_DATA" --out "$gen" --batch-size 64 "${flags[@]}"
-            "$aigen" eval --refs "$split" --preds "$gen" --metrics bleu,rouge_l,cider_d \
+            "$aigen" export --input "$gen" --format predictions --out "$gen.predictions.json"
+            "$aigen" eval --refs "$split" --preds "$gen.predictions.json" --metrics bleu,rouge_l,cider_d \
                 --follower "$work/$dataset-baseline-s0/best" --data-root "$AIGEN_DATA" \
                 --json "$result.tmp" > "$out/$name-$dec.txt"
             mv "$result.tmp" "$result"

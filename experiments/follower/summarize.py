@@ -109,6 +109,10 @@ def main(work, outdir):
             out["grounded_spearman_cider_vs_sr_reverie"] = rho
             lines += ["", f"Spearman rank correlation of CIDEr-D and follower SR over the "
                       f"{len(reverie)} REVERIE rows: {rho:.3f}"]
+            greedy = [r for r in reverie if r["decoding"] == "greedy"]
+            rho_g = spearman([r["cider_d"] for r in greedy], [r["sr"] for r in greedy])
+            out["grounded_spearman_cider_vs_sr_reverie_greedy"] = rho_g
+            lines += [f"Over the {len(greedy)} greedy REVERIE rows only: {rho_g:.3f}"]
         lines.append("")
     json.dump(out, open(os.path.join(outdir, "summary.json"), "w"), indent=1)
     open(os.path.join(outdir, "table.md"), "w").write("\n".join(lines) + "\n")

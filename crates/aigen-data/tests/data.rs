@@ -3,6 +3,8 @@
 
 #[path = "data/features.rs"]
 mod features;
+#[path = "data/fuzz.rs"]
+mod fuzz;
 
 use aigen_data::annotations::{load_episodes, Dataset};
 use aigen_data::demo::{DemoConfig, DemoWorld};
@@ -13,13 +15,7 @@ use aigen_data::{DataError, GraphSet, ScanId, ViewpointId};
 use std::path::{Path, PathBuf};
 
 fn real_data() -> Option<PathBuf> {
-    match std::env::var_os("AIGEN_DATA") {
-        Some(p) => Some(PathBuf::from(p)),
-        None => {
-            eprintln!("SKIPPED: AIGEN_DATA not set; real-data test not run");
-            None
-        }
-    }
+    aigen_testutil::real_data("real-data test")
 }
 
 fn small_demo() -> DemoWorld {

@@ -10,6 +10,7 @@
 //! - `demo`: a tiny model for the synthetic demo world (quickstart, tests): a couple of minutes.
 
 use crate::error::{Result, TrainError};
+pub use aigen_infer::conditioning::{ObjectMode, PrefixOptions, Setting};
 pub use aigen_model::discriminator::Pooling;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -113,55 +114,6 @@ pub struct DiscriminatorSize {
     /// Minibatch-discrimination kernels (0 = off): D sees how alike the batch's items are.
     #[serde(default)]
     pub minibatch_features: i64,
-}
-
-/// Which object names enter the prompt.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ObjectMode {
-    /// Objects visible in each step's frontal view, in step order.
-    PerStep,
-    /// Objects visible anywhere in the final viewpoint's panorama.
-    Final,
-    /// Per-step objects, then the final panorama's.
-    Both,
-}
-
-/// The two tasks a REVERIE speaker can be trained for; every REVERIE number names one.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Setting {
-    /// The paper's task: the target is not given. The prompt lists what a detector would: the
-    /// final panorama's objects, nearest the final heading first (ties: larger box, then name),
-    /// then each step's frontal-view objects; nothing in that order depends on which object is
-    /// the target.
-    Benchmark,
-    /// Augmentation (HM3D-AutoVLN's sampled paths): the goal object is known and its name goes
-    /// first, then the per-step and final-panorama objects.
-    KnownGoal,
-}
-
-impl Setting {
-    pub fn name(self) -> &'static str {
-        match self {
-            Setting::Benchmark => "benchmark",
-            Setting::KnownGoal => "known_goal",
-        }
-    }
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PrefixOptions {
-    pub use_visual: bool,
-    pub use_objects: bool,
-    pub use_geometry: bool,
-    pub objects: ObjectMode,
-    /// What the generator is told about the goal: `benchmark` (the paper's task) or
-    /// `known_goal` (augmentation). See [`Setting`].
-    pub setting: Setting,
-    /// At most this many distinct object names, kept in prompt order.
-    pub max_objects: usize,
 }
 
 /// Learning-rate schedule: linear warm-up, then `decay` to `min_lr_ratio * lr` at `steps`.
@@ -541,8 +493,15 @@ impl TrainConfig {
             key,
             message,
         };
-        let user: toml::Table =
-            toml::from_str(text).map_err(|e| cfg_err("<file>".into(), e.message().to_owned()))?;
+        let user: toml::Table = toml::from_str(text).map_err(|e| {
+            let at = e.span().map_or(String::new(), |span| {
+                let before = &text[..span.start.min(text.len())];
+                let line = before.matches('\n').count() + 1;
+                let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+                format!("line {line}, column {column}: ")
+            });
+            cfg_err("<file>".into(), format!("{at}{}", e.message()))
+        })?;
         if let Some(toml::Value::Table(prefix)) = user.get("prefix") {
             if prefix.contains_key("target_first") {
                 return Err(cfg_err(
@@ -588,6 +547,23 @@ impl TrainConfig {
                 message: message.into(),
             })
         };
+        for (key, positions) in [
+            ("generator.positions", self.generator.positions),
+            ("discriminator.positions", self.discriminator.positions),
+        ] {
+            let text = self.mle.max_instruction_tokens as i64;
+            // Not a full check (prompts vary by item; the trainer checks those before the run
+            // directory exists), but it names the key for the clear mistakes.
+            if positions < text {
+                return bad(
+                    key,
+                    &format!(
+                        "{positions} positions cannot hold an instruction of up to \
+                         mle.max_instruction_tokens = {text} tokens, let alone a prompt"
+                    ),
+                );
+            }
+        }
         if self.generator.hidden % self.generator.heads != 0 {
             return bad("generator.hidden", "must be a multiple of generator.heads");
         }
@@ -698,8 +674,10 @@ impl TrainConfig {
                 "at least one of use_visual, use_objects, use_geometry must be on",
             );
         }
-        if self.device != "cpu" && !self.device.starts_with("cuda") && self.device != "mps" {
-            return bad("device", "expected `cpu`, `cuda`, `cuda:N` or `mps`");
+        if let Err(aigen_model::ModelError::Config { message, .. }) =
+            aigen_model::device::parse_device(&self.device)
+        {
+            return bad("device", &message);
         }
         Ok(())
     }
@@ -709,25 +687,55 @@ impl TrainConfig {
         toml::to_string_pretty(self).expect("configs serialise to TOML")
     }
 
-    pub fn tch_device(&self) -> tch::Device {
-        match self.device.as_str() {
-            "cpu" => tch::Device::Cpu,
-            "mps" => tch::Device::Mps,
-            "cuda" => tch::Device::Cuda(0),
-            d => d
-                .strip_prefix("cuda:")
-                .and_then(|n| n.parse().ok())
-                .map(tch::Device::Cuda)
-                .unwrap_or(tch::Device::Cpu),
-        }
+    /// The configured device, checked against what this libtorch can use.
+    pub fn tch_device(&self) -> Result<tch::Device> {
+        Ok(aigen_model::device::open_device(&self.device)?)
     }
 }
 
-/// Deep merge: tables merge key by key, everything else is replaced.
+/// The first key (dotted, in file order) whose value differs between two resolved
+/// configurations, with both values: what `--resume` reports when the configuration changed.
+pub fn first_difference(old_toml: &str, new_toml: &str) -> Option<(String, String, String)> {
+    fn walk(prefix: &str, a: &toml::Table, b: &toml::Table) -> Option<(String, String, String)> {
+        let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+        for k in keys {
+            let key = if prefix.is_empty() {
+                k.clone()
+            } else {
+                format!("{prefix}.{k}")
+            };
+            match (a.get(k), b.get(k)) {
+                (Some(toml::Value::Table(x)), Some(toml::Value::Table(y))) => {
+                    if let Some(d) = walk(&key, x, y) {
+                        return Some(d);
+                    }
+                }
+                (x, y) if x != y => {
+                    let show =
+                        |v: Option<&toml::Value>| v.map_or("(absent)".into(), |v| v.to_string());
+                    return Some((key, show(x), show(y)));
+                }
+                _ => {}
+            }
+        }
+        None
+    }
+    let a: toml::Table = toml::from_str(old_toml).ok()?;
+    let b: toml::Table = toml::from_str(new_toml).ok()?;
+    walk("", &a, &b)
+}
+
+/// Deep merge: tables merge key by key, everything else is replaced. A table that names
+/// another `kind` than the preset's (`[tokenizer] kind = "gpt2"` over a BPE preset) replaces
+/// it whole: the preset's keys belong to its kind, and the user never wrote them.
 fn merge(base: &mut toml::Table, over: toml::Table) {
     for (k, v) in over {
         match (base.get_mut(&k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (Some(toml::Value::Table(b)), toml::Value::Table(o))
+                if o.get("kind").is_none_or(|kind| b.get("kind") == Some(kind)) =>
+            {
+                merge(b, o)
+            }
             (_, v) => {
                 base.insert(k, v);
             }
@@ -860,6 +868,9 @@ mod tests {
                 "discriminator.pooling",
             ),
             ("mle", "steps = 0", "mle.steps"),
+            ("generator", "positions = 8", "generator.positions"),
+            ("discriminator", "positions = 8", "discriminator.positions"),
+            ("mle", "lr = nan", "mle.lr"),
         ] {
             let e = parse(&format!("preset = \"demo\"\n[{section}]\n{line}\n"))
                 .unwrap_err()
@@ -869,6 +880,34 @@ mod tests {
         let c = parse("preset = \"demo\"\n[mle]\nsteps = 0\n[adversarial]\ninit_from = \"m\"\nstraight_through = true\nd_accuracy_band = [0.6, 0.9]\nloss = \"relativistic\"\n[discriminator]\npooling = \"text\"\n").unwrap();
         assert_eq!(c.adversarial.loss, AdversarialLoss::Relativistic);
         assert_eq!(c.discriminator.pooling, Pooling::Text);
+        let old = TrainConfig::preset("demo").unwrap().to_toml();
+        let mut new = TrainConfig::preset("demo").unwrap();
+        new.adversarial.lr_generator = 0.5;
+        let (key, was, now) = first_difference(&old, &new.to_toml()).unwrap();
+        assert_eq!(
+            (key.as_str(), was.as_str(), now.as_str()),
+            ("adversarial.lr_generator", "0.0001", "0.5")
+        );
+        assert!(first_difference(&old, &old).is_none());
+        // A syntax error says where; another tokenizer kind replaces the preset's table.
+        let e = parse("preset = \"demo\"\n[mle]\nsteps = = 3\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("line 3, column"), "{e}");
+        let c = parse("preset = \"cpu\"\n[tokenizer]\nkind = \"gpt2\"\n").unwrap();
+        assert_eq!(c.tokenizer, TokenizerConfig::Gpt2 { dir: None });
+        let c = parse("preset = \"cpu\"\n[tokenizer]\nvocab_size = 900\n").unwrap();
+        assert!(matches!(
+            c.tokenizer,
+            TokenizerConfig::Bpe {
+                vocab_size: 900,
+                min_frequency: 2
+            }
+        ));
+        let e = parse("preset = \"demo\"\ndevice = \"cuda:x\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`device`") && e.contains("cuda:x"), "{e}");
         // Configurations written before these keys existed keep their old meaning.
         let old = parse("preset = \"demo\"\n").unwrap().adversarial;
         assert!(old.rollout_dropout && !old.exclude_capped && old.samples_per_item == 1);

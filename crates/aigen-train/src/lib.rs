@@ -6,7 +6,6 @@ pub mod config;
 pub mod dataset;
 pub mod error;
 pub mod follower;
-pub mod generate;
 pub mod optim;
 pub mod run;
 pub mod trainer;

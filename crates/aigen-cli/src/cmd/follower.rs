@@ -233,15 +233,8 @@ pub struct RunArgs {
     /// Where to write the trajectories (R2R results format, which `aigen nav-eval` reads).
     #[arg(long)]
     out: PathBuf,
-    /// Data root laid out like `../shared/data` (default `AIGEN_DATA`).
-    #[arg(long, env = "AIGEN_DATA")]
-    data_root: Option<PathBuf>,
-    /// Connectivity directory (default `<data-root>/Matterport3D/connectivity`).
-    #[arg(long)]
-    connectivity: Option<PathBuf>,
-    /// Object boxes (default `<data-root>/REVERIE/BBoxes.json`).
-    #[arg(long)]
-    bboxes: Option<PathBuf>,
+    #[command(flatten)]
+    data: crate::cmd::DataArgs,
     /// Image features, for a follower trained with them.
     #[arg(long)]
     features: Option<PathBuf>,
@@ -253,11 +246,10 @@ pub struct RunArgs {
 }
 
 fn walk(args: RunArgs) -> anyhow::Result<Outcome> {
-    let device = crate::cmd::bench::parse_device(&args.device)?;
+    let device = aigen_model::device::open_device(&args.device)?;
     let model = FollowerModelDir::load(&args.model, device)?;
-    let connectivity =
-        crate::cmd::connectivity_dir(args.connectivity.as_deref(), args.data_root.as_deref())?;
-    let objects = match crate::cmd::bboxes_path(args.bboxes.as_deref(), args.data_root.as_deref()) {
+    let connectivity = args.data.connectivity_dir()?;
+    let objects = match args.data.bboxes_path() {
         Some(p) => Some(crate::cmd::load_objects(&p)?),
         None if model.task.grounding => {
             bail!("this follower points at REVERIE objects: give --bboxes or --data-root")

@@ -321,17 +321,8 @@ impl FollowerTrainConfig {
             })
         };
         let finite_pos = |v: f64| v.is_finite() && v > 0.0;
-        let device_ok = self.device == "cpu"
-            || self.device == "cuda"
-            || self
-                .device
-                .strip_prefix("cuda:")
-                .is_some_and(|n| n.parse::<usize>().is_ok());
-        if !device_ok {
-            return bad(
-                "device",
-                format!("`{}`: expected `cpu`, `cuda` or `cuda:N`", self.device),
-            );
+        if let Err(e) = aigen_model::device::parse_device(&self.device) {
+            return bad("device", e.to_string());
         }
         if !(0.0..=1.0).contains(&self.data.augment_ratio) {
             return bad(
@@ -479,19 +470,9 @@ impl FollowerTrainConfig {
         toml::to_string_pretty(self).expect("configs serialise to TOML")
     }
 
-    pub fn tch_device(&self) -> tch::Device {
-        match self.device.as_str() {
-            "cpu" => tch::Device::Cpu,
-            "cuda" => tch::Device::Cuda(0),
-            d => tch::Device::Cuda(d.trim_start_matches("cuda:").parse().unwrap_or(0)),
-        }
-    }
-
-    /// The first key whose value differs between two configurations (for `--resume`).
-    pub fn first_difference(&self, other: &FollowerTrainConfig) -> Option<String> {
-        let a = toml::Value::try_from(self).ok()?;
-        let b = toml::Value::try_from(other).ok()?;
-        first_difference("", &a, &b)
+    /// The configured device, checked against what this libtorch can use.
+    pub fn tch_device(&self) -> Result<tch::Device> {
+        Ok(aigen_model::device::open_device(&self.device)?)
     }
 }
 
@@ -504,34 +485,6 @@ fn merge(base: &mut toml::Table, over: toml::Table) {
                 base.insert(k, v);
             }
         }
-    }
-}
-
-/// The dotted key of the first differing value (tables compared key by key, sorted).
-fn first_difference(prefix: &str, a: &toml::Value, b: &toml::Value) -> Option<String> {
-    match (a, b) {
-        (toml::Value::Table(x), toml::Value::Table(y)) => {
-            let mut keys: Vec<&String> = x.keys().chain(y.keys()).collect();
-            keys.sort();
-            keys.dedup();
-            keys.into_iter().find_map(|k| {
-                let key = if prefix.is_empty() {
-                    k.clone()
-                } else {
-                    format!("{prefix}.{k}")
-                };
-                match (x.get(k), y.get(k)) {
-                    (Some(p), Some(q)) => first_difference(&key, p, q),
-                    _ => Some(key),
-                }
-            })
-        }
-        _ if a == b => None,
-        _ => Some(if prefix.is_empty() {
-            "<file>".into()
-        } else {
-            prefix.into()
-        }),
     }
 }
 
@@ -577,7 +530,7 @@ mod tests {
         let a = FollowerTrainConfig::preset("cpu").unwrap();
         let mut b = a.clone();
         b.train.lr = 5e-4;
-        assert_eq!(a.first_difference(&b).as_deref(), Some("train.lr"));
-        assert_eq!(a.first_difference(&a), None);
+        let diff = crate::config::first_difference(&a.to_toml(), &b.to_toml()).unwrap();
+        assert_eq!(diff.0, "train.lr");
     }
 }

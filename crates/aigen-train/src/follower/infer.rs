@@ -198,7 +198,9 @@ pub fn predictions_json(paths: &[PredictedPath], grounding: bool) -> Value {
             .map(|p| {
                 let mut rec = json!({
                     "instr_id": p.instr_id,
-                    "trajectory": p.trajectory.iter().map(|(v, h)| json!([v.0, h, 0.0])).collect::<Vec<_>>(),
+                    // Headings to 1e-4 rad: the format carries them for information only, and
+                    // full doubles would make a split's file several times larger.
+                    "trajectory": p.trajectory.iter().map(|(v, h)| json!([v.0, (h * 1e4).round() / 1e4, 0.0])).collect::<Vec<_>>(),
                 });
                 if grounding {
                     rec["pred_objid"] = match &p.pred_objid {

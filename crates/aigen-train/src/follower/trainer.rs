@@ -434,7 +434,7 @@ impl FollowerTrainer {
                 model_config.encoder.vocab_size
             )));
         }
-        let device = config.tch_device();
+        let device = config.tch_device()?;
         let follower = {
             let _rng = aigen_model::torch_rng_lock();
             tch::manual_seed(mix(config.seed, &[0xF011]) as i64);
@@ -748,14 +748,15 @@ impl FollowerTrainer {
                 }
             })?;
         if state.config_toml != self.state.config_toml {
-            let old = FollowerTrainConfig::from_toml_str(&state_path, &state.config_toml);
-            let key = old
-                .ok()
-                .and_then(|o| o.first_difference(&self.config))
-                .unwrap_or_else(|| "<file>".into());
+            let message = match crate::config::first_difference(&state.config_toml, &self.state.config_toml) {
+                Some((key, was, now)) => format!(
+                    "it was written with another configuration: `{key}` was {was}, the config given has {now}"
+                ),
+                None => "it was written with another configuration".into(),
+            };
             return Err(TrainError::Checkpoint {
                 path: dir.to_owned(),
-                message: format!("it was written with another configuration: `{key}` differs from the config given"),
+                message,
             });
         }
         let _guard = tch::no_grad_guard();
