@@ -291,3 +291,29 @@ fn follower_reads_image_features_when_asked() {
         .to_string();
     assert!(err.contains("image features"), "{err}");
 }
+
+#[test]
+fn follower_starts_from_a_pretrained_bert_encoder() {
+    let Some(models) = aigen_testutil::env_dir("AIGEN_MODELS", "follower with MiniLM") else {
+        return;
+    };
+    let dir = models.join("all-MiniLM-L6-v2");
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = demo(&format!(
+        "[model.encoder]\nkind = \"bert\"\ndir = \"{}\"\n[train]\nteacher_steps = 2\nstudent_steps = 0\n[eval]\nevery = 2\nlimit = 8\n",
+        dir.display()
+    ));
+    let run = tmp.path().join("run");
+    let mut t = FollowerTrainer::new(cfg, &run, false).unwrap();
+    // Before training, the encoder is MiniLM's, tensor for tensor; the tokenizer is its own.
+    let (mini, _) = aigen_model::hf::BertEncoder::from_hf_dir(&dir, tch::Device::Cpu).unwrap();
+    let ours = t.follower.vs.variables();
+    for (name, tensor) in mini.vs.variables() {
+        let mine = &ours[&format!("encoder.{name}")];
+        assert!(mine.equal(&tensor), "{name} was not loaded");
+    }
+    assert_eq!(t.data.tokenizer.vocab_size(), 30522);
+    t.run(&mut SilentFollower, None).unwrap();
+    let model = FollowerModelDir::load(&run.join("final"), tch::Device::Cpu).unwrap();
+    assert_eq!(model.follower.config.encoder.hidden_size, 384);
+}

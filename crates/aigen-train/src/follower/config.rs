@@ -476,11 +476,17 @@ impl FollowerTrainConfig {
     }
 }
 
-/// Deep merge: tables merge key by key, everything else is replaced.
+/// Deep merge: tables merge key by key, everything else is replaced; a table that names
+/// another `kind` (say `[model.encoder] kind = "bert"` over the preset's own encoder) replaces
+/// the preset's table, whose keys belong to the other kind.
 fn merge(base: &mut toml::Table, over: toml::Table) {
     for (k, v) in over {
         match (base.get_mut(&k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (Some(toml::Value::Table(b)), toml::Value::Table(o))
+                if o.get("kind").is_none_or(|kind| b.get("kind") == Some(kind)) =>
+            {
+                merge(b, o)
+            }
             (_, v) => {
                 base.insert(k, v);
             }
@@ -505,6 +511,17 @@ mod tests {
         let back = parse(&c.to_toml()).unwrap();
         assert_eq!(back, c);
         assert!(parse("preset = \"demo\"").is_ok());
+        // Another kind replaces the preset's table instead of inheriting its keys.
+        let c = parse("preset = \"cpu\"\n[model.encoder]\nkind = \"bert\"\ndir = \"m\"\n").unwrap();
+        assert_eq!(c.model.encoder, FollowerEncoder::Bert { dir: "m".into() });
+        let c =
+            parse("preset = \"cpu\"\n[tokenizer]\nkind = \"file\"\npath = \"t.json\"\n").unwrap();
+        assert_eq!(
+            c.tokenizer,
+            FollowerTokenizer::File {
+                path: "t.json".into()
+            }
+        );
     }
 
     #[test]
