@@ -60,7 +60,7 @@ enum Command {
     Features(cmd::features::FeaturesCommand),
     /// Caption metrics (coco-caption numbers, natively) and diversity of generated instructions.
     #[cfg(feature = "model")]
-    Eval(cmd::eval_follower::Args),
+    Eval(cmd::eval_follower::FollowerEvalArgs),
     /// Caption metrics (coco-caption numbers, natively) and diversity of generated instructions.
     #[cfg(not(feature = "model"))]
     Eval(cmd::eval::Args),

@@ -6,8 +6,10 @@ use crate::Outcome;
 use anyhow::Context;
 use std::path::PathBuf;
 
+/// Named apart from `eval::Args`, which it flattens: clap names each argument group after its
+/// struct, and two groups called `Args` in one command are refused.
 #[derive(clap::Args)]
-pub struct Args {
+pub struct FollowerEvalArgs {
     #[command(flatten)]
     eval: super::eval::Args,
     /// A follower model directory (`aigen follower train`'s `<run>/best`).
@@ -18,8 +20,8 @@ pub struct Args {
     data_root: Option<PathBuf>,
 }
 
-pub fn run(args: Args) -> anyhow::Result<Outcome> {
-    let Args {
+pub fn run(args: FollowerEvalArgs) -> anyhow::Result<Outcome> {
+    let FollowerEvalArgs {
         eval,
         follower,
         data_root,
