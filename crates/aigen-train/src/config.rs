@@ -728,7 +728,7 @@ pub fn first_difference(old_toml: &str, new_toml: &str) -> Option<(String, Strin
 /// Deep merge: tables merge key by key, everything else is replaced. A table that names
 /// another `kind` than the preset's (`[tokenizer] kind = "gpt2"` over a BPE preset) replaces
 /// it whole: the preset's keys belong to its kind, and the user never wrote them.
-fn merge(base: &mut toml::Table, over: toml::Table) {
+pub(crate) fn merge(base: &mut toml::Table, over: toml::Table) {
     for (k, v) in over {
         match (base.get_mut(&k), v) {
             (Some(toml::Value::Table(b)), toml::Value::Table(o))

@@ -53,10 +53,12 @@ pub fn clean_instruction(text: &str) -> String {
 }
 
 fn data_root(config: &TrainConfig) -> Result<PathBuf> {
-    config
-        .data
-        .root
-        .clone()
+    root_or_env(config.data.root.as_deref())
+}
+
+/// A configuration's `data.root`, else `AIGEN_DATA` (the speaker's and the follower's).
+pub(crate) fn root_or_env(root: Option<&Path>) -> Result<PathBuf> {
+    root.map(Path::to_owned)
         .or_else(|| std::env::var_os("AIGEN_DATA").map(PathBuf::from))
         .ok_or_else(|| TrainError::Dataset("data.root is not set and AIGEN_DATA is not set".into()))
 }

@@ -298,7 +298,7 @@ impl FollowerTrainConfig {
                 })?;
                 let mut base = toml::Table::try_from(&preset)
                     .map_err(|e| cfg_err("preset".into(), e.to_string()))?;
-                merge(&mut base, user);
+                crate::config::merge(&mut base, user);
                 base
             }
             Some(_) => return Err(cfg_err("preset".into(), "expected a string".into())),
@@ -473,24 +473,6 @@ impl FollowerTrainConfig {
     /// The configured device, checked against what this libtorch can use.
     pub fn tch_device(&self) -> Result<tch::Device> {
         Ok(aigen_model::device::open_device(&self.device)?)
-    }
-}
-
-/// Deep merge: tables merge key by key, everything else is replaced; a table that names
-/// another `kind` (say `[model.encoder] kind = "bert"` over the preset's own encoder) replaces
-/// the preset's table, whose keys belong to the other kind.
-fn merge(base: &mut toml::Table, over: toml::Table) {
-    for (k, v) in over {
-        match (base.get_mut(&k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o))
-                if o.get("kind").is_none_or(|kind| b.get("kind") == Some(kind)) =>
-            {
-                merge(b, o)
-            }
-            (_, v) => {
-                base.insert(k, v);
-            }
-        }
     }
 }
 

@@ -13,7 +13,7 @@
 use aigen_data::features::FeatureStore;
 use aigen_data::objects::{display_name, ObjectSource, ObjectTable, VIEWS};
 use aigen_data::trajectory::{view_angles, view_index};
-use aigen_data::{DataError, NavGraph, ScanId};
+use aigen_data::{DataError, NavGraph};
 use aigen_model::tokenize::TextTokenizer;
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 
@@ -309,9 +309,4 @@ pub fn stop_features(panorama_matches: usize) -> [f32; 8] {
         match_feature(panorama_matches),
         0.0,
     ]
-}
-
-/// Scans named by items, for loading only the graphs a run needs.
-pub fn scans_of<'a>(scans: impl IntoIterator<Item = &'a ScanId>) -> BTreeSet<ScanId> {
-    scans.into_iter().cloned().collect()
 }

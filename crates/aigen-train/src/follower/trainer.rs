@@ -61,12 +61,7 @@ pub struct FollowerData {
 
 /// The data root: `data.root`, else `AIGEN_DATA`.
 pub fn data_root(config: &FollowerTrainConfig) -> Result<PathBuf> {
-    config
-        .data
-        .root
-        .clone()
-        .or_else(|| std::env::var_os("AIGEN_DATA").map(PathBuf::from))
-        .ok_or_else(|| TrainError::Dataset("data.root is not set and AIGEN_DATA is not set".into()))
+    crate::dataset::root_or_env(config.data.root.as_deref())
 }
 
 /// The encoder configuration a training configuration asks for.
