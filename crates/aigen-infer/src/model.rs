@@ -3,9 +3,10 @@
 //! trained with (the `[prefix]` table of its `train_config.toml`). Loading needs nothing from
 //! the training crate.
 //!
-//! Results never depend on how items are batched or sharded: deterministic strategies (greedy,
-//! beam) decode in batches grouped by prompt length within a fixed chunk; sampling decodes each
-//! item alone with its own seed, `mix(seed, item index, candidate)`.
+//! Results never depend on how items are batched or sharded: greedy decoding and sampling run
+//! by continuous batching (every operation row-wise; sampling draws from each item's own stream,
+//! `mix(seed, item index, candidate)`), beam search in batches grouped by prompt length within
+//! a fixed chunk.
 
 use crate::conditioning::{Conditioning, PrefixOptions, TrajectoryRef};
 use crate::error::{InferError, Result};
@@ -14,6 +15,7 @@ use aigen_data::digest::sha256_file;
 use aigen_data::export::GeneratedInstruction;
 use aigen_data::sample::Trajectory;
 use aigen_model::batch::{PrefixBatch, TrajectoryInput};
+use aigen_model::continuous::{Request, Schedule};
 use aigen_model::decode::{DecodeOptions, Decoded, Strategy};
 use aigen_model::discriminator::{Discriminator, Instruction};
 use aigen_model::generator::Generator;
@@ -24,6 +26,9 @@ use tch::{Device, Tensor};
 
 /// The file of a model directory that records how it was trained.
 pub const TRAIN_CONFIG: &str = "train_config.toml";
+
+/// Per item, the chosen instruction's tokens and its critic score (when asked for).
+type Chosen = (Vec<Vec<i64>>, Vec<Option<f64>>);
 
 /// A loaded model directory.
 pub struct Model {
@@ -191,6 +196,141 @@ impl Model {
         Ok(scores)
     }
 
+    /// The order greedy decoding and scoring take items in: by prompt size, then index, so
+    /// groups pad little; fixed for a chunk whatever the batch size.
+    fn by_prompt_size(inputs: &[TrajectoryInput]) -> Vec<usize> {
+        let mut order: Vec<usize> = (0..inputs.len()).collect();
+        order.sort_by_key(|&i| (inputs[i].geometry.len() + inputs[i].object_tokens.len(), i));
+        order
+    }
+
+    /// Greedy decoding and sampling by continuous batching (`batch_size` rows at a time).
+    /// Sampling candidate `c` of item `i` draws from its own stream `mix(seed, i, c)`, so
+    /// results do not depend on the batch size, the chunking or the sharding.
+    fn generate_slots(
+        &self,
+        inputs: &[TrajectoryInput],
+        first_index: u64,
+        options: &GenerateOptions,
+    ) -> Result<Chosen> {
+        let sampling = matches!(options.decode.strategy, Strategy::Sample { .. });
+        let per_item = if sampling {
+            options.candidates.max(1)
+        } else {
+            1
+        };
+        let config = &self.generator.config.prefix;
+        let mut cand_inputs = Vec::with_capacity(inputs.len() * per_item);
+        let mut requests = Vec::with_capacity(inputs.len() * per_item);
+        for (i, input) in inputs.iter().enumerate() {
+            for c in 0..per_item {
+                cand_inputs.push(input.clone());
+                requests.push(Request {
+                    prompt_len: input.prompt_len(config),
+                    seed: mix(options.decode.seed, &[first_index + i as u64, c as u64]),
+                    force_length: None,
+                });
+            }
+        }
+        let order = Self::by_prompt_size(&cand_inputs);
+        let (decoded, _) = self.generator.generate_continuous(
+            &cand_inputs,
+            &requests,
+            &order,
+            &options.decode,
+            &Schedule::continuous(options.batch_size.max(1)),
+        )?;
+        let mut tokens = Vec::with_capacity(inputs.len());
+        let mut scores = vec![None; inputs.len()];
+        if !sampling {
+            tokens.extend(decoded.into_iter().map(|d| d.tokens));
+            if options.score {
+                // Scored in the groups of the static decoder (so scores keep their bits).
+                for group in Self::by_prompt_size(inputs).chunks(options.batch_size.max(1)) {
+                    let gi: Vec<TrajectoryInput> =
+                        group.iter().map(|&i| inputs[i].clone()).collect();
+                    let gt: Vec<Vec<i64>> = group.iter().map(|&i| tokens[i].clone()).collect();
+                    for (&i, s) in group.iter().zip(self.scores(&gi, &gt)?) {
+                        scores[i] = Some(s);
+                    }
+                }
+            }
+            return Ok((tokens, scores));
+        }
+        let critic = options.candidates > 1 || options.score;
+        for (i, (input, cands)) in inputs.iter().zip(decoded.chunks(per_item)).enumerate() {
+            let mut best: Option<(f64, &Vec<i64>)> = None;
+            for cand in cands {
+                let s = if critic {
+                    self.scores(
+                        std::slice::from_ref(input),
+                        std::slice::from_ref(&cand.tokens),
+                    )?[0]
+                } else {
+                    0.0
+                };
+                if best.is_none_or(|b| s > b.0) {
+                    best = Some((s, &cand.tokens));
+                }
+            }
+            let (s, t) = best.expect("at least one candidate");
+            tokens.push(t.clone());
+            if critic {
+                scores[i] = Some(s);
+            }
+        }
+        Ok((tokens, scores))
+    }
+
+    /// Beam search in static batches of `batch_size` items, reranked by the critic when asked.
+    fn generate_beam(
+        &self,
+        inputs: &[TrajectoryInput],
+        options: &GenerateOptions,
+    ) -> Result<Chosen> {
+        let mut tokens: Vec<Vec<i64>> = vec![Vec::new(); inputs.len()];
+        let mut scores: Vec<Option<f64>> = vec![None; inputs.len()];
+        for batch in Self::by_prompt_size(inputs).chunks(options.batch_size.max(1)) {
+            let batch_inputs: Vec<TrajectoryInput> =
+                batch.iter().map(|&i| inputs[i].clone()).collect();
+            let decoded = self.decode(&batch_inputs, &options.decode)?;
+            if options.candidates > 1 {
+                // Rerank each row's n-best list by the critic; ties keep beam order.
+                let (mut owners, mut cands, mut cand_inputs) = (Vec::new(), Vec::new(), Vec::new());
+                for (k, list) in decoded.nbest.iter().enumerate() {
+                    for (_, t) in list.iter().take(options.candidates) {
+                        owners.push(k);
+                        cands.push(t.clone());
+                        cand_inputs.push(batch_inputs[k].clone());
+                    }
+                }
+                let s = self.scores(&cand_inputs, &cands)?;
+                let mut best: Vec<Option<(f64, usize)>> = vec![None; batch.len()];
+                for (c, &k) in owners.iter().enumerate() {
+                    if best[k].is_none_or(|b| s[c] > b.0) {
+                        best[k] = Some((s[c], c));
+                    }
+                }
+                for (k, &i) in batch.iter().enumerate() {
+                    let (score, c) = best[k].expect("every row has a hypothesis");
+                    tokens[i] = cands[c].clone();
+                    scores[i] = Some(score);
+                }
+                continue;
+            }
+            let batch_scores = if options.score {
+                Some(self.scores(&batch_inputs, &decoded.tokens)?)
+            } else {
+                None
+            };
+            for (k, &i) in batch.iter().enumerate() {
+                tokens[i] = decoded.tokens[k].clone();
+                scores[i] = batch_scores.as_ref().map(|s| s[k]);
+            }
+        }
+        Ok((tokens, scores))
+    }
+
     /// Generates one instruction per trajectory. `first_index` is the global index of
     /// `items[0]` (it seeds sampling).
     pub fn generate(
@@ -208,80 +348,10 @@ impl Model {
             ));
         }
         let inputs = self.inputs(conditioning, items, context)?;
-        let sampling = matches!(options.decode.strategy, Strategy::Sample { .. });
-        let mut tokens: Vec<Vec<i64>> = vec![Vec::new(); items.len()];
-        let mut scores: Vec<Option<f64>> = vec![None; items.len()];
-        if sampling {
-            for (i, input) in inputs.iter().enumerate() {
-                let mut best: Option<(f64, Vec<i64>)> = None;
-                for c in 0..options.candidates.max(1) {
-                    let o = DecodeOptions {
-                        seed: mix(options.decode.seed, &[first_index + i as u64, c as u64]),
-                        ..options.decode.clone()
-                    };
-                    let t = self
-                        .decode(std::slice::from_ref(input), &o)?
-                        .tokens
-                        .remove(0);
-                    let s = if options.candidates > 1 || options.score {
-                        self.scores(std::slice::from_ref(input), std::slice::from_ref(&t))?[0]
-                    } else {
-                        0.0
-                    };
-                    if best.as_ref().is_none_or(|b| s > b.0) {
-                        best = Some((s, t));
-                    }
-                }
-                let (s, t) = best.expect("at least one candidate");
-                tokens[i] = t;
-                if options.score || options.candidates > 1 {
-                    scores[i] = Some(s);
-                }
-            }
-        } else {
-            // Group by prompt size so batches pad little; the order inside a chunk is fixed.
-            let mut order: Vec<usize> = (0..items.len()).collect();
-            order.sort_by_key(|&i| (inputs[i].geometry.len() + inputs[i].object_tokens.len(), i));
-            for batch in order.chunks(options.batch_size.max(1)) {
-                let batch_inputs: Vec<TrajectoryInput> =
-                    batch.iter().map(|&i| inputs[i].clone()).collect();
-                let decoded = self.decode(&batch_inputs, &options.decode)?;
-                if options.candidates > 1 {
-                    // Rerank each row's n-best list (beam) by the critic; ties keep beam order.
-                    let (mut owners, mut cands, mut cand_inputs) =
-                        (Vec::new(), Vec::new(), Vec::new());
-                    for (k, list) in decoded.nbest.iter().enumerate() {
-                        for (_, t) in list.iter().take(options.candidates) {
-                            owners.push(k);
-                            cands.push(t.clone());
-                            cand_inputs.push(batch_inputs[k].clone());
-                        }
-                    }
-                    let s = self.scores(&cand_inputs, &cands)?;
-                    let mut best: Vec<Option<(f64, usize)>> = vec![None; batch.len()];
-                    for (c, &k) in owners.iter().enumerate() {
-                        if best[k].is_none_or(|b| s[c] > b.0) {
-                            best[k] = Some((s[c], c));
-                        }
-                    }
-                    for (k, &i) in batch.iter().enumerate() {
-                        let (score, c) = best[k].expect("every row has a hypothesis");
-                        tokens[i] = cands[c].clone();
-                        scores[i] = Some(score);
-                    }
-                    continue;
-                }
-                let batch_scores = if options.score {
-                    Some(self.scores(&batch_inputs, &decoded.tokens)?)
-                } else {
-                    None
-                };
-                for (k, &i) in batch.iter().enumerate() {
-                    tokens[i] = decoded.tokens[k].clone();
-                    scores[i] = batch_scores.as_ref().map(|s| s[k]);
-                }
-            }
-        }
+        let (tokens, scores) = match options.decode.strategy {
+            Strategy::Beam { .. } => self.generate_beam(&inputs, options)?,
+            _ => self.generate_slots(&inputs, first_index, options)?,
+        };
         items
             .iter()
             .zip(tokens)

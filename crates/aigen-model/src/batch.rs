@@ -48,6 +48,20 @@ pub struct TrajectoryInput {
     pub object_tokens: Vec<i64>,
 }
 
+impl TrajectoryInput {
+    /// Prompt positions under `config`, BOS included: the unpadded row [`PrefixBatch::new`]
+    /// builds for this input.
+    pub fn prompt_len(&self, config: &PrefixConfig) -> usize {
+        let per_step = usize::from(config.use_visual) + usize::from(config.use_geometry);
+        let objects = if config.use_objects {
+            self.object_tokens.len()
+        } else {
+            0
+        };
+        self.geometry.len() * per_step + objects + 1
+    }
+}
+
 /// Segment ids: which modality a prefix or text position carries.
 pub const SEGMENT_VISUAL: i64 = 0;
 pub const SEGMENT_OBJECT: i64 = 1;

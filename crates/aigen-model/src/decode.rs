@@ -47,7 +47,7 @@ impl DecodeOptions {
         }
     }
 
-    fn validate(&self) -> Result<()> {
+    pub(crate) fn validate(&self) -> Result<()> {
         if self.max_new_tokens == 0 {
             return Err(ModelError::input("max_new_tokens", "must be at least 1"));
         }
@@ -106,7 +106,7 @@ fn banned_tokens(seq: &[i64], n: usize) -> Vec<i64> {
         .collect()
 }
 
-fn ban(logits: &mut Tensor, seqs: &[Vec<i64>], n: usize) {
+pub(crate) fn ban(logits: &mut Tensor, seqs: &[Vec<i64>], n: usize) {
     let (mut rows, mut toks) = (Vec::new(), Vec::new());
     for (r, s) in seqs.iter().enumerate() {
         for t in banned_tokens(s, n) {
@@ -130,7 +130,7 @@ fn ban(logits: &mut Tensor, seqs: &[Vec<i64>], n: usize) {
     }
 }
 
-fn to_vec_i64(t: &Tensor) -> Vec<i64> {
+pub(crate) fn to_vec_i64(t: &Tensor) -> Vec<i64> {
     Vec::<i64>::try_from(
         t.to_kind(Kind::Int64)
             .to_device(tch::Device::Cpu)
@@ -139,7 +139,7 @@ fn to_vec_i64(t: &Tensor) -> Vec<i64> {
     .unwrap_or_default()
 }
 
-fn to_vec_f64(t: &Tensor) -> Vec<f64> {
+pub(crate) fn to_vec_f64(t: &Tensor) -> Vec<f64> {
     Vec::<f64>::try_from(
         t.to_kind(Kind::Double)
             .to_device(tch::Device::Cpu)
@@ -148,29 +148,27 @@ fn to_vec_f64(t: &Tensor) -> Vec<f64> {
     .unwrap_or_default()
 }
 
-/// Samples one token per row of `probs: (B, V)` (unnormalised allowed) by inverse CDF with `u`.
-fn sample_rows(probs: &Tensor, rng: &mut ChaCha8Rng) -> Tensor {
-    let (b, _) = probs.size2().unwrap_or((1, 1));
-    let u: Vec<f64> = (0..b).map(|_| rng.gen::<f64>()).collect();
+/// Samples one token per row of `probs: (B, V)` (unnormalised allowed) by inverse CDF, row `r`
+/// with the uniform `u[r]`.
+fn sample_rows(probs: &Tensor, u: &[f64]) -> Tensor {
     let probs = probs.to_kind(Kind::Double);
     let cum = probs.cumsum(-1, Kind::Double);
     let total = cum.select(1, -1).unsqueeze(1);
-    let threshold = Tensor::from_slice(&u)
-        .to_device(probs.device())
-        .unsqueeze(1)
-        * &total;
+    let threshold = Tensor::from_slice(u).to_device(probs.device()).unsqueeze(1) * &total;
     let last = probs.size()[1] - 1;
     cum.lt_tensor(&threshold)
         .sum_dim_intlist(-1, false, Kind::Int64)
         .clamp_max(last)
 }
 
-fn sample_step(
+/// One sampled token per row of `logits: (B, V)`, row `r` drawing with `u[r]`; every operation
+/// is row-wise, so a row's token does not depend on the other rows of the batch.
+pub(crate) fn sample_step(
     logits: &Tensor,
     temperature: f64,
     top_k: usize,
     top_p: f64,
-    rng: &mut ChaCha8Rng,
+    u: &[f64],
 ) -> Tensor {
     let v = logits.size()[1];
     let mut l = logits.to_kind(Kind::Float) / temperature;
@@ -185,10 +183,10 @@ fn sample_step(
         let before = sorted.cumsum(-1, Kind::Float) - &sorted;
         let kept = sorted.masked_fill(&before.ge(top_p), 0.0);
         order
-            .gather(1, &sample_rows(&kept, rng).unsqueeze(1), false)
+            .gather(1, &sample_rows(&kept, u).unsqueeze(1), false)
             .squeeze_dim(1)
     } else {
-        sample_rows(&probs, rng)
+        sample_rows(&probs, u)
     }
 }
 
@@ -280,7 +278,10 @@ pub fn decode(
                         temperature,
                         top_k,
                         top_p,
-                    } => sample_step(&logits, temperature, top_k, top_p, &mut rng),
+                    } => {
+                        let u: Vec<f64> = (0..b).map(|_| rng.gen::<f64>()).collect();
+                        sample_step(&logits, temperature, top_k, top_p, &u)
+                    }
                     _ => logits.argmax(-1, false),
                 };
                 let logp = logits

@@ -3,7 +3,9 @@
 //! text positions; decoding lives in [`crate::decode`].
 
 use crate::batch::{positions_from_mask, PrefixTensors, TextBatch};
+use crate::batch::{PrefixBatch, TrajectoryInput};
 use crate::config::Gpt2Config;
+use crate::continuous::{decode_continuous, Item, Request, Schedule, Stats};
 use crate::decode::{decode, DecodeOptions, DecodeStart, Decoded};
 use crate::error::{ModelError, Result};
 use crate::gpt2::{Gpt2Input, Gpt2Model, GrowingCache};
@@ -278,5 +280,47 @@ impl Generator {
         };
         let embed = |ids: &Tensor| self.prefix.embed_text(ids, &self.lm.wte);
         decode(&self.lm, &start, &embed, self.config.eos_token_id, options)
+    }
+
+    /// Decodes `requests[i]` for `inputs[i]` by continuous batching ([`crate::continuous`]):
+    /// prompts are built and prefilled group by group as slots free up, in `order`.
+    pub fn generate_continuous(
+        &self,
+        inputs: &[TrajectoryInput],
+        requests: &[Request],
+        order: &[usize],
+        options: &DecodeOptions,
+        schedule: &Schedule,
+    ) -> Result<(Vec<Item>, Stats)> {
+        if inputs.len() != requests.len() {
+            return Err(ModelError::input(
+                "requests",
+                format!("{} requests for {} inputs", requests.len(), inputs.len()),
+            ));
+        }
+        let _guard = tch::no_grad_guard();
+        let vocab = self.config.gpt2.vocab_size;
+        let device = self.device();
+        let mut prompt = |group: &[usize]| -> Result<DecodeStart> {
+            let batch: Vec<TrajectoryInput> = group.iter().map(|&i| inputs[i].clone()).collect();
+            let prefix = PrefixBatch::new(&batch, &self.config.prefix, vocab)?.to_device(device);
+            let (embeds, mask, positions) = self.prefix_state(&prefix)?;
+            Ok(DecodeStart {
+                embeds,
+                mask,
+                positions,
+            })
+        };
+        let embed = |ids: &Tensor| self.prefix.embed_text(ids, &self.lm.wte);
+        decode_continuous(
+            &self.lm,
+            requests,
+            order,
+            &mut prompt,
+            &embed,
+            self.config.eos_token_id,
+            options,
+            schedule,
+        )
     }
 }

@@ -88,6 +88,127 @@ impl KvCache {
     }
 }
 
+/// Keys and values of `rows` independent sequences, each at its own length: the cache of
+/// continuous batching ([`crate::continuous`]). A row is filled by [`Self::admit`] (a prompt
+/// prefilled elsewhere) and then grows by one position per [`Gpt2Model::forward_slots`]; a
+/// finished row is simply admitted over, so the others never wait for it.
+#[derive(Debug)]
+pub struct SlotCache {
+    keys: Vec<Tensor>,
+    values: Vec<Tensor>,
+    /// `(rows, capacity)` bool, true where the column holds a key of the row's sequence.
+    valid: Tensor,
+    /// Per row, the column its next position is written to.
+    lens: Vec<i64>,
+    capacity: i64,
+}
+
+impl SlotCache {
+    /// Allocates `(rows, nh, capacity, hd)` per layer on `device` in `kind`.
+    pub fn new(cfg: &Gpt2Config, rows: i64, capacity: i64, kind: Kind, device: Device) -> Self {
+        let hd = cfg.n_embd / cfg.n_head;
+        let shape = [rows, cfg.n_head, capacity, hd];
+        let layers = cfg.n_layer as usize;
+        SlotCache {
+            keys: (0..layers)
+                .map(|_| Tensor::zeros(shape, (kind, device)))
+                .collect(),
+            values: (0..layers)
+                .map(|_| Tensor::zeros(shape, (kind, device)))
+                .collect(),
+            valid: Tensor::zeros([rows, capacity], (Kind::Bool, device)),
+            lens: vec![0; rows as usize],
+            capacity,
+        }
+    }
+
+    pub fn rows(&self) -> i64 {
+        self.lens.len() as i64
+    }
+
+    pub fn capacity(&self) -> i64 {
+        self.capacity
+    }
+
+    /// Columns in use by the longest row.
+    pub fn width(&self) -> i64 {
+        self.lens.iter().copied().max().unwrap_or(0)
+    }
+
+    /// Copies a prefilled group into `rows`: `prompt` holds `rows.len()` sequences of its
+    /// capacity (left-padded prompts, `mask: (k, P)` 1 = real), which become columns `0..P`.
+    pub fn admit(&mut self, rows: &[i64], prompt: &KvCache, mask: &Tensor) -> Result<()> {
+        let p = prompt.len;
+        if p > self.capacity || prompt.batch() != rows.len() as i64 {
+            return Err(ModelError::input(
+                "slot_cache",
+                format!(
+                    "{} prompts of {p} positions do not fit {} rows of capacity {}",
+                    prompt.batch(),
+                    rows.len(),
+                    self.capacity
+                ),
+            ));
+        }
+        let device = self.valid.device();
+        let index = Tensor::from_slice(rows).to_device(device);
+        for (dst, src) in self
+            .keys
+            .iter_mut()
+            .zip(&prompt.keys)
+            .chain(self.values.iter_mut().zip(&prompt.values))
+        {
+            let _ = dst
+                .narrow(2, 0, p)
+                .index_copy_(0, &index, &src.narrow(2, 0, p));
+        }
+        let row_valid = Tensor::zeros([rows.len() as i64, self.capacity], (Kind::Bool, device));
+        row_valid.narrow(1, 0, p).copy_(&mask.to_kind(Kind::Bool));
+        let _ = self.valid.index_copy_(0, &index, &row_valid);
+        for &r in rows {
+            self.lens[r as usize] = p;
+        }
+        Ok(())
+    }
+
+    /// Keeps rows `keep` (in that order), e.g. once fewer rows are busy than allocated.
+    pub fn keep(&mut self, keep: &[i64]) {
+        let index = Tensor::from_slice(keep).to_device(self.valid.device());
+        for t in self.keys.iter_mut().chain(self.values.iter_mut()) {
+            *t = t.index_select(0, &index);
+        }
+        self.valid = self.valid.index_select(0, &index);
+        self.lens = keep.iter().map(|&r| self.lens[r as usize]).collect();
+    }
+
+    /// Reserves each row's next column (`advance[r]`: whether row `r` keeps it; a row that
+    /// does not, an idle one, writes scratch there and reuses the column next time). Returns
+    /// the write columns `(rows,)` and the key mask `(rows, 1, 1, width)`.
+    fn step(&mut self, advance: &[bool]) -> Result<(Tensor, Tensor)> {
+        if self.width() >= self.capacity {
+            return Err(ModelError::input(
+                "slot_cache",
+                format!("a row reached the capacity of {} positions", self.capacity),
+            ));
+        }
+        let device = self.valid.device();
+        let cols = Tensor::from_slice(&self.lens).to_device(device);
+        let rows = Tensor::arange(self.rows(), (Kind::Int64, device));
+        let idx = [Some(rows), Some(cols.shallow_clone())];
+        let _ = self
+            .valid
+            .index_put_(&idx, &Tensor::from(true).to_device(device), false);
+        let width = self.width() + 1;
+        let mask = self.valid.narrow(1, 0, width).unsqueeze(1).unsqueeze(1);
+        for (len, &keep) in self.lens.iter_mut().zip(advance) {
+            if keep {
+                *len += 1;
+            }
+        }
+        Ok((cols, mask))
+    }
+}
+
 /// Keys and values grown by concatenation, one entry per layer: each step allocates anew, so
 /// unlike [`KvCache`] nothing is written in place and autograd can run through it (the
 /// differentiable rollouts of adversarial training).
@@ -122,6 +243,8 @@ enum Cache<'a> {
     None,
     Fixed(&'a mut Tensor, &'a mut Tensor, i64),
     Growing(&'a mut Option<(Tensor, Tensor)>),
+    /// One new position per row, written at each row's own column; attention over `width`.
+    Slots(&'a mut Tensor, &'a mut Tensor, &'a Tensor, i64),
 }
 
 #[derive(Debug)]
@@ -157,6 +280,13 @@ impl Attention {
                 let keys = kc.narrow(2, 0, past + t);
                 let values = vc.narrow(2, 0, past + t);
                 mask.attend(&q, &keys, &values, p)
+            }
+            Cache::Slots(kc, vc, cols, width) => {
+                let rows = Tensor::arange(kc.size()[0], (Kind::Int64, kc.device()));
+                let idx = [Some(rows), None, Some(cols.shallow_clone())];
+                let _ = kc.index_put_(&idx, &k.squeeze_dim(2), false);
+                let _ = vc.index_put_(&idx, &v.squeeze_dim(2), false);
+                mask.attend(&q, &kc.narrow(2, 0, width), &vc.narrow(2, 0, width), p)
             }
         };
         self.c_proj
@@ -335,6 +465,40 @@ impl Gpt2Model {
                 }
                 cache.len += t;
             }
+        }
+        Ok(self.ln_f.forward(&x))
+    }
+
+    /// One new position for every row of a [`SlotCache`], each at its own length: `embeds:
+    /// (R, 1, H)`, `position_ids: (R, 1)` -> `(R, 1, H)`. `advance[r]` says whether row `r`
+    /// keeps the position (an idle row computes on scratch, which the next occupant's
+    /// [`SlotCache::admit`] overwrites). A row's result equals [`Self::forward`] over its own
+    /// sequence alone.
+    pub fn forward_slots(
+        &self,
+        input: &Gpt2Input,
+        cache: &mut SlotCache,
+        advance: &[bool],
+    ) -> Result<Tensor> {
+        let (b, t) = self.check_input(input)?;
+        if t != 1 || b != cache.rows() || advance.len() as i64 != b {
+            return Err(ModelError::input(
+                "slot_cache",
+                format!(
+                    "one position per row expected: input ({b}, {t}), {} rows, {} flags",
+                    cache.rows(),
+                    advance.len()
+                ),
+            ));
+        }
+        let (cols, key_mask) = cache.step(advance)?;
+        let width = key_mask.size()[3];
+        let mask = AttnMask::Explicit(key_mask);
+        let positions = Tensor::embedding(&self.wpe, input.position_ids, -1, false, false);
+        let mut x = input.embeds + positions;
+        for (i, block) in self.blocks.iter().enumerate() {
+            let (k, v) = (&mut cache.keys[i], &mut cache.values[i]);
+            x = block.forward(&x, &mask, Cache::Slots(k, v, &cols, width), false);
         }
         Ok(self.ln_f.forward(&x))
     }

@@ -602,6 +602,171 @@ mod decoding {
         );
     }
 
+    /// Items of varied prompt lengths for the continuous-batching tests.
+    fn varied() -> Vec<TrajectoryInput> {
+        (0..11)
+            .map(|i| {
+                trajectory(
+                    1 + i % 4,
+                    (0..(i * 7) % 6).map(|k| 2 + k as i64).collect(),
+                    i as f32 * 0.7,
+                )
+            })
+            .collect()
+    }
+
+    fn requests(
+        g: &Generator,
+        xs: &[TrajectoryInput],
+        seed: u64,
+    ) -> Vec<aigen_model::continuous::Request> {
+        xs.iter()
+            .enumerate()
+            .map(|(i, x)| aigen_model::continuous::Request {
+                prompt_len: x.prompt_len(&g.config.prefix),
+                seed: seed + i as u64,
+                force_length: None,
+            })
+            .collect()
+    }
+
+    /// Continuous batching gives every item the tokens of the static decoder, whatever the slot
+    /// count, the admission order and the schedule; sampling gives each item the draw it gets
+    /// decoded alone with its own seed.
+    #[test]
+    fn continuous_batching_equals_static_decoding_for_any_slots_and_order() {
+        use aigen_model::continuous::Schedule;
+        let g = generator();
+        let xs = varied();
+        let n = xs.len();
+        let greedy = DecodeOptions {
+            no_repeat_ngram: 2,
+            ..DecodeOptions::greedy(12)
+        };
+        let mut want = Vec::new();
+        for chunk in xs.chunks(4) {
+            want.extend(g.generate(&batch(&g, chunk), &greedy).unwrap().tokens);
+        }
+        assert!(
+            want.iter()
+                .map(Vec::len)
+                .collect::<std::collections::BTreeSet<_>>()
+                .len()
+                > 2,
+            "degenerate: {want:?}"
+        );
+        let forward: Vec<usize> = (0..n).collect();
+        let backward: Vec<usize> = (0..n).rev().collect();
+        let reqs = requests(&g, &xs, 0);
+        for slots in [1, 3, 5, n, 2 * n] {
+            for order in [&forward, &backward] {
+                for schedule in [
+                    Schedule::continuous(slots),
+                    Schedule::static_batches(slots),
+                    Schedule {
+                        admit_at: 1,
+                        ..Schedule::continuous(slots)
+                    },
+                ] {
+                    let (items, stats) = g
+                        .generate_continuous(&xs, &reqs, order, &greedy, &schedule)
+                        .unwrap();
+                    let got: Vec<Vec<i64>> = items.iter().map(|i| i.tokens.clone()).collect();
+                    assert_eq!(got, want, "slots {slots}, {schedule:?}");
+                    let useful: usize = want.iter().map(|t| (t.len() + 1).min(12)).sum();
+                    assert_eq!(stats.useful_row_steps, useful);
+                }
+            }
+        }
+        let sampling = DecodeOptions {
+            strategy: Strategy::Sample {
+                temperature: 1.2,
+                top_k: 20,
+                top_p: 0.9,
+            },
+            max_new_tokens: 12,
+            no_repeat_ngram: 0,
+            seed: 0,
+        };
+        let reqs = requests(&g, &xs, 40);
+        let alone: Vec<(Vec<i64>, f64)> = xs
+            .iter()
+            .zip(&reqs)
+            .map(|(x, r)| {
+                let d = g
+                    .generate(
+                        &batch(&g, std::slice::from_ref(x)),
+                        &DecodeOptions {
+                            seed: r.seed,
+                            ..sampling.clone()
+                        },
+                    )
+                    .unwrap();
+                (d.tokens[0].clone(), d.scores[0])
+            })
+            .collect();
+        for slots in [1, 4, n] {
+            let (items, _) = g
+                .generate_continuous(
+                    &xs,
+                    &reqs,
+                    &backward,
+                    &sampling,
+                    &Schedule::continuous(slots),
+                )
+                .unwrap();
+            for (i, (item, (tokens, score))) in items.iter().zip(&alone).enumerate() {
+                assert_eq!(&item.tokens, tokens, "item {i}, slots {slots}");
+                assert!(
+                    (item.score - score).abs() < 1e-4,
+                    "item {i}: {} vs {score}",
+                    item.score
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn continuous_batching_forces_lengths_and_rejects_bad_requests() {
+        use aigen_model::continuous::Schedule;
+        let g = generator();
+        let xs = varied();
+        let mut reqs = requests(&g, &xs, 0);
+        for (i, r) in reqs.iter_mut().enumerate() {
+            r.force_length = Some(i % 7);
+        }
+        let order: Vec<usize> = (0..xs.len()).collect();
+        let opts = DecodeOptions::greedy(5);
+        let (items, _) = g
+            .generate_continuous(&xs, &reqs, &order, &opts, &Schedule::continuous(4))
+            .unwrap();
+        for (i, item) in items.iter().enumerate() {
+            assert_eq!(item.tokens.len(), (i % 7).min(5), "item {i}");
+            assert!(!item.tokens.contains(&g.config.eos_token_id));
+        }
+        let err =
+            |reqs: &[aigen_model::continuous::Request], order: &[usize], opts: &DecodeOptions| {
+                g.generate_continuous(&xs, reqs, order, opts, &Schedule::continuous(4))
+                    .unwrap_err()
+                    .to_string()
+            };
+        let beam = DecodeOptions {
+            strategy: Strategy::Beam {
+                width: 2,
+                length_penalty: 1.0,
+            },
+            ..opts.clone()
+        };
+        assert!(err(&reqs, &order, &beam).contains("beam"));
+        assert!(err(&reqs, &order[1..], &opts).contains("permutation"));
+        let mut dup = order.clone();
+        dup[0] = 1;
+        assert!(err(&reqs, &dup, &opts).contains("permutation"));
+        let mut wrong = reqs.clone();
+        wrong[3].prompt_len += 1;
+        assert!(err(&wrong, &order, &opts).contains("item 3"));
+    }
+
     #[test]
     fn no_repeat_ngram_forbids_repeated_bigrams() {
         let g = generator();
