@@ -11,7 +11,9 @@ Export directory (written by aigen):
   DIR/hf/{config.json,model.safetensors}  GPT2LMHeadModel (tied LM head), loaded with from_pretrained
   DIR/prompts.safetensors  embeds f32 (N, Pmax, H) prompt embeddings before wpe, right-padded;
                            prompt_len i64 (N,); new_tokens i64 (N,): forced tokens before EOS, -1 = free
-  DIR/meta.json            {"eos_token_id", "max_new_tokens", "n_items"}
+  DIR/meta.json            {"eos_token_id", "max_new_tokens", "no_repeat_ngram", "n_items"}
+  (hf/ is untied: its input table is aigen's wte + the text segment embedding, its lm_head aigen's
+  wte, so HF computes exactly aigen's decoder; no_repeat_ngram goes to no_repeat_ngram_size)
   DIR/aigen_tokens.jsonl   optional, {"i": i, "tokens": [ids before EOS]} per item (for --compare)
 
 Batching as aigen's static path: item indices sorted by (prompt_len, index), consecutive chunks of
@@ -45,6 +47,7 @@ computes (max over its rows of steps) x rows-in-batch row-steps; forced_violatio
 batches including building the padded tensors, after one untimed warm-up batch (the first one).
 """
 import argparse
+import warnings
 import json
 import resource
 import time
@@ -99,6 +102,7 @@ def main():
     torch.set_num_threads(a.threads)
     hf_logging.set_verbosity_error()
     hf_logging.disable_progress_bar()
+    warnings.filterwarnings("ignore", message=".*no_repeat_ngram_size.*")
 
     meta = json.loads((a.export / "meta.json").read_text())
     eos, max_new = int(meta["eos_token_id"]), int(meta["max_new_tokens"])
@@ -127,6 +131,7 @@ def main():
         proc = ForcedLength(new_tokens[idx], eos)
         return model.generate(inputs_embeds=x, attention_mask=mask, max_new_tokens=max_new, do_sample=False,
                               num_beams=1, eos_token_id=eos, pad_token_id=eos,
+                              no_repeat_ngram_size=int(meta.get("no_repeat_ngram", 0)),
                               logits_processor=LogitsProcessorList([proc]))
 
     with torch.inference_mode():

@@ -1300,3 +1300,169 @@ fn follower_trains_walks_and_scores_instructions_on_the_demo_world() {
     assert!(out.status.success(), "{}", text(&out.stderr));
     assert!(run.join("plots/follower.svg").exists());
 }
+
+/// Continuous batching: the output of `aigen generate` does not depend on the batch size (the
+/// slot count) or the chunking, greedy or sampled; `aigen bench generate` runs the same decoder
+/// with either schedule to the same tokens and refuses bad input as `aigen generate` does.
+#[cfg(feature = "model")]
+#[test]
+fn generate_output_is_independent_of_batch_size_and_bench_generate_agrees() {
+    let dir = tempfile::tempdir().unwrap();
+    demo(dir.path());
+    let model = tiny_model(dir.path());
+    let input = dir.path().join("REVERIE/REVERIE_train.json");
+    let root = dir.path().to_str().unwrap().to_owned();
+    let run = |name: &str, extra: &[&str]| -> Vec<u8> {
+        let out = dir.path().join(name);
+        let mut a = generate_args(&model, &input, &root, &out);
+        a.extend(extra.iter().map(|s| s.to_string()));
+        let o = aigen(&a.iter().map(String::as_str).collect::<Vec<_>>());
+        assert!(o.status.success(), "{name}: {}", text(&o.stderr));
+        std::fs::read(&out).unwrap()
+    };
+    for (strategy, extra) in [
+        ("greedy", vec![]),
+        (
+            "sample",
+            vec!["--top-p", "0.9", "--temperature", "1.3", "--seed", "5"],
+        ),
+    ] {
+        let with = |batch: &str, chunk: &str| {
+            let mut a = vec![
+                "--strategy",
+                strategy,
+                "--batch-size",
+                batch,
+                "--chunk-size",
+                chunk,
+            ];
+            a.extend(extra.iter().copied());
+            run(&format!("{strategy}-{batch}-{chunk}.jsonl"), &a)
+        };
+        let want = with("1", "256");
+        assert_eq!(String::from_utf8_lossy(&want).lines().count(), 12);
+        for (batch, chunk) in [("3", "256"), ("5", "4"), ("64", "7")] {
+            assert!(
+                with(batch, chunk) == want,
+                "{strategy}: --batch-size {batch} --chunk-size {chunk} changed the output"
+            );
+        }
+    }
+
+    let bench = |extra: &[&str]| {
+        let mut a = vec![
+            "bench",
+            "generate",
+            "--model",
+            model.to_str().unwrap(),
+            "--input",
+            input.to_str().unwrap(),
+            "--data-root",
+            &root,
+            "--threads",
+            "1",
+        ];
+        a.extend(extra);
+        aigen(&a)
+    };
+    let mut tokens = Vec::new();
+    for schedule in ["static", "continuous"] {
+        let export = dir.path().join(format!("export-{schedule}"));
+        let o = bench(&[
+            "--batch",
+            "4",
+            "--schedule",
+            schedule,
+            "--export",
+            export.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        let r: serde_json::Value = serde_json::from_str(text(&o.stdout).trim()).unwrap();
+        assert_eq!(r["items"], 12);
+        assert!(r["trajectories_per_s"].as_f64().unwrap() > 0.0);
+        for f in [
+            "hf/config.json",
+            "hf/model.safetensors",
+            "prompts.safetensors",
+            "meta.json",
+        ] {
+            assert!(export.join(f).exists(), "{f}");
+        }
+        tokens.push(std::fs::read_to_string(export.join("aigen_tokens.jsonl")).unwrap());
+    }
+    assert_eq!(
+        tokens[0], tokens[1],
+        "static and continuous schedules disagree"
+    );
+    let o = bench(&["--batch", "3", "--random-weights", "model", "--items", "30"]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let r: serde_json::Value = serde_json::from_str(text(&o.stdout).trim()).unwrap();
+    assert_eq!(
+        (r["items"].as_u64(), r["lengths"].as_str()),
+        (Some(30), Some("human (forced)"))
+    );
+
+    // Bad input: the errors aigen generate gives.
+    let o = bench(&["--batch", "0"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(text(&o.stderr).contains("--batch"), "{}", text(&o.stderr));
+    let empty = dir.path().join("empty.json");
+    std::fs::write(&empty, "[]").unwrap();
+    let mut a = vec![
+        "bench",
+        "generate",
+        "--model",
+        model.to_str().unwrap(),
+        "--input",
+    ];
+    a.extend([empty.to_str().unwrap(), "--data-root", &root]);
+    let o = aigen(&a);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        text(&o.stderr).contains("empty.json"),
+        "{}",
+        text(&o.stderr)
+    );
+    let hollow = dir.path().join("hollow");
+    std::fs::create_dir_all(&hollow).unwrap();
+    for f in std::fs::read_dir(&model).unwrap() {
+        let f = f.unwrap();
+        if f.file_type().unwrap().is_file() && f.file_name() != "model.safetensors" {
+            std::fs::copy(f.path(), hollow.join(f.file_name())).unwrap();
+        }
+    }
+    let mut a = vec![
+        "bench",
+        "generate",
+        "--model",
+        hollow.to_str().unwrap(),
+        "--input",
+    ];
+    a.extend([input.to_str().unwrap(), "--data-root", &root]);
+    let o = aigen(&a);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        text(&o.stderr).contains("model.safetensors"),
+        "{}",
+        text(&o.stderr)
+    );
+
+    // --dtype: bf16 where the CPU has it (recorded in the provenance), else a clear refusal.
+    let out = dir.path().join("bf16.jsonl");
+    let mut a = generate_args(&model, &input, &root, &out);
+    a.extend(["--dtype".into(), "bf16".into()]);
+    let o = aigen(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    if aigen_model::device::has_fast_bf16(tch::Device::Cpu) {
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        let prov = std::fs::read_to_string(dir.path().join("bf16.jsonl.provenance.json")).unwrap();
+        assert!(prov.contains("\"dtype\": \"bf16\""), "{prov}");
+    } else {
+        assert_eq!(o.status.code(), Some(2));
+        assert!(text(&o.stderr).contains("AMX"), "{}", text(&o.stderr));
+    }
+    let mut a = generate_args(&model, &input, &root, &dir.path().join("x.jsonl"));
+    a.extend(["--dtype".into(), "fp8".into()]);
+    let o = aigen(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(o.status.code(), Some(2));
+    assert!(text(&o.stderr).contains("fp8"), "{}", text(&o.stderr));
+}

@@ -102,12 +102,23 @@ pub struct Provenance {
     pub candidates: usize,
     pub min_score: Option<f64>,
     pub chunk_size: usize,
+    /// The generator's number format at inference (absent = f32, as before it was recorded).
+    #[serde(default = "f32_name", skip_serializing_if = "is_f32")]
+    pub dtype: String,
     /// Instructions dropped by `min_score` (written by [`merge`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub dropped_below_min_score: Option<usize>,
     /// Trajectories for which the model produced no tokens (written by [`merge`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub empty_instructions: Option<usize>,
+}
+
+fn f32_name() -> String {
+    "f32".into()
+}
+
+fn is_f32(name: &str) -> bool {
+    name == "f32"
 }
 
 impl Provenance {
@@ -193,6 +204,7 @@ impl<'m> Job<'m> {
             candidates: g.candidates,
             min_score: settings.min_score,
             chunk_size: settings.chunk_size,
+            dtype: model.dtype().name().into(),
             dropped_below_min_score: None,
             empty_instructions: None,
         };
@@ -366,6 +378,7 @@ mod tests {
             candidates: 1,
             min_score,
             chunk_size: 2,
+            dtype: "f32".into(),
             dropped_below_min_score: None,
             empty_instructions: None,
         };

@@ -15,8 +15,9 @@ use aigen_data::digest::sha256_file;
 use aigen_data::export::GeneratedInstruction;
 use aigen_data::sample::Trajectory;
 use aigen_model::batch::{PrefixBatch, TrajectoryInput};
-use aigen_model::continuous::{Request, Schedule};
+use aigen_model::continuous::{Item, Request, Schedule};
 use aigen_model::decode::{DecodeOptions, Decoded, Strategy};
+use aigen_model::device::InferDtype;
 use aigen_model::discriminator::{Discriminator, Instruction};
 use aigen_model::generator::Generator;
 use aigen_model::model_dir;
@@ -40,6 +41,7 @@ pub struct Model {
     /// SHA-256 of the generator weights (provenance).
     pub weights_sha256: String,
     device: Device,
+    dtype: InferDtype,
 }
 
 /// How to decode and what to do with the critic.
@@ -53,6 +55,53 @@ pub struct GenerateOptions {
     /// samples (sampling), or the best this many of the beam's n-best list (beam search, at most
     /// the beam width). 1 = no reranking.
     pub candidates: usize,
+}
+
+/// The order greedy decoding and scoring take items in: by prompt size, then index, so groups
+/// pad little; fixed for a chunk whatever the batch size.
+fn by_prompt_size(inputs: &[TrajectoryInput]) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..inputs.len()).collect();
+    order.sort_by_key(|&i| (inputs[i].geometry.len() + inputs[i].object_tokens.len(), i));
+    order
+}
+
+/// Greedy or sampled decoding of `inputs` by continuous batching over `slots` rows, the
+/// decoding `aigen generate` runs, for any holder of a generator (the trainer's validation
+/// too). Sampling gives item `i` `per_item` candidates, candidate `c` drawn from its own stream
+/// `mix(seed, first_index + i, c)`; the result lists them item by item.
+pub fn decode_inputs(
+    generator: &Generator,
+    inputs: &[TrajectoryInput],
+    first_index: u64,
+    decode: &DecodeOptions,
+    slots: usize,
+    per_item: usize,
+) -> Result<Vec<Item>> {
+    let config = &generator.config.prefix;
+    let mut cand_inputs = Vec::with_capacity(inputs.len() * per_item);
+    let mut requests = Vec::with_capacity(inputs.len() * per_item);
+    for (i, input) in inputs.iter().enumerate() {
+        for c in 0..per_item {
+            cand_inputs.push(input.clone());
+            requests.push(Request {
+                prompt_len: input.prompt_len(config),
+                seed: mix(decode.seed, &[first_index + i as u64, c as u64]),
+                force_length: None,
+            });
+        }
+    }
+    if cand_inputs.is_empty() {
+        return Ok(Vec::new());
+    }
+    let order = by_prompt_size(&cand_inputs);
+    let (decoded, _) = generator.generate_continuous(
+        &cand_inputs,
+        &requests,
+        &order,
+        decode,
+        &Schedule::continuous(slots.max(1)),
+    )?;
+    Ok(decoded)
 }
 
 /// The `[prefix]` table of a model directory's `train_config.toml`.
@@ -118,7 +167,25 @@ impl Model {
             tokenizer,
             prefix,
             device,
+            dtype: InferDtype::F32,
         })
+    }
+
+    /// Casts the generator (weights, hence prompts and KV cache) to `dtype`; the discriminator
+    /// stays f32, so scores do not change with it.
+    pub fn set_dtype(&mut self, dtype: InferDtype) {
+        if dtype == self.dtype {
+            return;
+        }
+        match dtype {
+            InferDtype::F32 => self.generator.vs.float(),
+            InferDtype::Bf16 => self.generator.vs.bfloat16(),
+        }
+        self.dtype = dtype;
+    }
+
+    pub fn dtype(&self) -> InferDtype {
+        self.dtype
     }
 
     /// The prompt of each trajectory.
@@ -196,12 +263,8 @@ impl Model {
         Ok(scores)
     }
 
-    /// The order greedy decoding and scoring take items in: by prompt size, then index, so
-    /// groups pad little; fixed for a chunk whatever the batch size.
     fn by_prompt_size(inputs: &[TrajectoryInput]) -> Vec<usize> {
-        let mut order: Vec<usize> = (0..inputs.len()).collect();
-        order.sort_by_key(|&i| (inputs[i].geometry.len() + inputs[i].object_tokens.len(), i));
-        order
+        by_prompt_size(inputs)
     }
 
     /// Greedy decoding and sampling by continuous batching (`batch_size` rows at a time).
@@ -219,26 +282,13 @@ impl Model {
         } else {
             1
         };
-        let config = &self.generator.config.prefix;
-        let mut cand_inputs = Vec::with_capacity(inputs.len() * per_item);
-        let mut requests = Vec::with_capacity(inputs.len() * per_item);
-        for (i, input) in inputs.iter().enumerate() {
-            for c in 0..per_item {
-                cand_inputs.push(input.clone());
-                requests.push(Request {
-                    prompt_len: input.prompt_len(config),
-                    seed: mix(options.decode.seed, &[first_index + i as u64, c as u64]),
-                    force_length: None,
-                });
-            }
-        }
-        let order = Self::by_prompt_size(&cand_inputs);
-        let (decoded, _) = self.generator.generate_continuous(
-            &cand_inputs,
-            &requests,
-            &order,
+        let decoded = decode_inputs(
+            &self.generator,
+            inputs,
+            first_index,
             &options.decode,
-            &Schedule::continuous(options.batch_size.max(1)),
+            options.batch_size,
+            per_item,
         )?;
         let mut tokens = Vec::with_capacity(inputs.len());
         let mut scores = vec![None; inputs.len()];

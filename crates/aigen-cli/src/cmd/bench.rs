@@ -19,6 +19,10 @@ pub enum BenchCommand {
     /// Seconds per MLE training step (forward over prefix + instruction, cross-entropy on the
     /// instruction, backward, clipping, Adam), random weights and inputs.
     Train(TrainArgs),
+    /// The real bulk job: trajectories/s of `aigen generate`'s decoding on prompts built from an
+    /// annotation file (continuous or static batches, f32 or bf16), beside
+    /// scripts/bench/generate_hf.py.
+    Generate(super::bench_generate::GenerateBenchArgs),
 }
 
 /// What both benchmarks share: the GPT-2's size and where and how it runs.
@@ -100,6 +104,7 @@ pub fn run(c: BenchCommand) -> anyhow::Result<Outcome> {
     match c {
         BenchCommand::Decode(a) => decode(a),
         BenchCommand::Train(a) => train(a),
+        BenchCommand::Generate(a) => super::bench_generate::run(a),
     }
 }
 
@@ -115,7 +120,7 @@ pub(crate) fn parse_device(s: &str) -> anyhow::Result<Device> {
 }
 
 /// Peak resident memory of this process so far (VmHWM), bytes.
-fn peak_rss_bytes() -> Option<u64> {
+pub(crate) fn peak_rss_bytes() -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
     let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
     let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;

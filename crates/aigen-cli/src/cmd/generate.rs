@@ -88,6 +88,11 @@ pub struct Args {
     /// `cpu`, `cuda`, `cuda:N` or `mps`.
     #[arg(long, default_value = "cpu")]
     pub device: String,
+    /// The generator's weights and KV cache: `f32`, `bf16` (CPUs with AMX-BF16 or
+    /// AVX512-BF16, and GPUs) or `auto` (bf16 where the device has it). Logits, softmax and
+    /// sampling stay f32; the discriminator stays f32.
+    #[arg(long, default_value = "f32")]
+    pub dtype: String,
 }
 
 #[derive(clap::Args)]
@@ -100,7 +105,7 @@ pub struct MergeArgs {
 }
 
 /// Trajectories of an annotation file (full paths needed) or of a JSON-lines file.
-fn load_trajectories(
+pub(crate) fn load_trajectories(
     path: &Path,
     objects: Option<&ObjectTable>,
 ) -> anyhow::Result<Vec<Trajectory>> {
@@ -210,7 +215,9 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     };
     settings.validate()?;
     let device = aigen_model::device::open_device(&args.device)?;
-    let model = Model::load(&args.model, device, settings.needs_discriminator())?;
+    let dtype = aigen_model::device::InferDtype::parse(&args.dtype, device)?;
+    let mut model = Model::load(&args.model, device, settings.needs_discriminator())?;
+    model.set_dtype(dtype);
     let prefix = model.prefix.clone();
     let connectivity = args.data.connectivity_dir()?;
     let objects = match args.data.bboxes_path() {

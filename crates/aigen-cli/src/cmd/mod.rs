@@ -3,6 +3,8 @@
 
 #[cfg(feature = "model")]
 pub mod bench;
+#[cfg(feature = "model")]
+pub mod bench_generate;
 pub mod data;
 pub mod demo;
 pub mod eval;

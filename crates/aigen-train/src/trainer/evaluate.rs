@@ -1,4 +1,5 @@
-//! Validation: greedy decoding of the validation split (with the decoder users run), scored by
+//! Validation: greedy decoding of the validation split (`aigen_infer::model::decode_inputs`,
+//! the decoder `aigen generate` runs), scored by
 //! the metrics crate; the record is what the best-model choice and the curves read.
 
 use super::{Observer, Trainer};
@@ -18,14 +19,18 @@ impl Trainer {
             no_repeat_ngram: self.config.eval.no_repeat_ngram,
             ..DecodeOptions::greedy(self.config.eval.max_new_tokens)
         };
+        let inputs: Vec<TrajectoryInput> = items.iter().map(|i| i.input.clone()).collect();
+        let decoded = aigen_infer::model::decode_inputs(
+            &self.generator,
+            &inputs,
+            0,
+            &opts,
+            self.config.eval.batch_size,
+            1,
+        )?;
         let mut out = Vec::with_capacity(items.len());
-        for chunk in items.chunks(self.config.eval.batch_size) {
-            let inputs: Vec<TrajectoryInput> = chunk.iter().map(|i| i.input.clone()).collect();
-            let prefix = self.prefix(&inputs, &self.generator.config.prefix)?;
-            let decoded = self.generator.generate(&prefix, &opts)?;
-            for tokens in decoded.tokens {
-                out.push(self.data.tokenizer.decode(&tokens)?.trim().to_owned());
-            }
+        for item in decoded {
+            out.push(self.data.tokenizer.decode(&item.tokens)?.trim().to_owned());
         }
         Ok(out)
     }
