@@ -87,6 +87,7 @@ def main():
     if a.mode == "decode":
         per_step = run_matmuls(a, kind, a.batch, a.batch)
         print(json.dumps({"impl": "matmuls only (torch)", "dtype": a.dtype, "batch": a.batch,
+                          "layers": a.layers, "hidden": a.hidden, "vocab": a.vocab,
                           "threads": a.threads, "ms_per_step": per_step * 1e3,
                           "tokens_per_s_ceiling": a.batch / per_step}))
     elif a.mode == "prefill":
@@ -94,6 +95,7 @@ def main():
         per = run_matmuls(a, kind, rows, a.batch)
         flops = 2 * rows * 12 * h * h * a.layers + 2 * a.batch * h * a.vocab
         print(json.dumps({"impl": "matmuls only (torch)", "mode": "prefill", "dtype": a.dtype,
+                          "layers": a.layers, "hidden": a.hidden, "vocab": a.vocab,
                           "batch": a.batch, "prompt": a.prompt, "threads": a.threads,
                           "ms_per_prefill": per * 1e3, "rows_per_s": rows / per,
                           "gflops_per_s": flops / per / 1e9}))

@@ -158,7 +158,7 @@ def main():
         computed += max(steps) * len(idx)
 
     res = {
-        "impl": "hf generate", "dtype": a.dtype, "batch": a.batch, "threads": torch.get_num_threads(),
+        "impl": "hf generate", "hidden": model.config.n_embd, "layers": model.config.n_layer, "vocab": model.config.vocab_size, "dtype": a.dtype, "batch": a.batch, "threads": torch.get_num_threads(),
         "items": n, "wall_s": wall, "trajectories_per_s": n / wall, "generated_tokens": generated,
         "tokens_per_s": generated / wall, "padded_waste": 1 - useful / computed,
         "forced_violations": violations, "attn_implementation": model.config._attn_implementation,

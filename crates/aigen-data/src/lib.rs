@@ -14,6 +14,7 @@ pub mod ids;
 pub mod json;
 pub mod objects;
 pub mod prompt;
+pub mod provenance;
 pub mod sample;
 pub mod shard;
 pub mod stats;

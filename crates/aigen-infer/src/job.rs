@@ -19,12 +19,12 @@ use crate::error::{InferError, Result};
 use crate::model::{GenerateOptions, Model};
 use aigen_data::digest::sha256_file;
 use aigen_data::export::GeneratedInstruction;
-use aigen_data::json::{read_json, write_atomic};
+use aigen_data::json::write_atomic;
+pub use aigen_data::provenance::Provenance;
 use aigen_data::sample::Trajectory;
 use aigen_data::shard::{ShardDir, ShardPlan, ShardSpec};
 use aigen_data::DataError;
 use aigen_model::decode::Strategy;
-use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// Every setting that decides a job's output.
@@ -82,54 +82,6 @@ impl JobSettings {
     /// Whether the discriminator is needed.
     pub fn needs_discriminator(&self) -> bool {
         self.generate.score || self.min_score.is_some() || self.generate.candidates > 1
-    }
-}
-
-/// What made a job's output (`<out>.shards/provenance.json`, then `<out>.provenance.json`
-/// with the finishing counts). Everything but the counts enters the shard fingerprint.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Provenance {
-    pub aigen_version: String,
-    pub model: String,
-    pub model_weights_sha256: String,
-    pub setting: String,
-    pub input: String,
-    pub input_sha256: String,
-    pub decoding: String,
-    pub seed: u64,
-    pub score: bool,
-    pub candidates: usize,
-    pub min_score: Option<f64>,
-    pub chunk_size: usize,
-    /// The generator's number format at inference (absent = f32, as before it was recorded).
-    #[serde(default = "f32_name", skip_serializing_if = "is_f32")]
-    pub dtype: String,
-    /// Instructions dropped by `min_score` (written by [`merge`]).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub dropped_below_min_score: Option<usize>,
-    /// Trajectories for which the model produced no tokens (written by [`merge`]).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub empty_instructions: Option<usize>,
-}
-
-fn f32_name() -> String {
-    "f32".into()
-}
-
-fn is_f32(name: &str) -> bool {
-    name == "f32"
-}
-
-impl Provenance {
-    fn fingerprint(&self) -> String {
-        let planned = Provenance {
-            dropped_below_min_score: None,
-            empty_instructions: None,
-            ..self.clone()
-        };
-        let text = serde_json::to_string(&planned).expect("provenance serialises");
-        aigen_data::digest::sha256_hex(text.as_bytes())[..32].to_owned()
     }
 }
 
@@ -301,8 +253,7 @@ impl<'m> Job<'m> {
 pub fn merge(shard_dir: &Path, out: &Path) -> Result<Summary> {
     let shards = ShardDir::open_existing(shard_dir)?;
     let prov_path = shard_dir.join("provenance.json");
-    let mut provenance: Provenance = serde_json::from_value(read_json(&prov_path)?)
-        .map_err(|e| DataError::field(&prov_path, "<provenance>", "<root>", e.to_string()))?;
+    let mut provenance = Provenance::read(&prov_path)?;
     if provenance.fingerprint() != shards.plan().fingerprint {
         return Err(DataError::invalid(
             prov_path.display().to_string(),

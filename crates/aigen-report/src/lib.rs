@@ -23,6 +23,7 @@
 //!     evaluation: Options { metrics: vec![Metric::Bleu, Metric::CiderD], ..Options::default() },
 //!     title: None,
 //!     prompts: None,
+//!     provenance: None,
 //! };
 //! let summary = write_report(&config, "site".as_ref())?;
 //! println!("{} items -> {}", summary.items, summary.index.display());

@@ -54,6 +54,9 @@ pub struct ReportConfig {
     /// `<out>.prompts.jsonl` of `aigen generate --explain`: each trajectory's prompt in words,
     /// shown on its page; it must hold a prompt for every item of the predictions.
     pub prompts: Option<PathBuf>,
+    /// How the instructions were made (`aigen generate`'s `<out>.provenance.json`), shown on
+    /// the index page.
+    pub provenance: Option<aigen_data::provenance::Provenance>,
 }
 
 /// What was written.
@@ -602,6 +605,15 @@ impl Site {
             );
         }
         out.push_str("</dl>\n");
+        if let Some(p) = &page.config.provenance {
+            out.push_str(
+                "<section aria-labelledby=\"made-h\">\n<h2 id=\"made-h\">How these instructions were made</h2>\n<dl class=\"facts\" id=\"provenance\">\n",
+            );
+            for (k, v) in p.fields() {
+                let _ = writeln!(out, "<div><dt>{}</dt><dd>{}</dd></div>", esc(&k), esc(&v));
+            }
+            out.push_str("</dl>\n</section>\n");
+        }
 
         // Corpus metrics.
         out.push_str(

@@ -73,6 +73,7 @@ fn config(data: &Path, split: &Path, preds: &Path) -> ReportConfig {
         },
         title: Some("Demo <report> & test".into()),
         prompts: None,
+        provenance: None,
     }
 }
 
@@ -181,6 +182,46 @@ fn demo_site_is_valid_and_complete() {
         .to_string();
     assert!(e.contains("refusing"), "{e}");
     assert_eq!(read(&foreign.join("notes.txt")), "mine");
+}
+
+/// The generation job's provenance appears on the index, escaped like everything else.
+#[test]
+fn provenance_of_the_generation_job_is_shown() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = small_world(dir.path());
+    let split = data.join("REVERIE/REVERIE_val_seen.json");
+    let preds = dir.path().join("preds.json");
+    predictions(&split, &preds, true);
+    let prov = dir.path().join("gen.provenance.json");
+    std::fs::write(
+        &prov,
+        r#"{"aigen_version":"0.1.0","model":"runs/<b>x</b>/best","model_weights_sha256":"ab","setting":"known_goal","input":"paths.jsonl","input_sha256":"cd","decoding":"greedy","seed":3,"score":false,"candidates":1,"min_score":null,"chunk_size":256,"dtype":"bf16","empty_instructions":0}"#,
+    )
+    .unwrap();
+    let mut cfg = config(&data, &split, &preds);
+    cfg.provenance = Some(aigen_data::provenance::Provenance::read(&prov).unwrap());
+    let site = dir.path().join("site");
+    write_report(&cfg, &site).unwrap();
+    assert_valid(&site);
+    let index = read(&site.join("index.html"));
+    assert!(index.contains("id=\"provenance\""));
+    assert!(
+        index.contains("runs/&lt;b&gt;x&lt;/b&gt;/best"),
+        "unescaped model path"
+    );
+    assert!(
+        index.contains("<dt>dtype</dt><dd>bf16</dd>") && index.contains("<dt>seed</dt><dd>3</dd>")
+    );
+    assert!(
+        !index.contains("<dt>min_score</dt>"),
+        "absent fields are left out"
+    );
+    // A damaged provenance file is an error naming it.
+    std::fs::write(&prov, r#"{"model": 3}"#).unwrap();
+    let e = aigen_data::provenance::Provenance::read(&prov)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("gen.provenance.json"), "{e}");
 }
 
 #[test]
@@ -690,6 +731,7 @@ fn real_data_page_with_sample_views() {
         },
         title: Some("REVERIE val_seen items through the sample viewpoint".into()),
         prompts: None,
+        provenance: None,
     };
     let site = dir.path().join("site");
     let summary = write_report(&cfg, &site).unwrap();

@@ -21,6 +21,10 @@ pub struct Adam {
     pub step: i64,
     /// Parameters by name (sorted), with their first and second moments.
     params: Vec<(String, Tensor, Tensor, Tensor)>,
+    /// One buffer as large as the largest parameter, reused by every update: the update's
+    /// intermediates are written into it instead of fresh tensors (which cost an allocation
+    /// and a page-zeroing pass each, several per parameter and step).
+    scratch: Option<Tensor>,
 }
 
 impl Adam {
@@ -42,6 +46,7 @@ impl Adam {
             weight_decay,
             step: 0,
             params,
+            scratch: None,
         }
     }
 
@@ -126,6 +131,14 @@ impl Adam {
         let bias1 = 1.0 - self.beta1.powf(t);
         let bias2_sqrt = (1.0 - self.beta2.powf(t)).sqrt();
         let step_size = lr / bias1;
+        if self.scratch.is_none() {
+            let largest = self.params.iter().max_by_key(|(_, p, _, _)| p.numel());
+            self.scratch = largest
+                .map(|(_, p, _, _)| Tensor::empty([p.numel() as i64], (p.kind(), p.device())));
+        }
+        let Some(scratch) = &self.scratch else { return };
+        // The same operations in the same order as `m / (v.sqrt() / b + eps) * s` on fresh
+        // tensors, so every bit of the update is unchanged; only the memory is reused.
         for (_, p, m, v) in &mut self.params {
             let mut g = p.grad();
             if !g.defined() {
@@ -134,12 +147,18 @@ impl Adam {
             if self.weight_decay != 0.0 {
                 g = &g + &*p * self.weight_decay;
             }
+            let mut s = scratch.narrow(0, 0, p.numel() as i64).view_as(p);
             let _ = m.lerp_(&g, 1.0 - self.beta1);
             let _ = v.g_mul_scalar_(self.beta2);
-            let _ = v.addcmul_(&g, &(&g * (1.0 - self.beta2)));
-            let denom = v.sqrt() / bias2_sqrt + self.eps;
-            let update = &*m / denom * step_size;
-            let _ = p.g_sub_(&update);
+            let _ = s.copy_(&g);
+            let _ = s.g_mul_scalar_(1.0 - self.beta2);
+            let _ = v.addcmul_(&g, &s);
+            let _ = v.sqrt_out(&s);
+            let _ = s.g_div_scalar_(bias2_sqrt);
+            let _ = s.g_add_scalar_(self.eps);
+            let _ = m.div_out(&s, &s);
+            let _ = s.g_mul_scalar_(step_size);
+            let _ = p.g_sub_(&s);
         }
     }
 

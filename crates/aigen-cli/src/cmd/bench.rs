@@ -194,6 +194,7 @@ fn decode(a: DecodeArgs) -> anyhow::Result<Outcome> {
 /// on the instruction positions only (as `Generator::teacher_forced_logits` does), masked
 /// cross-entropy, backward, global-norm clipping at 1, the trainer's Adam at lr 2e-4.
 fn train(a: TrainArgs) -> anyhow::Result<Outcome> {
+    super::tune_allocator_for_training();
     use aigen_train::optim::Adam;
     use aigen_train::trainer::masked_cross_entropy;
     let device = a.m.setup()?;

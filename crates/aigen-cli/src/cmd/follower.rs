@@ -178,6 +178,7 @@ impl Drop for Progress {
 }
 
 pub fn run(command: FollowerCommand) -> anyhow::Result<Outcome> {
+    super::tune_allocator_for_training();
     match command {
         FollowerCommand::Train(args) => train(args),
         FollowerCommand::Run(args) => walk(args),

@@ -32,6 +32,30 @@ use aigen_data::objects::ObjectTable;
 use anyhow::{bail, Context};
 use std::path::{Path, PathBuf};
 
+/// Keeps freed memory in the process instead of handing it back to the kernel: libtorch
+/// allocates and frees buffers of tens to hundreds of MB every step (logits, gradients,
+/// activations), and with glibc's defaults each one is a fresh mmap whose pages the kernel must
+/// fault in and zero again: 11% of a paper-size training step (docs/benchmarks.md). Training
+/// commands only: generation gained nothing and kept more memory. Off when the user sets glibc's own `MALLOC_*` tuning or
+/// `AIGEN_SYSTEM_MALLOC=1`.
+pub(crate) fn tune_allocator_for_training() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        let user_set = std::env::vars_os().any(|(k, _)| {
+            let k = k.to_string_lossy();
+            k.starts_with("MALLOC_") || k == "AIGEN_SYSTEM_MALLOC"
+        });
+        if !user_set {
+            // SAFETY: mallopt only changes glibc's allocation thresholds; called before any
+            // thread of ours exists.
+            unsafe {
+                libc::mallopt(libc::M_MMAP_MAX, 0);
+                libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+            }
+        }
+    }
+}
+
 /// Where the navigation graphs and object boxes are: one argument group for every command
 /// that reads them.
 #[derive(clap::Args, Clone, Debug, Default)]

@@ -47,6 +47,10 @@ pub struct Args {
     /// item's page beside the generated and human instructions.
     #[arg(long)]
     pub prompts: Option<PathBuf>,
+    /// The generation job's provenance, shown on the index page [default:
+    /// `<preds>.provenance.json` when it exists, as `aigen generate` writes it].
+    #[arg(long)]
+    pub provenance: Option<PathBuf>,
     /// Page title [default: "<predictions> on <split>"].
     #[arg(long)]
     pub title: Option<String>,
@@ -68,6 +72,14 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             bail!("image directory {} does not exist", dir.display());
         }
     }
+    let provenance_path = args.provenance.clone().or_else(|| {
+        let p = PathBuf::from(format!("{}.provenance.json", args.preds.display()));
+        p.exists().then_some(p)
+    });
+    let provenance = match &provenance_path {
+        Some(p) => Some(aigen_data::provenance::Provenance::read(p)?),
+        None => None,
+    };
     let config = ReportConfig {
         split: args.split,
         predictions: args.preds,
@@ -84,6 +96,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         },
         title: args.title,
         prompts: args.prompts,
+        provenance,
     };
     let summary = write_report(&config, &args.out)?;
     eprintln!(

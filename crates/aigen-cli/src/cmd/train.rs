@@ -190,6 +190,7 @@ impl Drop for Progress {
 }
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
+    super::tune_allocator_for_training();
     let config = args.resolve()?;
     let mut trainer = Trainer::new(config, &args.out, args.resume)?;
     eprintln!(

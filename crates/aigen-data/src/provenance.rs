@@ -1,0 +1,82 @@
+//! The provenance of generated instructions (`<out>.provenance.json`): model, weights, input,
+//! every output setting, and what finishing the job counted. Written by the generation job
+//! (`aigen_infer::job`), read back by `aigen merge` and shown by `aigen report`; it lives here,
+//! in the libtorch-free crate, so readers need no model code.
+
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// What made a job's output (`<out>.shards/provenance.json`, then `<out>.provenance.json`
+/// with the finishing counts). Everything but the counts enters the shard fingerprint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Provenance {
+    pub aigen_version: String,
+    pub model: String,
+    pub model_weights_sha256: String,
+    pub setting: String,
+    pub input: String,
+    pub input_sha256: String,
+    pub decoding: String,
+    pub seed: u64,
+    pub score: bool,
+    pub candidates: usize,
+    pub min_score: Option<f64>,
+    pub chunk_size: usize,
+    /// The generator's number format at inference (absent = f32, as before it was recorded).
+    #[serde(default = "f32_name", skip_serializing_if = "is_f32")]
+    pub dtype: String,
+    /// Instructions dropped by `min_score` (written when the job is merged).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dropped_below_min_score: Option<usize>,
+    /// Trajectories for which the model produced no tokens (written when the job is merged).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub empty_instructions: Option<usize>,
+}
+
+fn f32_name() -> String {
+    "f32".into()
+}
+
+fn is_f32(name: &str) -> bool {
+    name == "f32"
+}
+
+impl Provenance {
+    /// The hash of everything but the finishing counts: a shard directory's identity.
+    pub fn fingerprint(&self) -> String {
+        let planned = Provenance {
+            dropped_below_min_score: None,
+            empty_instructions: None,
+            ..self.clone()
+        };
+        let text = serde_json::to_string(&planned).expect("provenance serialises");
+        crate::digest::sha256_hex(text.as_bytes())[..32].to_owned()
+    }
+}
+
+impl Provenance {
+    /// Reads a provenance file, naming the file and the field on error.
+    pub fn read(path: &Path) -> crate::Result<Provenance> {
+        let value = crate::json::read_json(path)?;
+        serde_json::from_value(value)
+            .map_err(|e| crate::DataError::field(path, "<provenance>", "<root>", e.to_string()))
+    }
+
+    /// `(field, value)` pairs by field name, absent fields left out: for display.
+    pub fn fields(&self) -> Vec<(String, String)> {
+        let value = serde_json::to_value(self).expect("provenance serialises");
+        let mut out = Vec::new();
+        if let serde_json::Value::Object(map) = value {
+            for (k, v) in map {
+                let text = match v {
+                    serde_json::Value::Null => continue,
+                    serde_json::Value::String(s) => s,
+                    other => other.to_string(),
+                };
+                out.push((k, text));
+            }
+        }
+        out
+    }
+}
