@@ -150,7 +150,7 @@ impl Adam {
             let mut s = scratch.narrow(0, 0, p.numel() as i64).view_as(p);
             let _ = m.lerp_(&g, 1.0 - self.beta1);
             let _ = v.g_mul_scalar_(self.beta2);
-            let _ = s.copy_(&g);
+            s.copy_(&g);
             let _ = s.g_mul_scalar_(1.0 - self.beta2);
             let _ = v.addcmul_(&g, &s);
             let _ = v.sqrt_out(&s);

@@ -38,6 +38,7 @@ use std::path::{Path, PathBuf};
 /// fault in and zero again: 11% of a paper-size training step (docs/benchmarks.md). Training
 /// commands only: generation gained nothing and kept more memory. Off when the user sets glibc's own `MALLOC_*` tuning or
 /// `AIGEN_SYSTEM_MALLOC=1`.
+#[cfg(feature = "model")]
 pub(crate) fn tune_allocator_for_training() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {
