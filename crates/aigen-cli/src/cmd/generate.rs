@@ -62,7 +62,10 @@ pub struct Args {
     pub max_new_tokens: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    #[arg(long, default_value_t = 32)]
+    /// Rows decoded at once: the slots of continuous batching (greedy, sampling; a row whose
+    /// instruction ended takes the next trajectory), or items per batch for beam search. Changes
+    /// speed and memory, never the output (docs/benchmarks.md: 64-256 is fastest on a CPU).
+    #[arg(long, default_value_t = 64)]
     pub batch_size: usize,
     /// Trajectories per chunk file (the unit of resumption and sharding).
     #[arg(long, default_value_t = 256)]
