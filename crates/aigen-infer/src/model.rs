@@ -332,7 +332,8 @@ impl Model {
         Ok((tokens, scores))
     }
 
-    /// Beam search in static batches of `batch_size` items, reranked by the critic when asked.
+    /// Beam search in batches of `batch_size` items (finished items leave their batch),
+    /// reranked by the critic when asked.
     fn generate_beam(
         &self,
         inputs: &[TrajectoryInput],

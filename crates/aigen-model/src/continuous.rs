@@ -8,7 +8,8 @@
 //! step: every operation is row-wise (a row's prompt positions count from 0 whatever its
 //! padding, sampling draws from the item's own seeded stream), so an item decodes to the
 //! tokens [`crate::decode::decode`] gives it in any static batch. Greedy and sampling only;
-//! beam search keeps its static batches (an item's hypotheses reorder together every step).
+//! beam search keeps its own batches (an item's hypotheses reorder together every step), from
+//! which finished items leave.
 
 use crate::decode::{
     ban, sample_step, to_vec_f64, to_vec_i64, DecodeOptions, DecodeStart, Strategy,

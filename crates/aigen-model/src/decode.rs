@@ -336,6 +336,10 @@ fn beam(
     let mut last = last.index_select(0, &expand);
     let mut pos = next_pos.index_select(0, &expand);
     let (bu, wu) = (b as usize, w as usize);
+    // The items still searching, in batch order: item `active[j]` owns rows `j*w..(j+1)*w`.
+    // A finished item's rows leave the batch at the reordering every step does anyway, so the
+    // others no longer carry them (each row's numbers do not depend on the rest of the batch).
+    let mut active: Vec<usize> = (0..bu).collect();
     let mut running: Vec<Vec<i64>> = vec![Vec::new(); bu * wu];
     // Only beam 0 is live at the start, so the first step does not pick w copies of one token.
     let mut beam_scores: Vec<f64> = (0..bu * wu)
@@ -345,6 +349,7 @@ fn beam(
     let mut done = vec![false; bu];
     let norm = |score: f64, len: usize| score / (len as f64).powf(length_penalty);
     for step in 0..opts.max_new_tokens {
+        let n = active.len();
         let mut logp = lm
             .logits(&last)
             .to_kind(Kind::Float)
@@ -356,25 +361,19 @@ fn beam(
                 .to_kind(Kind::Float)
                 .to_device(device)
                 .unsqueeze(1);
-        let (vals, idx) = total.view([b, w * v]).topk(2 * w, -1, true, true);
+        let (vals, idx) = total.view([n as i64, w * v]).topk(2 * w, -1, true, true);
         let (vals, idx) = (to_vec_f64(&vals), to_vec_i64(&idx));
-        let mut src = Vec::with_capacity(bu * wu);
-        let mut next_tok = Vec::with_capacity(bu * wu);
-        let mut next_scores = Vec::with_capacity(bu * wu);
-        for bi in 0..bu {
-            if done[bi] {
-                for _ in 0..wu {
-                    src.push((bi * wu) as i64);
-                    next_tok.push(eos);
-                    next_scores.push(-1e9);
-                }
-                continue;
-            }
+        let mut src = Vec::with_capacity(n * wu);
+        let mut next_tok = Vec::with_capacity(n * wu);
+        let mut next_scores = Vec::with_capacity(n * wu);
+        let mut still = Vec::with_capacity(n);
+        for (j, &bi) in active.iter().enumerate() {
+            let first = src.len();
             let mut chosen = 0;
             for rank in 0..2 * wu {
-                let (score, flat) = (vals[bi * 2 * wu + rank], idx[bi * 2 * wu + rank]);
+                let (score, flat) = (vals[j * 2 * wu + rank], idx[j * 2 * wu + rank]);
                 let (beam, tok) = ((flat / v) as usize, flat % v);
-                let row = bi * wu + beam;
+                let row = j * wu + beam;
                 if tok == eos {
                     if rank < wu {
                         let hyp = &mut finished[bi];
@@ -392,12 +391,17 @@ fn beam(
                     break;
                 }
             }
-            let best_running = next_scores[bi * wu];
+            let best_running = next_scores[first];
             if finished[bi].len() >= wu && finished[bi][wu - 1].0 >= norm(best_running, step + 1) {
                 done[bi] = true;
+                src.truncate(first);
+                next_tok.truncate(first);
+                next_scores.truncate(first);
+            } else {
+                still.push(bi);
             }
         }
-        if done.iter().all(|&d| d) {
+        if still.is_empty() {
             break;
         }
         running = src
@@ -410,6 +414,7 @@ fn beam(
             })
             .collect();
         beam_scores = next_scores;
+        active = still;
         if step + 1 == opts.max_new_tokens {
             break;
         }
@@ -423,22 +428,28 @@ fn beam(
         )?;
         pos += 1;
     }
+    // Items the step limit stopped: their live rows become hypotheses too.
+    let mut live: Vec<Vec<(f64, Vec<i64>)>> = vec![Vec::new(); bu];
+    for (j, &bi) in active.iter().enumerate() {
+        if done[bi] {
+            continue;
+        }
+        for k in 0..wu {
+            let row = j * wu + k;
+            if beam_scores[row] > -1e8 {
+                live[bi].push((
+                    norm(beam_scores[row], running[row].len().max(1)),
+                    running[row].clone(),
+                ));
+            }
+        }
+    }
     let mut tokens = Vec::with_capacity(bu);
     let mut scores = Vec::with_capacity(bu);
     let mut nbest = Vec::with_capacity(bu);
     for bi in 0..bu {
         let mut hyps = std::mem::take(&mut finished[bi]);
-        if !done[bi] {
-            for k in 0..wu {
-                let row = bi * wu + k;
-                if beam_scores[row] > -1e8 {
-                    hyps.push((
-                        norm(beam_scores[row], running[row].len().max(1)),
-                        running[row].clone(),
-                    ));
-                }
-            }
-        }
+        hyps.append(&mut live[bi]);
         hyps.sort_by(|a, b| b.0.total_cmp(&a.0));
         hyps.truncate(wu);
         if hyps.is_empty() {

@@ -16,8 +16,13 @@ use tch::{Device, Kind, Tensor};
 /// Keys and values of every layer for `capacity` positions, filled left to right.
 #[derive(Debug)]
 pub struct KvCache {
+    /// `(B, nh, capacity, hd)` per layer: the first `B` rows of `buffers[i].0`.
     keys: Vec<Tensor>,
     values: Vec<Tensor>,
+    /// Per tensor of `keys` then `values`: the allocation its view lies in, and a spare one of
+    /// the same size. [`Self::select_rows`] gathers the written columns into the spare and swaps
+    /// the two, so beam reordering allocates nothing and copies no unused column.
+    buffers: Vec<(Tensor, Option<Tensor>)>,
     /// `(B, capacity)` int64, 1 where the position holds a real token.
     valid: Tensor,
     any_padding: bool,
@@ -31,13 +36,21 @@ impl KvCache {
         let hd = cfg.n_embd / cfg.n_head;
         let shape = [batch, cfg.n_head, capacity, hd];
         let layers = cfg.n_layer as usize;
+        let keys: Vec<Tensor> = (0..layers)
+            .map(|_| Tensor::zeros(shape, (kind, device)))
+            .collect();
+        let values: Vec<Tensor> = (0..layers)
+            .map(|_| Tensor::zeros(shape, (kind, device)))
+            .collect();
+        let buffers = keys
+            .iter()
+            .chain(&values)
+            .map(|t| (t.shallow_clone(), None))
+            .collect();
         KvCache {
-            keys: (0..layers)
-                .map(|_| Tensor::zeros(shape, (kind, device)))
-                .collect(),
-            values: (0..layers)
-                .map(|_| Tensor::zeros(shape, (kind, device)))
-                .collect(),
+            keys,
+            values,
+            buffers,
             valid: Tensor::ones([batch, capacity], (Kind::Int64, device)),
             any_padding: false,
             len: 0,
@@ -64,8 +77,30 @@ impl KvCache {
 
     /// Keeps rows `index` (beam reordering, finished-row pruning); `index: (B')` int64.
     pub fn select_rows(&mut self, index: &Tensor) {
-        for t in self.keys.iter_mut().chain(self.values.iter_mut()) {
-            *t = t.index_select(0, index);
+        let n = index.size()[0];
+        let len = self.len;
+        for (t, (buffer, spare)) in self
+            .keys
+            .iter_mut()
+            .chain(self.values.iter_mut())
+            .zip(&mut self.buffers)
+        {
+            if n <= buffer.size()[0] {
+                let spare = spare.get_or_insert_with(|| buffer.empty_like());
+                let out = spare.narrow(0, 0, n);
+                if len > 0 {
+                    let _ = t
+                        .narrow(2, 0, len)
+                        .index_select_out(&out.narrow(2, 0, len), 0, index);
+                }
+                std::mem::swap(buffer, spare);
+                *t = out;
+            } else {
+                // More rows than allocated (the beam's first expansion): a new allocation.
+                *t = t.index_select(0, index);
+                *buffer = t.shallow_clone();
+                *spare = None;
+            }
         }
         self.valid = self.valid.index_select(0, index);
     }

@@ -564,6 +564,42 @@ mod decoding {
     }
 
     #[test]
+    fn beam_search_of_a_batch_equals_each_item_alone() {
+        // Items leave the batch as their search ends (and the cache is reordered into a spare
+        // buffer every step): neither may change what any item gets.
+        let g = generator();
+        let xs = varied();
+        for (width, no_repeat, max) in [(3, 2, 12), (4, 2, 10), (2, 1, 9)] {
+            let opts = DecodeOptions {
+                strategy: Strategy::Beam {
+                    width,
+                    length_penalty: 0.8,
+                },
+                no_repeat_ngram: no_repeat,
+                ..DecodeOptions::greedy(max)
+            };
+            let together = g.generate(&batch(&g, &xs), &opts).unwrap();
+            let lens: std::collections::BTreeSet<usize> =
+                together.tokens.iter().map(Vec::len).collect();
+            assert!(lens.len() > 2, "degenerate: {:?}", together.tokens);
+            for (i, x) in xs.iter().enumerate() {
+                let alone = g
+                    .generate(&batch(&g, std::slice::from_ref(x)), &opts)
+                    .unwrap();
+                assert_eq!(
+                    together.tokens[i], alone.tokens[0],
+                    "item {i}, width {width}"
+                );
+                assert_eq!(together.nbest[i].len(), alone.nbest[0].len(), "item {i}");
+                for ((sa, ta), (sb, tb)) in together.nbest[i].iter().zip(&alone.nbest[0]) {
+                    assert_eq!(ta, tb, "item {i}, width {width}");
+                    assert!((sa - sb).abs() < 1e-4, "item {i}: {sa} vs {sb}");
+                }
+            }
+        }
+    }
+
+    #[test]
     fn sampling_is_seeded_and_top_k_one_is_greedy() {
         let g = generator();
         let xs = vec![trajectory(2, vec![3], 0.5), trajectory(3, vec![6], 1.5)];
