@@ -143,6 +143,10 @@ case "$cmd" in
     cd "$root"
     if [ -z "${AIGEN_DATA:-}" ]; then log "AIGEN_DATA is not set: real-data tests will be skipped (they say so)"; fi
     status=0
+    # The property tests' seed: fixed, so the suite gives the same result every run (a random
+    # one once failed CI on a case no earlier run had drawn). Explore with other seeds:
+    # PROPTEST_RNG_SEED=$RANDOM scripts/dev.sh test.
+    export PROPTEST_RNG_SEED=${PROPTEST_RNG_SEED:-20261215}
     cargo test --workspace --locked --no-fail-fast "$@" || status=$?
     python_tests || status=$?  # after cargo, so target/debug/aigen is there to compare with live
     exit "$status"

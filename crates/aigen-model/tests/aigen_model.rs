@@ -1090,6 +1090,25 @@ mod fuzz {
         })
     }
 
+    #[test]
+    fn a_subword_prefix_longer_than_a_merge_is_an_error_not_a_panic() {
+        // Found by the fuzzer: the tokenizers library slices each merge's second part by the
+        // prefix's length without checking it.
+        let mut v: serde_json::Value = serde_json::from_slice(&seeds().0).unwrap();
+        v["model"]["continuing_subword_prefix"] = serde_json::Value::String("a_".into());
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("tokenizer.json");
+        std::fs::write(&p, v.to_string()).unwrap();
+        let err = TextTokenizer::from_json(&p)
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(
+            err.contains("tokenizer.json") && err.contains("continuing_subword_prefix"),
+            "{err}"
+        );
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig { cases: 128, failure_persistence: None, ..ProptestConfig::default() })]
 

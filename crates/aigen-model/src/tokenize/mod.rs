@@ -20,6 +20,41 @@ pub struct TextTokenizer {
     source: PathBuf,
 }
 
+/// A BPE merge's second part keeps what follows `continuing_subword_prefix`, so it must be at
+/// least that long: the tokenizers library slices it without checking and panics otherwise.
+fn check_merges(path: &Path, model: &serde_json::Map<String, serde_json::Value>) -> Result<()> {
+    let Some(prefix) = model
+        .get("continuing_subword_prefix")
+        .and_then(|p| p.as_str())
+    else {
+        return Ok(());
+    };
+    let Some(merges) = model.get("merges").and_then(|m| m.as_array()) else {
+        return Ok(());
+    };
+    for (i, merge) in merges.iter().enumerate() {
+        let second = match merge {
+            serde_json::Value::String(s) => s.split_once(' ').map(|(_, b)| b.to_owned()),
+            serde_json::Value::Array(parts) => {
+                parts.get(1).and_then(|b| b.as_str()).map(str::to_owned)
+            }
+            _ => None,
+        };
+        if let Some(b) = second {
+            if b.len() < prefix.len() || !b.is_char_boundary(prefix.len()) {
+                return Err(tok_err(
+                    path,
+                    format!(
+                        "model.merges[{i}]: `{b}` is shorter than model.continuing_subword_prefix \
+                         `{prefix}` (or cuts a character of it)"
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 impl TextTokenizer {
     /// GPT-2 byte-level BPE from `vocab.json` (encoder.json upstream) and `merges.txt`
     /// (vocab.bpe upstream), with `<|endoftext|>` as a special token.
@@ -72,7 +107,24 @@ impl TextTokenizer {
                 "not a Hugging Face tokenizer.json: `model` has no `vocab`",
             ));
         }
-        let mut inner = Tokenizer::from_bytes(&text).map_err(|e| {
+        check_merges(path, model)?;
+        // The tokenizers library panics on some malformed files (fuzzing found one kind, checked
+        // above); any other is an error naming the file too, not a crash.
+        let parsed =
+            std::panic::catch_unwind(|| Tokenizer::from_bytes(&text)).map_err(|panic| {
+                let why = panic
+                    .downcast_ref::<String>()
+                    .map(String::as_str)
+                    .or_else(|| panic.downcast_ref::<&str>().copied())
+                    .unwrap_or("a panic");
+                tok_err(
+                    path,
+                    format!(
+                        "the tokenizers library failed on it ({why}): not a usable tokenizer.json"
+                    ),
+                )
+            })?;
+        let mut inner = parsed.map_err(|e| {
             tok_err(
                 path,
                 format!("a tokenizer.json that the tokenizers library cannot read: {e}"),
