@@ -1349,7 +1349,7 @@ fn generate_output_is_independent_of_batch_size_and_bench_generate_agrees() {
         }
     }
 
-    let bench = |extra: &[&str]| {
+    let bench_on = |model: &std::path::Path, input: &std::path::Path, extra: &[&str]| {
         let mut a = vec![
             "bench",
             "generate",
@@ -1365,6 +1365,7 @@ fn generate_output_is_independent_of_batch_size_and_bench_generate_agrees() {
         a.extend(extra);
         aigen(&a)
     };
+    let bench = |extra: &[&str]| bench_on(&model, &input, extra);
     let mut tokens = Vec::new();
     for schedule in ["static", "continuous"] {
         let export = dir.path().join(format!("export-{schedule}"));
@@ -1408,15 +1409,7 @@ fn generate_output_is_independent_of_batch_size_and_bench_generate_agrees() {
     assert!(text(&o.stderr).contains("--batch"), "{}", text(&o.stderr));
     let empty = dir.path().join("empty.json");
     std::fs::write(&empty, "[]").unwrap();
-    let mut a = vec![
-        "bench",
-        "generate",
-        "--model",
-        model.to_str().unwrap(),
-        "--input",
-    ];
-    a.extend([empty.to_str().unwrap(), "--data-root", &root]);
-    let o = aigen(&a);
+    let o = bench_on(&model, &empty, &[]);
     assert_eq!(o.status.code(), Some(2));
     assert!(
         text(&o.stderr).contains("empty.json"),
@@ -1431,15 +1424,7 @@ fn generate_output_is_independent_of_batch_size_and_bench_generate_agrees() {
             std::fs::copy(f.path(), hollow.join(f.file_name())).unwrap();
         }
     }
-    let mut a = vec![
-        "bench",
-        "generate",
-        "--model",
-        hollow.to_str().unwrap(),
-        "--input",
-    ];
-    a.extend([input.to_str().unwrap(), "--data-root", &root]);
-    let o = aigen(&a);
+    let o = bench_on(&hollow, &input, &[]);
     assert_eq!(o.status.code(), Some(2));
     assert!(
         text(&o.stderr).contains("model.safetensors"),

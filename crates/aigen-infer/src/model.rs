@@ -263,10 +263,6 @@ impl Model {
         Ok(scores)
     }
 
-    fn by_prompt_size(inputs: &[TrajectoryInput]) -> Vec<usize> {
-        by_prompt_size(inputs)
-    }
-
     /// Greedy decoding and sampling by continuous batching (`batch_size` rows at a time).
     /// Sampling candidate `c` of item `i` draws from its own stream `mix(seed, i, c)`, so
     /// results do not depend on the batch size, the chunking or the sharding.
@@ -296,7 +292,7 @@ impl Model {
             tokens.extend(decoded.into_iter().map(|d| d.tokens));
             if options.score {
                 // Scored in the groups of the static decoder (so scores keep their bits).
-                for group in Self::by_prompt_size(inputs).chunks(options.batch_size.max(1)) {
+                for group in by_prompt_size(inputs).chunks(options.batch_size.max(1)) {
                     let gi: Vec<TrajectoryInput> =
                         group.iter().map(|&i| inputs[i].clone()).collect();
                     let gt: Vec<Vec<i64>> = group.iter().map(|&i| tokens[i].clone()).collect();
@@ -341,7 +337,7 @@ impl Model {
     ) -> Result<Chosen> {
         let mut tokens: Vec<Vec<i64>> = vec![Vec::new(); inputs.len()];
         let mut scores: Vec<Option<f64>> = vec![None; inputs.len()];
-        for batch in Self::by_prompt_size(inputs).chunks(options.batch_size.max(1)) {
+        for batch in by_prompt_size(inputs).chunks(options.batch_size.max(1)) {
             let batch_inputs: Vec<TrajectoryInput> =
                 batch.iter().map(|&i| inputs[i].clone()).collect();
             let decoded = self.decode(&batch_inputs, &options.decode)?;

@@ -5,15 +5,14 @@
 //! does).
 //!
 //! Results do not depend on the slot count, the admission order or on which rows share a
-//! step: every operation is row-wise (a row's prompt positions count from 0 whatever its
-//! padding, sampling draws from the item's own seeded stream), so an item decodes to the
-//! tokens [`crate::decode::decode`] gives it in any static batch. Greedy and sampling only;
+//! step, up to floating-point rounding: every operation is row-wise (a row's prompt positions
+//! count from 0 whatever its padding, sampling draws from the item's own seeded stream), so an
+//! item decodes to the tokens [`crate::decode::decode`] gives it in any static batch (matrix
+//! products over other row counts may round differently, which can flip a near-tied token). Greedy and sampling only;
 //! beam search keeps its own batches (an item's hypotheses reorder together every step), from
 //! which finished items leave.
 
-use crate::decode::{
-    ban, sample_step, to_vec_f64, to_vec_i64, DecodeOptions, DecodeStart, Strategy,
-};
+use crate::decode::{ban, choose, to_vec_i64, DecodeOptions, DecodeStart, Strategy};
 use crate::error::{ModelError, Result};
 use crate::gpt2::{Gpt2Input, Gpt2Model, KvCache, SlotCache};
 use rand::{Rng, SeedableRng};
@@ -163,14 +162,7 @@ pub fn decode_continuous(
             ),
         ));
     }
-    let sample = match opts.strategy {
-        Strategy::Sample {
-            temperature,
-            top_k,
-            top_p,
-        } => Some((temperature, top_k, top_p)),
-        _ => None,
-    };
+    let sampling = matches!(opts.strategy, Strategy::Sample { .. });
     let device = lm.wte.device();
     let kind = lm.wte.kind();
     let h = lm.config.n_embd;
@@ -258,20 +250,14 @@ pub fn decode_continuous(
             .collect();
         ban(&mut logits, &histories, opts.no_repeat_ngram);
         force_lengths(&mut logits, &rows, requests, eos);
-        let ids = match sample {
-            Some((temperature, top_k, top_p)) => {
-                let u: Vec<f64> = rows
-                    .iter_mut()
-                    .map(|r| r.as_mut().map_or(0.5, |r| r.rng.gen::<f64>()))
-                    .collect();
-                sample_step(&logits, temperature, top_k, top_p, &u)
-            }
-            None => logits.argmax(-1, false),
+        let u: Vec<f64> = if sampling {
+            rows.iter_mut()
+                .map(|r| r.as_mut().map_or(0.5, |r| r.rng.gen::<f64>()))
+                .collect()
+        } else {
+            Vec::new()
         };
-        let logp = logits
-            .log_softmax(-1, Kind::Float)
-            .gather(1, &ids.unsqueeze(1), false);
-        let (idv, lpv) = (to_vec_i64(&ids), to_vec_f64(&logp));
+        let (idv, lpv) = choose(&logits, &opts.strategy, &u);
         stats.steps += 1;
         stats.computed_row_steps += slots;
         let mut advance = vec![false; slots];

@@ -161,15 +161,26 @@ fn sample_rows(probs: &Tensor, u: &[f64]) -> Tensor {
         .clamp_max(last)
 }
 
-/// One sampled token per row of `logits: (B, V)`, row `r` drawing with `u[r]`; every operation
-/// is row-wise, so a row's token does not depend on the other rows of the batch.
-pub(crate) fn sample_step(
-    logits: &Tensor,
-    temperature: f64,
-    top_k: usize,
-    top_p: f64,
-    u: &[f64],
-) -> Tensor {
+/// One token per row of f32 `logits: (B, V)` and its log-probability: sampled (row `r` drawing
+/// with `u[r]`) or the argmax. The one selection rule of the static and the continuous decoders;
+/// every operation is row-wise, so a row's token does not depend on the other rows.
+pub(crate) fn choose(logits: &Tensor, strategy: &Strategy, u: &[f64]) -> (Vec<i64>, Vec<f64>) {
+    let ids = match *strategy {
+        Strategy::Sample {
+            temperature,
+            top_k,
+            top_p,
+        } => sample_step(logits, temperature, top_k, top_p, u),
+        _ => logits.argmax(-1, false),
+    };
+    let logp = logits
+        .log_softmax(-1, Kind::Float)
+        .gather(1, &ids.unsqueeze(1), false);
+    (to_vec_i64(&ids), to_vec_f64(&logp))
+}
+
+/// One sampled token per row of `logits: (B, V)`, row `r` drawing with `u[r]`.
+fn sample_step(logits: &Tensor, temperature: f64, top_k: usize, top_p: f64, u: &[f64]) -> Tensor {
     let v = logits.size()[1];
     let mut l = logits.to_kind(Kind::Float) / temperature;
     if top_k > 0 && (top_k as i64) < v {
@@ -273,21 +284,11 @@ pub fn decode(
             for step in 0..opts.max_new_tokens {
                 let mut logits = lm.logits(&last).to_kind(Kind::Float);
                 ban(&mut logits, &tokens, opts.no_repeat_ngram);
-                let ids = match opts.strategy {
-                    Strategy::Sample {
-                        temperature,
-                        top_k,
-                        top_p,
-                    } => {
-                        let u: Vec<f64> = (0..b).map(|_| rng.gen::<f64>()).collect();
-                        sample_step(&logits, temperature, top_k, top_p, &u)
-                    }
-                    _ => logits.argmax(-1, false),
+                let u: Vec<f64> = match opts.strategy {
+                    Strategy::Sample { .. } => (0..b).map(|_| rng.gen::<f64>()).collect(),
+                    _ => Vec::new(),
                 };
-                let logp = logits
-                    .log_softmax(-1, Kind::Float)
-                    .gather(1, &ids.unsqueeze(1), false);
-                let (idv, lpv) = (to_vec_i64(&ids), to_vec_f64(&logp));
+                let (idv, lpv) = choose(&logits, &opts.strategy, &u);
                 for r in 0..b as usize {
                     if done[r] {
                         continue;
@@ -302,6 +303,7 @@ pub fn decode(
                 if done.iter().all(|&d| d) || step + 1 == opts.max_new_tokens {
                     break;
                 }
+                let ids = Tensor::from_slice(&idv).to_device(start.embeds.device());
                 last = step_fn(&mut cache, &ids, &pos)?;
                 pos += 1;
             }

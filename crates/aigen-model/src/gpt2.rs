@@ -16,13 +16,12 @@ use tch::{Device, Kind, Tensor};
 /// Keys and values of every layer for `capacity` positions, filled left to right.
 #[derive(Debug)]
 pub struct KvCache {
-    /// `(B, nh, capacity, hd)` per layer: the first `B` rows of `buffers[i].0`.
     keys: Vec<Tensor>,
     values: Vec<Tensor>,
-    /// Per tensor of `keys` then `values`: the allocation its view lies in, and a spare one of
-    /// the same size. [`Self::select_rows`] gathers the written columns into the spare and swaps
-    /// the two, so beam reordering allocates nothing and copies no unused column.
-    buffers: Vec<(Tensor, Option<Tensor>)>,
+    /// Per tensor of `keys` then `values`, the one it replaced at the last [`Self::select_rows`]:
+    /// the next reordering gathers the written columns into it (rows only shrink after the
+    /// beam's expansion), so beam search allocates nothing per step and copies no unused column.
+    spare: Vec<Option<Tensor>>,
     /// `(B, capacity)` int64, 1 where the position holds a real token.
     valid: Tensor,
     any_padding: bool,
@@ -36,21 +35,10 @@ impl KvCache {
         let hd = cfg.n_embd / cfg.n_head;
         let shape = [batch, cfg.n_head, capacity, hd];
         let layers = cfg.n_layer as usize;
-        let keys: Vec<Tensor> = (0..layers)
-            .map(|_| Tensor::zeros(shape, (kind, device)))
-            .collect();
-        let values: Vec<Tensor> = (0..layers)
-            .map(|_| Tensor::zeros(shape, (kind, device)))
-            .collect();
-        let buffers = keys
-            .iter()
-            .chain(&values)
-            .map(|t| (t.shallow_clone(), None))
-            .collect();
         KvCache {
-            keys,
-            values,
-            buffers,
+            keys: zeros(layers, shape, kind, device),
+            values: zeros(layers, shape, kind, device),
+            spare: (0..2 * layers).map(|_| None).collect(),
             valid: Tensor::ones([batch, capacity], (Kind::Int64, device)),
             any_padding: false,
             len: 0,
@@ -79,28 +67,29 @@ impl KvCache {
     pub fn select_rows(&mut self, index: &Tensor) {
         let n = index.size()[0];
         let len = self.len;
-        for (t, (buffer, spare)) in self
+        for (t, spare) in self
             .keys
             .iter_mut()
             .chain(self.values.iter_mut())
-            .zip(&mut self.buffers)
+            .zip(&mut self.spare)
         {
-            if n <= buffer.size()[0] {
-                let spare = spare.get_or_insert_with(|| buffer.empty_like());
-                let out = spare.narrow(0, 0, n);
-                if len > 0 {
-                    let _ = t
-                        .narrow(2, 0, len)
-                        .index_select_out(&out.narrow(2, 0, len), 0, index);
+            let buffer = match spare.take() {
+                Some(s) if s.size()[0] >= n => s,
+                // None yet, or more rows than it has (the beam's expansion): a new one. Columns
+                // from `len` on are written before they are read, so they need no values.
+                _ => {
+                    let mut shape = t.size();
+                    shape[0] = n;
+                    Tensor::empty(shape, (t.kind(), t.device()))
                 }
-                std::mem::swap(buffer, spare);
-                *t = out;
-            } else {
-                // More rows than allocated (the beam's first expansion): a new allocation.
-                *t = t.index_select(0, index);
-                *buffer = t.shallow_clone();
-                *spare = None;
+            };
+            let out = buffer.narrow(0, 0, n);
+            if len > 0 {
+                let _ = t
+                    .narrow(2, 0, len)
+                    .index_select_out(&out.narrow(2, 0, len), 0, index);
             }
+            *spare = Some(std::mem::replace(t, out));
         }
         self.valid = self.valid.index_select(0, index);
     }
@@ -121,6 +110,13 @@ impl KvCache {
         }
         Ok(())
     }
+}
+
+/// One zero tensor of `shape` per layer.
+fn zeros(layers: usize, shape: [i64; 4], kind: Kind, device: Device) -> Vec<Tensor> {
+    (0..layers)
+        .map(|_| Tensor::zeros(shape, (kind, device)))
+        .collect()
 }
 
 /// Keys and values of `rows` independent sequences, each at its own length: the cache of
@@ -145,12 +141,8 @@ impl SlotCache {
         let shape = [rows, cfg.n_head, capacity, hd];
         let layers = cfg.n_layer as usize;
         SlotCache {
-            keys: (0..layers)
-                .map(|_| Tensor::zeros(shape, (kind, device)))
-                .collect(),
-            values: (0..layers)
-                .map(|_| Tensor::zeros(shape, (kind, device)))
-                .collect(),
+            keys: zeros(layers, shape, kind, device),
+            values: zeros(layers, shape, kind, device),
             valid: Tensor::zeros([rows, capacity], (Kind::Bool, device)),
             lens: vec![0; rows as usize],
             capacity,

@@ -64,7 +64,8 @@ pub struct Args {
     pub seed: u64,
     /// Rows decoded at once: the slots of continuous batching (greedy, sampling; a row whose
     /// instruction ended takes the next trajectory), or items per batch for beam search. Changes
-    /// speed and memory, never the output (docs/benchmarks.md: 64-256 is fastest on a CPU).
+    /// speed and memory (docs/benchmarks.md: 64-256 is fastest on a CPU), the output only by
+    /// floating-point rounding of larger products (a near-tied token of a paper-size model).
     #[arg(long, default_value_t = 64)]
     pub batch_size: usize,
     /// Trajectories per chunk file (the unit of resumption and sharding).
