@@ -962,6 +962,105 @@ fn predictions_export_is_what_eval_reads() {
     );
 }
 
+/// `aigen eval --grounding` on the demo world: the report carries a model and a human row, the
+/// human instructions (used as predictions) name their targets, recitation is measured against
+/// the training file's scans, and the inputs it needs are asked for by name.
+#[test]
+fn eval_grounding_reports_model_and_human_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    demo(dir.path());
+    let root = dir.path().to_str().unwrap();
+    let refs = dir.path().join("REVERIE/REVERIE_val_seen.json");
+    let items: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&refs).unwrap()).unwrap();
+    let preds: Vec<serde_json::Value> = items
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|it| {
+            let id = format!("{}_0", it["id"].as_str().unwrap());
+            serde_json::json!({"instr_id": id, "instruction": it["instructions"][0]})
+        })
+        .collect();
+    let preds_path = dir.path().join("preds.json");
+    std::fs::write(&preds_path, serde_json::to_string(&preds).unwrap()).unwrap();
+    let train = dir.path().join("REVERIE/REVERIE_train.json");
+    let report = dir.path().join("eval.json");
+    let args = |extra: &[&str]| -> Vec<String> {
+        let mut a: Vec<String> = [
+            "eval",
+            "--refs",
+            refs.to_str().unwrap(),
+            "--preds",
+            preds_path.to_str().unwrap(),
+            "--metrics",
+            "cider_d",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        a.extend(extra.iter().map(|s| s.to_string()));
+        a
+    };
+    let run = |a: Vec<String>| aigen(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let o = run(args(&[
+        "--grounding",
+        "--data-root",
+        root,
+        "--train",
+        train.to_str().unwrap(),
+        "--json",
+        report.to_str().unwrap(),
+    ]));
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let out = text(&o.stdout);
+    assert!(
+        out.contains("off-path, per mention") && out.contains("human"),
+        "{out}"
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let g = &r["grounding"];
+    let n = items.as_array().unwrap().len() as u64;
+    assert_eq!(g["model"]["instructions"], n);
+    assert_eq!(g["per_item"].as_array().unwrap().len() as u64, n);
+    assert!(
+        g["model"]["mentions_per_instruction"].as_f64().unwrap() > 0.5,
+        "{g}"
+    );
+    let named = g["model"]["target"]["per_item"].as_f64().unwrap();
+    assert!(
+        named > 0.9,
+        "human instructions name their targets: {named}"
+    );
+    assert!(g["model"]["recitation"].is_number() && g["human"]["recitation"].is_number());
+    assert!(g["one_per_path_ceiling"].as_f64().unwrap() <= 1.0);
+    // What it needs, asked for by name.
+    let o = run(args(&["--grounding"]));
+    assert_eq!(o.status.code(), Some(2));
+    assert!(text(&o.stderr).contains("--bboxes"), "{}", text(&o.stderr));
+    let map = dir.path().join("refs_map.json");
+    std::fs::write(&map, r#"{"a": ["walk"]}"#).unwrap();
+    let map_preds = dir.path().join("preds_map.json");
+    std::fs::write(&map_preds, r#"{"a": "walk"}"#).unwrap();
+    let o = aigen(&[
+        "eval",
+        "--refs",
+        map.to_str().unwrap(),
+        "--preds",
+        map_preds.to_str().unwrap(),
+        "--grounding",
+        "--data-root",
+        root,
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        text(&o.stderr).contains("annotation file"),
+        "{}",
+        text(&o.stderr)
+    );
+}
+
 #[cfg(feature = "model")]
 #[test]
 fn beam_n_best_is_reranked_by_the_critic() {

@@ -16,6 +16,7 @@ pub mod objects;
 pub mod prompt;
 pub mod provenance;
 pub mod sample;
+pub mod selection;
 pub mod shard;
 pub mod stats;
 pub mod trainlog;

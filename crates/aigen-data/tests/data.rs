@@ -320,3 +320,38 @@ fn real_reverie_boxes_both_layouts() {
         .iter()
         .any(|o| o.obj_id == "827"));
 }
+
+/// The selection split's scans are what its rule gives on R2R's training scans, REVERIE trains
+/// on all of them, and no validation or test split uses them (they are training scans).
+#[test]
+fn selection_scans_follow_their_rule_on_the_real_training_scans() {
+    use aigen_data::selection::{selection_rule, split_selection, SELECTION_SCANS};
+    let Some(root) = real_data() else {
+        return;
+    };
+    let r2r = load_episodes(&root.join("R2R/R2R_train.json")).unwrap();
+    let scans: std::collections::BTreeSet<&str> = r2r.iter().map(|e| e.scan.0.as_str()).collect();
+    assert_eq!(scans.len(), 61);
+    assert_eq!(selection_rule(scans.iter().copied(), 8), SELECTION_SCANS);
+    let reverie = load_episodes(&root.join("REVERIE/data_v2/REVERIE_train.json")).unwrap();
+    let n = reverie.len();
+    let (train, held) = split_selection(reverie);
+    assert_eq!(train.len() + held.len(), n);
+    let held_scans: std::collections::BTreeSet<&str> =
+        held.iter().map(|e| e.scan.0.as_str()).collect();
+    assert_eq!(
+        held_scans.len(),
+        8,
+        "REVERIE trains on every selection scan"
+    );
+    assert!(train
+        .iter()
+        .all(|e| !held_scans.contains(e.scan.0.as_str())));
+    for split in ["REVERIE/REVERIE_val_unseen.json", "R2R/R2R_val_unseen.json"] {
+        let eps = load_episodes(&root.join(split)).unwrap();
+        assert!(
+            eps.iter().all(|e| !held_scans.contains(e.scan.0.as_str())),
+            "{split}"
+        );
+    }
+}

@@ -207,6 +207,16 @@ impl Conditioning {
         t: &TrajectoryRef,
         tokenizer: &TextTokenizer,
     ) -> Result<TrajectoryInput> {
+        Ok(self.input_and_names(t, tokenizer)?.0)
+    }
+
+    /// [`Conditioning::input`] and the prompt's object names (in prompt order) it encodes:
+    /// training rewrites those names (object substitution, dropout) and encodes them again.
+    pub fn input_and_names(
+        &mut self,
+        t: &TrajectoryRef,
+        tokenizer: &TextTokenizer,
+    ) -> Result<(TrajectoryInput, Vec<String>)> {
         let (views, names) = self.views_and_names(t)?;
         let geometry: Vec<StepGeometry> = views
             .steps
@@ -240,11 +250,14 @@ impl Conditioning {
         } else {
             Vec::new()
         };
-        Ok(TrajectoryInput {
-            visual,
-            geometry,
-            object_tokens,
-        })
+        Ok((
+            TrajectoryInput {
+                visual,
+                geometry,
+                object_tokens,
+            },
+            names,
+        ))
     }
 }
 

@@ -111,6 +111,10 @@ pub struct Report {
     /// Keyed by the toolkit's names: Bleu_1..Bleu_4, METEOR, ROUGE_L, CIDEr, SPICE.
     pub metrics: BTreeMap<String, Outcome>,
     pub diversity: diversity::Diversity,
+    /// Object mentions, recitation and target naming (`aigen eval --grounding`), with the
+    /// human row measured the same way.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub grounding: Option<crate::grounding::Grounding>,
 }
 
 /// Loads the native METEOR data (or says why it cannot).
@@ -160,6 +164,18 @@ pub fn evaluate_with(
     options: &Options,
     meteor_options: &MeteorOptions,
 ) -> Report {
+    evaluate_grounded(set, options, meteor_options, None)
+        .expect("no grounding inputs, nothing that can fail")
+}
+
+/// [`evaluate_with`], plus the grounding measures when `grounding` is given (an error names
+/// the item whose annotation record or target is missing).
+pub fn evaluate_grounded(
+    set: &MatchedSet,
+    options: &Options,
+    meteor_options: &MeteorOptions,
+    grounding: Option<&crate::grounding::GroundingInputs>,
+) -> Result<Report, String> {
     // The METEOR data (jar tables, paraphrase index) loads while the text is tokenized.
     let wants_native =
         options.metrics.contains(&Metric::Meteor) && meteor_options.engine == MeteorEngine::Native;
@@ -212,9 +228,13 @@ pub fn evaluate_with(
     }
     let cands: Vec<String> = items.iter().map(|i| i.candidate.clone()).collect();
     let diversity = diversity::diversity(&cands, options.train.as_deref());
-    Report {
+    let grounding = grounding
+        .map(|inputs| crate::grounding::grounding(&set.keys, &items, inputs))
+        .transpose()?;
+    Ok(Report {
         keys: set.keys.clone(),
         metrics,
         diversity,
-    }
+        grounding,
+    })
 }

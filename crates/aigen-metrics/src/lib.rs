@@ -10,6 +10,7 @@ pub mod diversity;
 pub mod error;
 pub mod evaluate;
 mod fxhash;
+pub mod grounding;
 pub mod meteor;
 pub mod nav;
 mod ngrams;

@@ -42,6 +42,78 @@ fn assert_close(what: &str, a: &Tensor, b: &Tensor, tol: f64) {
     assert!(e <= tol, "{what}: relative error {e:e} > {tol:e}");
 }
 
+fn max_abs(t: &Tensor) -> f64 {
+    t.to_kind(Kind::Double).abs().max().double_value(&[])
+}
+
+/// The layer a parameter belongs to: its name up to the first numeric component
+/// (`encoder.layer.0.`, `h.1.`), else its first component (`embeddings.`, `wte.`).
+fn layer_of(name: &str) -> String {
+    let parts: Vec<&str> = name.split('.').collect();
+    match parts.iter().position(|p| p.parse::<u64>().is_ok()) {
+        Some(i) => parts[..=i].join("."),
+        None => parts[0].to_string(),
+    }
+}
+
+/// Below this share of its layer's largest reference gradient, a tensor's reference gradient is
+/// rounding noise: a key bias's gradient is zero in exact arithmetic (it shifts all of a query's
+/// scores equally and softmax ignores that), so both sides hold noise whose size depends on the
+/// CPU's kernels (AVX2 vs AVX-512 vs AMX), and a relative error between two noises means nothing.
+const NOISE_SHARE: f64 = 1e-3;
+
+/// Gradient parity: error relative to the tensor's own scale, but never to a scale below
+/// `NOISE_SHARE` of its layer's gradients (then: at most `tol` of that floor away, i.e. still
+/// noise on both sides).
+fn assert_grads_close(
+    grads: &[(String, Tensor)],
+    reference: &BTreeMap<String, Tensor>,
+    what: &str,
+    tol: f64,
+) {
+    let mut layer_scale: BTreeMap<String, f64> = BTreeMap::new();
+    for (name, _) in grads {
+        let s = layer_scale.entry(layer_of(name)).or_insert(0.0);
+        *s = s.max(max_abs(&reference[&format!("grad.{name}")]));
+    }
+    for (name, grad) in grads {
+        let want = &reference[&format!("grad.{name}")];
+        assert_eq!(grad.size(), want.size(), "{what} grad {name}: shape");
+        let floor = NOISE_SHARE * layer_scale[&layer_of(name)];
+        let scale = max_abs(want).max(floor).max(1e-30);
+        let e = max_abs(&(grad.to_kind(Kind::Double) - want.to_kind(Kind::Double))) / scale;
+        assert!(
+            e <= tol,
+            "{what} grad {name}: error {e:e} of max(own scale, {NOISE_SHARE} x layer scale) > {tol:e}"
+        );
+    }
+}
+
+/// The variables with their gradients, every one of which must have a reference.
+fn grads_with_reference(
+    vs: &tch::nn::VarStore,
+    reference: &BTreeMap<String, Tensor>,
+) -> Vec<(String, Tensor)> {
+    let mut out: Vec<(String, Tensor)> = vs
+        .variables()
+        .into_iter()
+        .map(|(name, var)| {
+            assert!(
+                reference.contains_key(&format!("grad.{name}")),
+                "no reference gradient for {name}"
+            );
+            (name, var.grad())
+        })
+        .collect();
+    out.sort_by(|a, b| a.0.cmp(&b.0));
+    assert_eq!(
+        out.len(),
+        reference.keys().filter(|k| k.starts_with("grad.")).count(),
+        "every reference gradient is checked"
+    );
+    out
+}
+
 /// Reference: `scripts/fixtures/model_hf_parity.py::gpt2` (GPT2LMHeadModel, eval mode,
 /// CE of next-token logits, `loss.backward()`).
 #[test]
@@ -75,18 +147,7 @@ fn gpt2_matches_transformers_hidden_logits_and_every_gradient() {
         .cross_entropy_for_logits(&ids.narrow(1, 1, t - 1).reshape([-1]));
     assert_close("loss", &loss.reshape([1]), &exp["loss"], 1e-6);
     loss.backward();
-    let mut checked = 0;
-    for (name, var) in lm.vs.variables() {
-        let want = exp
-            .get(&format!("grad.{name}"))
-            .unwrap_or_else(|| panic!("no reference gradient for {name}"));
-        assert_close(&format!("grad {name}"), &var.grad(), want, 1e-5);
-        checked += 1;
-    }
-    assert_eq!(
-        checked,
-        exp.keys().filter(|k| k.starts_with("grad.")).count()
-    );
+    assert_grads_close(&grads_with_reference(&lm.vs, &exp), &exp, "GPT-2", 1e-5);
 }
 
 /// Left padding with positions from the first real token: real positions match transformers.
@@ -139,12 +200,26 @@ fn bert_matches_transformers_hidden_and_every_gradient() {
     let loss = (&hidden * &exp["loss_weight"] * &keep).sum(Kind::Float);
     assert_close("loss", &loss.reshape([1]), &exp["loss"], 1e-5);
     loss.backward();
-    for (name, var) in enc.vs.variables() {
-        let want = exp
-            .get(&format!("grad.{name}"))
-            .unwrap_or_else(|| panic!("no reference gradient for {name}"));
-        assert_close(&format!("grad {name}"), &var.grad(), want, 1e-5);
+    let grads = grads_with_reference(&enc.vs, &exp);
+    // The key biases' gradients are zero in exact arithmetic: both sides must be noise-sized.
+    let keys: Vec<_> = grads
+        .iter()
+        .filter(|(n, _)| n.ends_with("attention.self.key.bias"))
+        .collect();
+    assert!(!keys.is_empty(), "the fixture has key biases");
+    for (name, grad) in keys {
+        let layer = grads
+            .iter()
+            .filter(|(n, _)| layer_of(n) == layer_of(name))
+            .map(|(_, g)| max_abs(g))
+            .fold(0.0, f64::max);
+        assert!(
+            max_abs(grad) <= 1e-5 * layer,
+            "{name}: gradient {:e} is not noise beside its layer's {layer:e}",
+            max_abs(grad)
+        );
     }
+    assert_grads_close(&grads, &exp, "BERT", 1e-5);
 }
 
 /// Real data: the pretrained MiniLM encoder in $AIGEN_MODELS matches transformers' hidden states
@@ -263,13 +338,8 @@ mod bridge {
         );
         assert_close("L_G", &loss.reshape([1]), &exp["loss"], 1e-5);
         loss.backward();
-        let mut n = 0;
-        for (name, var) in generator.vs.variables() {
-            let want = &exp[&format!("grad.{name}")];
-            assert_close(&format!("generator grad {name}"), &var.grad(), want, 1e-5);
-            n += 1;
-        }
-        assert_eq!(n, exp.keys().filter(|k| k.starts_with("grad.")).count());
+        let grads = grads_with_reference(&generator.vs, &exp);
+        assert_grads_close(&grads, &exp, "generator", 1e-5);
         let real = tch::no_grad(|| {
             discriminator.logits(
                 &prefix,

@@ -7,7 +7,8 @@ use aigen_data::annotations::{load_episodes, Grouping};
 use aigen_data::objects::ObjectTable;
 use aigen_data::validate::validate_episodes;
 use aigen_data::{Dataset, GraphSet};
-use aigen_metrics::evaluate::{evaluate_with, MeteorEngine, MeteorOptions, Metric, Options};
+use aigen_metrics::evaluate::{evaluate_grounded, MeteorEngine, MeteorOptions, Metric, Options};
+use aigen_metrics::grounding::{GroundingInputs, TrainingPhrases};
 use aigen_metrics::nav::{load_predictions, predictions_from_value, NavEvaluator, NavJsonReport};
 use aigen_metrics::protocol::{
     clean_line_breaks, load_candidates, load_references, load_sentences, match_sets,
@@ -31,7 +32,7 @@ fn parse<T: std::str::FromStr<Err = String>>(s: &str) -> PyResult<T> {
 
 /// `aigen eval --json`'s report: references, predictions and (for %novel) training sentences.
 #[pyfunction]
-#[pyo3(signature = (refs, preds, grouping, metrics, train, meteor_jar, meteor_paraphrase, meteor_engine, spice_jar))]
+#[pyo3(signature = (refs, preds, grouping, metrics, train, meteor_jar, meteor_paraphrase, meteor_engine, spice_jar, bboxes=None, phrase_len=4, phrase_min_count=3))]
 #[allow(clippy::too_many_arguments)] // mirrors `aigen eval`'s flags one to one
 pub(crate) fn evaluate(
     py: Python<'_>,
@@ -44,6 +45,9 @@ pub(crate) fn evaluate(
     meteor_paraphrase: Option<PathBuf>,
     meteor_engine: String,
     spice_jar: Option<PathBuf>,
+    bboxes: Option<PathBuf>,
+    phrase_len: usize,
+    phrase_min_count: usize,
 ) -> PyResult<String> {
     let grouping: Option<Grouping> = grouping.as_deref().map(parse).transpose()?;
     let metrics: Vec<Metric> = metrics.iter().map(|m| parse(m)).collect::<PyResult<_>>()?;
@@ -60,6 +64,18 @@ pub(crate) fn evaluate(
         }
         .map_err(|e| to_py_err(&e))?;
         let set = match_sets(&references, &candidates).map_err(|e| to_py_err(&e))?;
+        let grounding = bboxes
+            .as_deref()
+            .map(|b| {
+                grounding_sources(
+                    &refs,
+                    grouping,
+                    b,
+                    train.as_ref(),
+                    (phrase_len, phrase_min_count),
+                )
+            })
+            .transpose()?;
         let train = match &train {
             None => None,
             Some((path, None)) => Some(load_sentences(path)),
@@ -81,8 +97,59 @@ pub(crate) fn evaluate(
             paraphrase: meteor_paraphrase,
             engine,
         };
-        json_text(&evaluate_with(&set, &options, &meteor_options))
+        let inputs = grounding.as_ref().map(|g| GroundingInputs {
+            episodes: &g.0,
+            grouping: g.1,
+            objects: &g.2,
+            training: g.3.as_ref(),
+        });
+        let report = evaluate_grounded(&set, &options, &meteor_options, inputs.as_ref())
+            .map_err(|e| PyValueError::new_err(format!("{}: {e}", refs.0.display())))?;
+        json_text(&report)
     })
+}
+
+/// Annotation records of an input (a file, or JSON text named by its label).
+fn episodes_of(source: &Source) -> Result<Vec<aigen_data::Episode>, aigen_data::DataError> {
+    match source {
+        (path, None) => load_episodes(path),
+        (name, Some(text)) => aigen_data::annotations::episodes_from_value(
+            name,
+            &aigen_data::json::parse_json(name, text)?,
+        ),
+    }
+}
+
+type GroundingSources = (
+    Vec<aigen_data::Episode>,
+    Grouping,
+    ObjectTable,
+    Option<TrainingPhrases>,
+);
+
+/// `aigen eval --grounding`'s inputs: the references' records, the object table and (when
+/// `train` is an annotation file) the training phrases for recitation.
+fn grounding_sources(
+    refs: &Source,
+    grouping: Option<Grouping>,
+    bboxes: &Path,
+    train: Option<&Source>,
+    (phrase_len, min_count): (usize, usize),
+) -> PyResult<GroundingSources> {
+    let episodes = episodes_of(refs).map_err(|e| {
+        PyValueError::new_err(format!(
+            "grounding needs refs to be an R2R/REVERIE annotation file (paths and scans): {e}"
+        ))
+    })?;
+    let first = episodes.first().ok_or_else(|| {
+        PyValueError::new_err(format!("{}: no records to ground", refs.0.display()))
+    })?;
+    let grouping = grouping.unwrap_or(first.dataset.default_grouping());
+    let objects = ObjectTable::load(bboxes).map_err(|e| to_py_err(&e))?;
+    let training = train
+        .and_then(|t| episodes_of(t).ok())
+        .map(|eps| TrainingPhrases::from_episodes(phrase_len.max(1), min_count.max(1), &eps));
+    Ok((episodes, grouping, objects, training))
 }
 
 /// The REVERIE targets' visibility, when the split is REVERIE (required there).

@@ -69,6 +69,29 @@ def test_evaluate_reverie_split(data):
         aigen.evaluate(data / "REVERIE/REVERIE_val_seen.json", [], grouping="scan")
 
 
+def test_evaluate_grounding_equals_the_cli(data, cli, tmp_path):
+    split = data / "REVERIE/REVERIE_val_seen.json"
+    train = data / "REVERIE/data_v2/REVERIE_train.json"
+    preds = cases.eval_predictions(data)
+    got = aigen.evaluate(split, preds, metrics=["bleu"], train=train, grounding=True, data_root=data)
+    g = got["grounding"]
+    assert g["model"]["instructions"] == len(got["keys"]) == len(g["per_item"])
+    assert 0 <= g["model"]["off_path"]["per_mention"] <= 1 and g["human"]["recitation"] is not None
+    assert 0 < g["one_per_path_ceiling"] <= 1
+    # bboxes= is the same as data_root's BBoxes.json; without grounding there is no such key.
+    same = aigen.evaluate(split, preds, metrics=["bleu"], train=train, bboxes=data / "REVERIE/BBoxes.json")
+    assert same == got
+    assert "grounding" not in aigen.evaluate(split, preds, metrics=["bleu"])
+    with pytest.raises(ValueError, match="annotation file"):
+        aigen.evaluate({"a": ["walk"]}, {"a": "walk"}, metrics=["bleu"], bboxes=data / "REVERIE/BBoxes.json")
+    if cli is not None:
+        (tmp_path / "preds.json").write_text(json.dumps(preds))
+        out = tmp_path / "report.json"
+        cli("eval", "--refs", split, "--preds", tmp_path / "preds.json", "--metrics", "bleu", "--train", train,
+            "--grounding", "--data-root", data, "--json", out)
+        assert got == json.loads(out.read_text())
+
+
 def test_evaluate_errors():
     refs, preds, _ = r2r_mixed()
     with pytest.raises(ValueError, match="have references but no candidate"):

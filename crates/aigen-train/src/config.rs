@@ -66,6 +66,22 @@ pub struct DataConfig {
     pub features: Option<PathBuf>,
     /// Cap on validation items decoded at each evaluation (0 = all).
     pub val_limit: usize,
+    /// What model selection (early stopping, the best checkpoint) is judged on.
+    #[serde(default)]
+    pub selection: Selection,
+}
+
+/// Where a model is chosen.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Selection {
+    /// The `data.val` file (by default the dataset's `val_seen`: paths in the training scans).
+    #[default]
+    Val,
+    /// The training file's records in the held-out selection scans
+    /// (`aigen_data::selection::SELECTION_SCANS`; the demo world holds out its first training
+    /// building by the same rule), which then leave training: unseen environments.
+    HeldoutScans,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -144,6 +160,17 @@ pub struct MleConfig {
     pub max_instruction_tokens: usize,
     /// Stop when validation CIDEr has not improved for this many evaluations (0 = never).
     pub early_stopping_patience: usize,
+    /// Label smoothing of the teacher-forced cross-entropy (0 = off).
+    #[serde(default)]
+    pub label_smoothing: f64,
+    /// Chance per training example of renaming one prompt object that the instruction names to
+    /// another name of the prompts' object vocabulary, in the prompt and the instruction alike:
+    /// copying the prompt pays, reciting a scan's objects does not.
+    #[serde(default)]
+    pub object_substitution: f64,
+    /// Chance to drop each prompt object the instruction does not name (never the known goal).
+    #[serde(default)]
+    pub object_dropout: f64,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -287,6 +314,7 @@ impl TrainConfig {
                 demo_seed: 7,
                 features: None,
                 val_limit: 0,
+                selection: Selection::Val,
             },
             tokenizer: TokenizerConfig::Gpt2 { dir: None },
             generator: GeneratorSize {
@@ -329,6 +357,9 @@ impl TrainConfig {
                 grad_clip: 1.0,
                 max_instruction_tokens: 256,
                 early_stopping_patience: 0,
+                label_smoothing: 0.0,
+                object_substitution: 0.0,
+                object_dropout: 0.0,
             },
             adversarial: AdversarialConfig {
                 enabled: true,
@@ -634,6 +665,15 @@ impl TrainConfig {
                 "adversarial.d_accuracy_band",
                 "must be [low, high] with 0 <= low <= high <= 1",
             );
+        }
+        for (key, value) in [
+            ("mle.label_smoothing", self.mle.label_smoothing),
+            ("mle.object_substitution", self.mle.object_substitution),
+            ("mle.object_dropout", self.mle.object_dropout),
+        ] {
+            if !(value.is_finite() && (0.0..1.0).contains(&value)) {
+                return bad(key, &format!("must be in [0, 1), not {value}"));
+            }
         }
         if self.discriminator.minibatch_features < 0 {
             return bad("discriminator.minibatch_features", "must be >= 0");

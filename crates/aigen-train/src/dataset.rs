@@ -4,13 +4,14 @@
 //! The same [`Conditioning`] turns any trajectory (an annotated episode, a sampled path) into a
 //! [`TrajectoryInput`], so training and `aigen generate` see identical prompts.
 
-use crate::config::{DatasetKind, TokenizerConfig, TrainConfig};
+use crate::config::{DatasetKind, Selection, TokenizerConfig, TrainConfig};
 use crate::error::{Result, TrainError};
 use aigen_data::annotations::{episodes_from_value, load_episodes, Episode};
 use aigen_data::demo::{DemoConfig, DemoWorld};
 use aigen_data::features::{open_store, OpenOptions};
 use aigen_data::objects::ObjectTable;
 pub use aigen_data::prompt::{PromptExplanation, StepExplanation};
+use aigen_data::selection;
 use aigen_data::GraphSet;
 pub use aigen_infer::conditioning::{Conditioning, TrajectoryRef};
 use aigen_metrics::protocol::clean_line_breaks;
@@ -25,6 +26,10 @@ pub struct Example {
     pub input: TrajectoryInput,
     /// Instruction token ids, without EOS.
     pub target: Vec<i64>,
+    /// The prompt's object names (prompt order) and the cleaned instruction that `input` and
+    /// `target` encode: what object substitution and dropout rewrite.
+    pub names: Vec<String>,
+    pub text: String,
 }
 
 /// One validation item: a trajectory and all its reference instructions.
@@ -112,15 +117,23 @@ pub fn load(
             } else {
                 None
             };
+            let val_eps = match config.data.selection {
+                Selection::Val => load_episodes(&root.join(&val_file))?,
+                Selection::HeldoutScans => Vec::new(),
+            };
             (
                 load_episodes(&root.join(&train_file))?,
-                load_episodes(&root.join(&val_file))?,
+                val_eps,
                 GraphSet::new(root.join("Matterport3D/connectivity")),
                 objects,
                 train_file,
                 val_file,
             )
         }
+    };
+    let (train_eps, val_eps, val_file) = match config.data.selection {
+        Selection::Val => (train_eps, val_eps, val_file),
+        Selection::HeldoutScans => heldout_scans(config, train_eps, &train_file)?,
     };
     if config.prefix.use_objects && objects.is_none() {
         return Err(TrainError::Dataset(
@@ -155,9 +168,11 @@ pub fn load(
     let mut too_long = Vec::new();
     for ep in &train_eps {
         let context = format!("{train_file} record {}", ep.item_id);
-        let input = conditioning.input(&episode_ref(ep, &context), &tokenizer)?;
+        let (input, names) =
+            conditioning.input_and_names(&episode_ref(ep, &context), &tokenizer)?;
         for (k, text) in ep.instructions.iter().enumerate() {
-            let target = tokenizer.encode(&clean_instruction(text))?;
+            let text = clean_instruction(text);
+            let target = tokenizer.encode(&text)?;
             if target.len() + 1 > max {
                 too_long.push(format!("{} ({} tokens)", ep.instr_ids[k], target.len()));
                 continue;
@@ -166,6 +181,8 @@ pub fn load(
                 instr_id: ep.instr_ids[k].0.clone(),
                 input: input.clone(),
                 target,
+                names: names.clone(),
+                text,
             });
         }
     }
@@ -209,6 +226,41 @@ pub fn load(
         train_file,
         val_file,
     })
+}
+
+/// `data.selection = "heldout_scans"`: the training records of the selection scans become the
+/// validation items and leave training.
+fn heldout_scans(
+    config: &TrainConfig,
+    train_eps: Vec<Episode>,
+    train_file: &str,
+) -> Result<(Vec<Episode>, Vec<Episode>, String)> {
+    let held: Vec<String> = match config.data.dataset {
+        // The demo world's buildings are not Matterport3D scans: the same rule, one building.
+        DatasetKind::Demo => {
+            selection::selection_rule(train_eps.iter().map(|e| e.scan.0.as_str()), 1)
+        }
+        _ => selection::SELECTION_SCANS
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
+    };
+    let (train, val): (Vec<Episode>, Vec<Episode>) = train_eps
+        .into_iter()
+        .partition(|e| !held.contains(&e.scan.0));
+    if val.is_empty() || train.is_empty() {
+        return Err(TrainError::Dataset(format!(
+            "data.selection = \"heldout_scans\": {train_file} has {} records in the selection scans ({}) and {} outside them; both must be non-empty",
+            val.len(),
+            held.join(", "),
+            train.len()
+        )));
+    }
+    Ok((
+        train,
+        val,
+        format!("{train_file} [held-out scans {}]", held.join(",")),
+    ))
 }
 
 fn episode_ref<'a>(ep: &'a Episode, context: &'a str) -> TrajectoryRef<'a> {

@@ -2,6 +2,7 @@
 //! a BERT discriminator through Gumbel-softmax; resumable bit for bit, observable through
 //! `log.jsonl` and an [`trainer::Observer`].
 
+pub mod augment;
 pub mod config;
 pub mod dataset;
 pub mod error;

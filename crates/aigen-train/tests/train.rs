@@ -107,7 +107,52 @@ fn tiny_with_every_fix(mle: u64, adv: u64) -> TrainConfig {
     a.eval_every = 3;
     c.discriminator.pooling = aigen_train::config::Pooling::Text;
     c.discriminator.minibatch_features = 4;
+    // The anti-memorisation keys (MLE) and selection on held-out scans.
+    c.mle.label_smoothing = 0.1;
+    c.mle.object_substitution = 0.5;
+    c.mle.object_dropout = 0.3;
+    c.data.selection = aigen_train::config::Selection::HeldoutScans;
     c
+}
+
+/// `data.selection = "heldout_scans"` moves whole training scans (the demo: one building) from
+/// training into validation; the anti-memorisation keys are range-checked, naming the key.
+#[test]
+fn heldout_scans_leave_training_and_new_keys_are_validated() {
+    let mut c = tiny(4, 0);
+    c.data.val_limit = 0;
+    let plain = Trainer::new(c.clone(), tempfile::tempdir().unwrap().path(), false).unwrap();
+    c.data.selection = aigen_train::config::Selection::HeldoutScans;
+    let held = Trainer::new(c, tempfile::tempdir().unwrap().path(), false).unwrap();
+    assert!(
+        held.data.val_file.contains("held-out scans"),
+        "{}",
+        held.data.val_file
+    );
+    let held_instructions: usize = held.data.val.iter().map(|v| v.references.len()).sum();
+    assert!(held_instructions > 0);
+    assert_eq!(
+        held.data.train.len() + held_instructions,
+        plain.data.train.len()
+    );
+    let val_ids: std::collections::HashSet<&str> =
+        held.data.val.iter().map(|v| v.key.as_str()).collect();
+    assert!(held.data.train.iter().all(|e| !val_ids
+        .iter()
+        .any(|k| e.instr_id.starts_with(&format!("{k}_")))));
+    for (key, value) in [
+        ("mle.object_dropout", "1.5"),
+        ("mle.object_substitution", "-0.1"),
+        ("mle.label_smoothing", "1.0"),
+    ] {
+        let (table, field) = key.split_once('.').unwrap();
+        let text = format!("preset = \"demo\"\n[{table}]\n{field} = {value}\n");
+        let e = TrainConfig::from_toml_str(Path::new("x.toml"), &text)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains(key), "{e}");
+    }
 }
 
 #[test]

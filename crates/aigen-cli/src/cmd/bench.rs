@@ -233,7 +233,7 @@ fn train(a: TrainArgs) -> anyhow::Result<Outcome> {
             true,
         )?;
         let logits = lm.model.logits(&hidden.narrow(1, a.prefix - 1, a.text));
-        let loss = masked_cross_entropy(&logits, &targets, &mask);
+        let loss = masked_cross_entropy(&logits, &targets, &mask, 0.0);
         loss.backward();
         opt.clip_grad_norm(1.0);
         opt.step(2e-4);

@@ -2,10 +2,13 @@
 //! instructions against R2R/REVERIE references.
 
 use crate::Outcome;
+use aigen_data::annotations::load_episodes;
 use aigen_data::annotations::Grouping;
+use aigen_data::objects::ObjectTable;
 use aigen_metrics::evaluate::{
-    evaluate_with, MeteorEngine, MeteorOptions, Metric, Options, Outcome as MetricOutcome,
+    evaluate_grounded, MeteorEngine, MeteorOptions, Metric, Options, Outcome as MetricOutcome,
 };
+use aigen_metrics::grounding::{Grounding, GroundingInputs, TrainingPhrases};
 use aigen_metrics::protocol::{
     clean_line_breaks, load_candidates, load_references, load_sentences, match_sets,
 };
@@ -49,9 +52,28 @@ pub struct Args {
     /// Print per-item scores in the table.
     #[arg(long)]
     per_item: bool,
-    /// Write the full report (corpus, per-item, diversity) as JSON.
+    /// Write the full report (corpus, per-item, diversity, grounding) as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Also measure grounding: object mentions off the path (CHAIR-style), recitation of
+    /// training scenes (with an annotation file as --train), REVERIE target naming; each beside
+    /// the human row. Needs --refs to be an annotation file and an object table.
+    #[arg(long)]
+    grounding: bool,
+    /// Object table for --grounding (REVERIE `BBoxes.json`, a per-viewpoint directory, or
+    /// detections `.jsonl`) [default: <data-root>/REVERIE/BBoxes.json]; implies --grounding.
+    #[arg(long)]
+    pub bboxes: Option<PathBuf>,
+    /// Data root laid out like `../shared/data` (default `AIGEN_DATA`): the object table for
+    /// --grounding, the graphs for --follower.
+    #[arg(long, env = "AIGEN_DATA")]
+    pub data_root: Option<PathBuf>,
+    /// Recitation: phrase length in tokens.
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u16).range(1..))]
+    phrase_len: u16,
+    /// Recitation: least number of training instructions, all of one scan, holding a phrase.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u16).range(1..))]
+    phrase_min_count: u16,
 }
 
 /// `aigen eval` (the `aigen` binary goes through [`run_with`]).
@@ -92,7 +114,15 @@ pub fn run_with(
         paraphrase: args.meteor_paraphrase.clone(),
         engine: args.meteor_engine,
     };
-    let report = evaluate_with(&set, &options, &meteor_options);
+    let inputs = grounding_inputs(&args)?;
+    let grounding = inputs.as_ref().map(|g| GroundingInputs {
+        episodes: &g.episodes,
+        grouping: g.grouping,
+        objects: &g.objects,
+        training: g.training.as_ref(),
+    });
+    let report = evaluate_grounded(&set, &options, &meteor_options, grounding.as_ref())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", args.refs.display()))?;
 
     println!("{} items", report.keys.len());
     println!("{:<10} {:>10}  engine", "metric", "corpus");
@@ -123,6 +153,9 @@ pub fn run_with(
     );
     println!("{:<10} {:>10.2}", "length", d.mean_length);
     println!("{:<10} {:>10}", "vocab", d.vocabulary_size);
+    if let (Some(g), Some(inputs)) = (&report.grounding, &inputs) {
+        print_grounding(g, inputs);
+    }
     if args.per_item {
         let names: Vec<&String> = report
             .metrics
@@ -160,4 +193,136 @@ pub fn run_with(
         std::fs::write(path, text).with_context(|| format!("{}: cannot write", path.display()))?;
     }
     Ok(Outcome::Ok)
+}
+
+/// What `--grounding` reads: the references' records, the object table, the training phrases.
+struct LoadedGrounding {
+    episodes: Vec<aigen_data::Episode>,
+    grouping: Grouping,
+    objects: ObjectTable,
+    objects_path: PathBuf,
+    training: Option<TrainingPhrases>,
+    /// Why recitation is not measured, when it is not.
+    no_recitation: Option<String>,
+}
+
+fn grounding_inputs(args: &Args) -> anyhow::Result<Option<LoadedGrounding>> {
+    if !args.grounding && args.bboxes.is_none() {
+        return Ok(None);
+    }
+    let episodes = load_episodes(&args.refs).with_context(|| {
+        format!(
+            "--grounding needs --refs to be an R2R/REVERIE annotation file (paths and scans): {}",
+            args.refs.display()
+        )
+    })?;
+    let Some(first) = episodes.first() else {
+        anyhow::bail!("{}: no records to ground", args.refs.display());
+    };
+    let grouping = args.grouping.unwrap_or(first.dataset.default_grouping());
+    let objects_path = match (&args.bboxes, &args.data_root) {
+        (Some(p), _) => p.clone(),
+        (None, Some(root)) => root.join("REVERIE/BBoxes.json"),
+        (None, None) => anyhow::bail!(
+            "--grounding needs an object table: give --bboxes <BBoxes.json> or --data-root <dir> (or set AIGEN_DATA)"
+        ),
+    };
+    let objects = ObjectTable::load(&objects_path)?;
+    let (training, no_recitation) = match &args.train {
+        None => (None, Some("no --train".to_string())),
+        Some(p) => match load_episodes(p) {
+            Ok(eps) => (
+                Some(TrainingPhrases::from_episodes(
+                    usize::from(args.phrase_len),
+                    usize::from(args.phrase_min_count),
+                    &eps,
+                )),
+                None,
+            ),
+            Err(e) => (
+                None,
+                Some(format!(
+                    "--train is not an annotation file with scans ({e})"
+                )),
+            ),
+        },
+    };
+    Ok(Some(LoadedGrounding {
+        episodes,
+        grouping,
+        objects,
+        objects_path,
+        training,
+        no_recitation,
+    }))
+}
+
+fn print_grounding(g: &Grounding, inputs: &LoadedGrounding) {
+    println!();
+    println!(
+        "grounding (objects: {}; path = any panorama of the path, goal = the final panorama)",
+        inputs.objects_path.display()
+    );
+    println!("{:<28} {:>8} {:>8}", "measure", "model", "human");
+    let row = |name: &str, m: Option<f64>, h: Option<f64>| {
+        let f = |x: Option<f64>| x.map(|x| format!("{x:.4}")).unwrap_or_else(|| "-".into());
+        println!("{name:<28} {:>8} {:>8}", f(m), f(h));
+    };
+    let (m, h) = (&g.model, &g.human);
+    println!(
+        "{:<28} {:>8} {:>8}",
+        "instructions", m.instructions, h.instructions
+    );
+    row(
+        "mentions per instruction",
+        Some(m.mentions_per_instruction),
+        Some(h.mentions_per_instruction),
+    );
+    row(
+        "off-path, per mention",
+        Some(m.off_path.per_mention),
+        Some(h.off_path.per_mention),
+    );
+    row(
+        "off-path, per instruction",
+        Some(m.off_path.per_instruction),
+        Some(h.off_path.per_instruction),
+    );
+    row(
+        "off-goal, per mention",
+        Some(m.off_goal.per_mention),
+        Some(h.off_goal.per_mention),
+    );
+    row(
+        "off-goal, per instruction",
+        Some(m.off_goal.per_instruction),
+        Some(h.off_goal.per_instruction),
+    );
+    match (&inputs.no_recitation, g.phrase_len, g.phrase_min_count) {
+        (None, Some(n), Some(k)) => row(
+            &format!("recitation ({n}-grams, {k}+)"),
+            m.recitation,
+            h.recitation,
+        ),
+        (reason, _, _) => println!(
+            "{:<28} {:>8} {:>8}  ({})",
+            "recitation",
+            "-",
+            "-",
+            reason.as_deref().unwrap_or("unavailable")
+        ),
+    }
+    if let (Some(mt), Some(ht)) = (&m.target, &h.target) {
+        row(
+            "target named, per item",
+            Some(mt.per_item),
+            Some(ht.per_item),
+        );
+        row(
+            "target named, per path",
+            Some(mt.per_path),
+            Some(ht.per_path),
+        );
+        row("one-per-path ceiling", g.one_per_path_ceiling, None);
+    }
 }

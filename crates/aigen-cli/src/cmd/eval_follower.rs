@@ -15,17 +15,11 @@ pub struct FollowerEvalArgs {
     /// A follower model directory (`aigen follower train`'s `<run>/best`).
     #[arg(long)]
     follower: Option<PathBuf>,
-    /// Data root for `--follower` (graphs and object boxes; default `AIGEN_DATA`).
-    #[arg(long, env = "AIGEN_DATA")]
-    data_root: Option<PathBuf>,
 }
 
 pub fn run(args: FollowerEvalArgs) -> anyhow::Result<Outcome> {
-    let FollowerEvalArgs {
-        eval,
-        follower,
-        data_root,
-    } = args;
+    let FollowerEvalArgs { eval, follower } = args;
+    let data_root = eval.data_root.clone();
     super::eval::run_with(eval, |eval, set| match &follower {
         Some(dir) => Ok(Some(serde_json::to_value(follower_score(
             eval,
@@ -58,7 +52,7 @@ fn follower_score(
     let grouping = args.grouping.unwrap_or(first.dataset.default_grouping());
     let model = FollowerModelDir::load(dir, tch::Device::Cpu)?;
     let connectivity = super::connectivity_dir(None, data_root)?;
-    let objects = match super::bboxes_path(None, data_root) {
+    let objects = match super::bboxes_path(args.bboxes.as_deref(), data_root) {
         Some(p) => Some(super::load_objects(&p)?),
         None => None,
     };

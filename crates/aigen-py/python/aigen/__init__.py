@@ -3,6 +3,7 @@ report (:func:`evaluate`), navigation metrics (:mod:`aigen.nav`) and data checks
 (:mod:`aigen.data`), from the Rust crates aigen-metrics and aigen-data (no libtorch, no Java)."""
 
 import json
+import os
 
 from . import _native, _sources, coco, data, nav
 
@@ -22,6 +23,11 @@ def evaluate(
     meteor_paraphrase=None,
     meteor_engine="native",
     spice_jar=None,
+    grounding=False,
+    bboxes=None,
+    data_root=None,
+    phrase_len=4,
+    phrase_min_count=3,
 ):
     """The report of ``aigen eval --json`` as a dict: ``{"keys", "metrics", "diversity"}``.
 
@@ -33,10 +39,23 @@ def evaluate(
     ``{"status": "available", "corpus", "per_item", "engine"}`` or ``{"status": "unavailable",
     "reason"}`` (METEOR without its data, SPICE without its jars). Captions are tokenized as
     coco-caption does, with ``\\r``/``\\n`` as spaces. Bad input raises ``ValueError`` naming the
-    file or object, the id and the field."""
+    file or object, the id and the field.
+
+    ``grounding=True`` (or ``bboxes=``) adds ``"grounding"`` as ``aigen eval --grounding`` does:
+    object mentions off the path, recitation (when ``train`` is an annotation file) and REVERIE
+    target naming, each with the human row; ``refs`` must then be an annotation file and the
+    object table is ``bboxes`` or ``<data_root>/REVERIE/BBoxes.json`` (``data_root`` defaults to
+    AIGEN_DATA)."""
     if isinstance(metrics, str):
         metrics = metrics.split(",")
     jar = _sources.meteor_jar(meteor_jar)
+    if grounding and bboxes is None:
+        root = data_root if data_root is not None else (os.environ.get("AIGEN_DATA") or None)
+        if root is None:
+            raise ValueError(
+                "grounding needs an object table: give bboxes=<BBoxes.json> or data_root=<dir> (or set AIGEN_DATA)"
+            )
+        bboxes = os.path.join(os.fspath(root), "REVERIE", "BBoxes.json")
     report = _native.evaluate(
         _sources.source(refs, "<refs>"),
         _sources.source(preds, "<preds>"),
@@ -47,5 +66,8 @@ def evaluate(
         meteor_paraphrase,
         meteor_engine,
         _sources.spice_jar(spice_jar),
+        None if bboxes is None else os.fspath(bboxes),
+        int(phrase_len),
+        int(phrase_min_count),
     )
     return json.loads(report)

@@ -461,7 +461,7 @@ impl Trainer {
         let logits = self
             .generator
             .teacher_forced_logits(&batch.prefix, &batch.real, true)?;
-        let ce = masked_cross_entropy(&logits, &batch.real.targets, &batch.real.mask);
+        let ce = masked_cross_entropy(&logits, &batch.real.targets, &batch.real.mask, 0.0);
         let ce_value = ce.double_value(&[]);
         let g_loss_value = adv.double_value(&[]) + cfg.lambda_ce * ce_value;
         self.check_finite("generator loss", g_loss_value)?;

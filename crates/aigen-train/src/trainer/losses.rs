@@ -6,15 +6,21 @@
 use crate::config::AdversarialLoss;
 use tch::{Kind, Reduction, Tensor};
 
-/// Masked mean cross-entropy of `logits (B, T, V)` against `targets (B, T)` where `mask` is 1.
-pub fn masked_cross_entropy(logits: &Tensor, targets: &Tensor, mask: &Tensor) -> Tensor {
+/// Masked mean cross-entropy of `logits (B, T, V)` against `targets (B, T)` where `mask` is 1,
+/// with `label_smoothing` of the targets (0 = none; libtorch's definition).
+pub fn masked_cross_entropy(
+    logits: &Tensor,
+    targets: &Tensor,
+    mask: &Tensor,
+    label_smoothing: f64,
+) -> Tensor {
     let v = logits.size()[2];
     let nll = logits.view([-1, v]).cross_entropy_loss::<Tensor>(
         &targets.view([-1]),
         None,
         Reduction::None,
         -100,
-        0.0,
+        label_smoothing,
     );
     let m = mask.view([-1]).to_kind(Kind::Float);
     (nll * &m).sum(Kind::Float) / m.sum(Kind::Float).clamp_min(1.0)

@@ -32,7 +32,7 @@ impl Trainer {
             }
             let step = self.state.step;
             let idx = self.batch_indices(Stage::Mle, step, cfg.batch_size);
-            let ex = self.examples(&idx);
+            let ex = self.mle_examples(&idx, step)?;
             let inputs: Vec<TrajectoryInput> = ex.iter().map(|e| e.input.clone()).collect();
             let prefix = self.prefix(&inputs, &self.generator.config.prefix.clone())?;
             let targets: Vec<Vec<i64>> = ex.iter().map(|e| e.target.clone()).collect();
@@ -41,7 +41,8 @@ impl Trainer {
             seeding::seed_dropout(self.config.seed, Stage::Mle.tag(), step);
             self.opt_g.zero_grad();
             let logits = self.generator.teacher_forced_logits(&prefix, &text, true)?;
-            let loss = masked_cross_entropy(&logits, &text.targets, &text.mask);
+            let loss =
+                masked_cross_entropy(&logits, &text.targets, &text.mask, cfg.label_smoothing);
             let loss_value = loss.double_value(&[]);
             self.check_finite("MLE loss", loss_value)?;
             loss.backward();

@@ -135,6 +135,7 @@ pub struct Trainer {
     train_tokens: Vec<String>,
     device: Device,
     perms: HashMap<(u64, u64), Vec<usize>>,
+    augmenter: crate::augment::Augmenter,
 }
 
 fn generator_config(c: &TrainConfig, vocab: i64, visual_width: i64, eos: i64) -> GeneratorConfig {
@@ -293,6 +294,12 @@ impl Trainer {
         let (opt_g, opt_d) =
             checkpoint::optimisers(&config, Stage::Mle, &generator, &discriminator);
         let train_tokens = aigen_metrics::tokenize::ptb::tokenize_call(&data.train_sentences);
+        let augmenter = crate::augment::Augmenter::new(
+            &data.train,
+            config.mle.object_substitution,
+            config.mle.object_dropout,
+            config.prefix.setting == aigen_infer::conditioning::Setting::KnownGoal,
+        );
         let state = TrainState {
             stage: Stage::Mle,
             step: 0,
@@ -317,6 +324,7 @@ impl Trainer {
             train_tokens,
             device,
             perms: HashMap::new(),
+            augmenter,
         };
         match checkpoint {
             Some(dir) => t.load_checkpoint(&dir)?,
@@ -383,6 +391,37 @@ impl Trainer {
 
     fn examples(&self, idx: &[usize]) -> Vec<Example> {
         idx.iter().map(|&i| self.data.train[i].clone()).collect()
+    }
+
+    /// The MLE batch's examples with `mle.object_substitution` / `mle.object_dropout` applied:
+    /// each rewrite drawn from a stream of `(seed, step, position in the batch)` and encoded
+    /// again. A rewrite whose instruction no longer fits `mle.max_instruction_tokens` is not
+    /// used (the example stays as it is).
+    fn mle_examples(&self, idx: &[usize], step: u64) -> Result<Vec<Example>> {
+        let mut ex = self.examples(idx);
+        if !self.augmenter.is_active() {
+            return Ok(ex);
+        }
+        let tokenizer = &self.data.tokenizer;
+        for (k, e) in ex.iter_mut().enumerate() {
+            let mut rng = ChaCha8Rng::seed_from_u64(mix(
+                self.config.seed,
+                &[Stage::Mle.tag(), step, k as u64, 0xA0C],
+            ));
+            let Some((names, text)) = self.augmenter.rewrite(e, &mut rng) else {
+                continue;
+            };
+            let target = tokenizer.encode(&text)?;
+            if target.len() + 1 > self.config.mle.max_instruction_tokens {
+                continue;
+            }
+            let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+            e.input.object_tokens = tokenizer.object_tokens(&refs)?;
+            e.target = target;
+            e.names = names;
+            e.text = text;
+        }
+        Ok(ex)
     }
 
     fn text_batch(&self, targets: &[Vec<i64>]) -> Result<TextBatch> {
