@@ -130,11 +130,12 @@ fn meteor_outcome(
     meteor_options: &MeteorOptions,
     native: Option<Result<meteor::Meteor, String>>,
     items: &[crate::TokenizedItem],
+    keys: &[String],
 ) -> Outcome {
     let result = match meteor_options.engine {
         MeteorEngine::Native => native
             .unwrap_or_else(|| load_native_meteor(options, meteor_options))
-            .and_then(|m| m.score(items))
+            .and_then(|m| m.score_keyed(items, Some(keys), &meteor::align::EN))
             .map(|s| (s, "native (meteor-1.5 data)")),
         MeteorEngine::Jar => meteor::locate_jar(options.meteor_jar.as_deref())
             .and_then(|jar| meteor::meteor_with_jar(&jar, items))
@@ -194,7 +195,7 @@ pub fn evaluate_with(
             Metric::Meteor => {
                 metrics.insert(
                     "METEOR".into(),
-                    meteor_outcome(options, meteor_options, native.take(), &items),
+                    meteor_outcome(options, meteor_options, native.take(), &items, &set.keys),
                 );
             }
             Metric::Spice => {

@@ -346,6 +346,40 @@ fn native_meteor_matches_the_jar_on_fixture_sets() {
     assert!(worst < 1e-3, "worst per-item gap {worst}");
 }
 
+/// Looping candidates (issue 28), where the beam search has thousands of equal-ranked paths per
+/// step: the bounded beam must keep exactly the paths the jar's full sort keeps, so the native
+/// engine gives the jar's doubles on them (kept small enough for the jar's own memory).
+#[test]
+fn native_meteor_matches_the_jar_on_looping_candidates() {
+    let Some(paths) = meteor_data() else { return };
+    let meteor = aigen_metrics::meteor::Meteor::load(&paths).expect("METEOR data loads");
+    let items: Vec<TokenizedItem> = [
+        (
+            "walk down the hall ",
+            400,
+            "walk down the hall and turn left at the door",
+        ),
+        (
+            "go up the stairs and ",
+            150,
+            "go up the stairs and wait near the stairs",
+        ),
+        ("the ", 900, "walk past the table to the door of the room"),
+        (
+            "turn left turn right ",
+            250,
+            "turn right and then turn left into the bedroom",
+        ),
+    ]
+    .iter()
+    .map(|(unit, k, r)| TokenizedItem::new(unit.repeat(*k).trim_end(), vec![*r, "stop"]))
+    .collect();
+    let ours = meteor.score(&items).unwrap();
+    let theirs = aigen_metrics::meteor::meteor_with_jar(&paths.jar, &items).unwrap();
+    assert_eq!(ours.per_item, theirs.per_item, "per-item METEOR");
+    assert_eq!(ours.corpus, theirs.corpus, "corpus METEOR");
+}
+
 /// The fixture's dedicated METEOR set (stems, synonyms, paraphrases, the `-norm` path,
 /// punctuation-only, empty and very long sentences): the native engine must give the jar's
 /// doubles exactly, per item and for the corpus, since it reproduces every step.

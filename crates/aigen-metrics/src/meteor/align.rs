@@ -233,8 +233,11 @@ struct Path {
     distance: i32,
     /// Last match chosen by the search (index into `Arena::nodes`), or `NONE`.
     chain: u32,
-    /// Bitset slot: `used2` (reference) words first, then `used1` (hypothesis).
+    /// Bitset slot: `used2` (reference) words first, then `used1` (hypothesis). For a
+    /// pending child this is its parent's slot, borrowed until [`Beam::materialize`].
     slot: u32,
+    /// A child not yet given bits of its own: the match that extends its parent, else `None`.
+    pending: Option<Match>,
 }
 
 const NONE: u32 = u32::MAX;
@@ -313,28 +316,45 @@ impl Path {
     }
 }
 
-fn compare(x: &Path, y: &Path) -> Ordering {
-    let diff = (y.matches1 + y.matches2) - (x.matches1 + x.matches2);
-    if diff != 0 {
-        return if diff > 0 {
-            Ordering::Greater
-        } else {
-            Ordering::Less
-        };
-    }
-    x.chunks
-        .cmp(&y.chunks)
-        .then_with(|| x.distance.cmp(&y.distance))
-}
+/// Most candidate matches (word pairs and paraphrase spans) one hypothesis-reference pair may
+/// have. The matches are stored and the search visits each once per beam path, so memory and
+/// time are linear in this count; it is quadratic in the sentence lengths only when both
+/// sentences repeat the same words (a 1 MB looping candidate against a normal reference has
+/// under a million). 2^24 matches take about 700 MB and a few seconds.
+pub const MAX_MATCHES: usize = 1 << 24;
+
+/// A pair whose candidate matches exceed [`MAX_MATCHES`] (the count when the cap was passed).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TooManyMatches(pub usize);
 
 /// Aligns hypothesis `h` with reference `r` (words as indices into `lex`) and returns the pair's
 /// statistics.
-pub fn align(h: &[u32], r: &[u32], lexicon: &Lexicon, para: &dyn ParaphraseLookup) -> Stats {
+pub fn align(
+    h: &[u32],
+    r: &[u32],
+    lexicon: &Lexicon,
+    para: &dyn ParaphraseLookup,
+) -> Result<Stats, TooManyMatches> {
+    align_capped(h, r, lexicon, para, MAX_MATCHES)
+}
+
+fn align_capped(
+    h: &[u32],
+    r: &[u32],
+    lexicon: &Lexicon,
+    para: &dyn ParaphraseLookup,
+    cap: usize,
+) -> Result<Stats, TooManyMatches> {
     let lex = &lexicon.words[..];
     let (n1, n2) = (h.len(), r.len());
     // Every candidate match, in the jar's insertion order; bucketed by reference start below.
     let mut found: Vec<Match> = Vec::new();
     let add = |m: Match, found: &mut Vec<Match>| found.push(m);
+    // Checked once per outer step, so the count passes the cap by at most one sentence.
+    let check = |found: &Vec<Match>| match found.len() > cap {
+        true => Err(TooManyMatches(found.len())),
+        false => Ok(()),
+    };
     let one = |j: usize, i: usize, module: usize| Match {
         start: j,
         length: 1,
@@ -352,6 +372,7 @@ pub fn align(h: &[u32], r: &[u32], lexicon: &Lexicon, para: &dyn ParaphraseLooku
                 add(one(j, i, 0), &mut found);
             }
         }
+        check(&found)?;
     }
     if !identical {
         for j in 0..n2 {
@@ -362,6 +383,7 @@ pub fn align(h: &[u32], r: &[u32], lexicon: &Lexicon, para: &dyn ParaphraseLooku
                     add(one(j, i, 1), &mut found);
                 }
             }
+            check(&found)?;
         }
         for j in 0..n2 {
             let b = &lex[r[j] as usize];
@@ -371,6 +393,7 @@ pub fn align(h: &[u32], r: &[u32], lexicon: &Lexicon, para: &dyn ParaphraseLooku
                     add(one(j, i, 2), &mut found);
                 }
             }
+            check(&found)?;
         }
         let t1: Vec<u32> = h.iter().map(|&w| lex[w as usize].para_id).collect();
         let t2: Vec<u32> = r.iter().map(|&w| lex[w as usize].para_id).collect();
@@ -387,6 +410,7 @@ pub fn align(h: &[u32], r: &[u32], lexicon: &Lexicon, para: &dyn ParaphraseLooku
         let (p1, p2) = (positions(&t1), positions(&t2));
         for (from, to, to_pos, forward) in [(&t2, &t1, &p1, true), (&t1, &t2, &p2, false)] {
             for s in 0..from.len() {
+                check(&found)?;
                 if from[s] == NO_PARAPHRASE {
                     continue;
                 }
@@ -442,6 +466,7 @@ pub fn align(h: &[u32], r: &[u32], lexicon: &Lexicon, para: &dyn ParaphraseLooku
             }
         }
     }
+    check(&found)?;
 
     let mut cov1 = vec![0u32; n1];
     let mut cov2 = vec![0u32; n2];
@@ -482,6 +507,7 @@ pub fn align(h: &[u32], r: &[u32], lexicon: &Lexicon, para: &dyn ParaphraseLooku
         distance: 0,
         chain: NONE,
         slot: arena.new_slot(),
+        pending: None,
     };
     for (i, ms) in stage.iter().enumerate() {
         if let [m] = ms {
@@ -556,7 +582,7 @@ pub fn align(h: &[u32], r: &[u32], lexicon: &Lexicon, para: &dyn ParaphraseLooku
     }
     s.test_word_matches = s.test_total_matches;
     s.reference_word_matches = s.reference_total_matches;
-    s
+    Ok(s)
 }
 
 fn intersects(a: &[u32], b: &[u32]) -> bool {
@@ -571,51 +597,111 @@ fn intersects(a: &[u32], b: &[u32]) -> bool {
     false
 }
 
-/// Orders paths as a stable sort by the jar's comparator would (more matches first, then fewer
-/// chunks, then less distance, then earlier), but only as far as the beam needs: the first
-/// `BEAM` in order, the rest after them in any order.
-///
-/// Sorting packed `u128` keys (the comparator's fields, then the position, which makes the key
-/// a total order, so any sort by it is the stable sort) and gathering afterwards is cheaper
-/// than moving whole paths around.
-fn sort_paths(paths: &mut Vec<Path>, keys: &mut Vec<u128>, sorted: &mut Vec<Path>) {
-    let ordered = |x: i32| u128::from((x as u32) ^ 0x8000_0000);
-    keys.clear();
-    keys.extend(paths.iter().enumerate().map(|(i, p)| {
+/// The paths of one search step, of which only the first [`BEAM`] in the jar's order (a stable
+/// sort: more matches first, then fewer chunks, then less distance, then earlier) are ever used. The jar keeps every path of a step, and a child copies
+/// its parent's used-word arrays, so its memory grows with matches per step times sentence
+/// length (quadratic on looping text). Here a child borrows its parent's bits until it is
+/// known to be in the beam, and the step keeps at most `4 * BEAM` paths, trimming to the best
+/// `BEAM` when full: memory is bounded by the beam, whatever the number of matches, and the
+/// chosen paths and their order are those of the full sort.
+struct Beam {
+    /// Sort keys: the comparator's fields, then the insertion position, which makes the key a
+    /// total order, so any sort by it is the stable sort. Packed in a `u128`, sorted with
+    /// the path's index in `paths` in the low bits.
+    keys: Vec<u128>,
+    paths: Vec<Path>,
+    /// Insertion count of this step (the stable sort's tie-break).
+    seq: u64,
+    /// Slots of paths trimmed from the beam: freed only once the survivors that borrow them
+    /// have their own bits.
+    trimmed: Vec<u32>,
+}
+
+impl Beam {
+    fn new() -> Beam {
+        Beam {
+            keys: Vec::new(),
+            paths: Vec::new(),
+            seq: 0,
+            trimmed: Vec::new(),
+        }
+    }
+
+    fn is_empty(&self) -> bool {
+        self.paths.is_empty()
+    }
+
+    fn key(p: &Path, seq: u64) -> u128 {
+        let ordered = |x: i32| u128::from((x as u32) ^ 0x8000_0000);
         ordered(-(p.matches1 + p.matches2)) << 96
             | ordered(p.chunks) << 64
             | ordered(p.distance) << 32
-            | i as u128
-    }));
-    if keys.len() > BEAM {
-        keys.select_nth_unstable(BEAM - 1);
-        keys[..BEAM].sort_unstable();
-    } else {
-        keys.sort_unstable();
+            | u128::from(seq)
     }
-    sorted.clear();
-    sorted.extend(keys.iter().map(|&k| paths[(k & 0xffff_ffff) as usize]));
-    std::mem::swap(paths, sorted);
+
+    fn push(&mut self, p: Path) {
+        // Ties beyond 2^32 insertions per step cannot be told apart; the match cap keeps a
+        // step far below that (at most BEAM children per match).
+        self.keys.push(Self::key(&p, self.seq & 0xffff_ffff));
+        self.seq += 1;
+        self.paths.push(p);
+        if self.paths.len() >= 4 * BEAM {
+            self.trim();
+        }
+    }
+
+    /// Keeps the best `BEAM` paths, in order.
+    fn trim(&mut self) {
+        let mut order: Vec<(u128, usize)> =
+            self.keys.iter().copied().zip(0..self.paths.len()).collect();
+        if order.len() > BEAM {
+            order.select_nth_unstable(BEAM - 1);
+        }
+        let keep = order.len().min(BEAM);
+        order[..keep].sort_unstable();
+        for &(_, i) in &order[keep..] {
+            let p = &self.paths[i];
+            if p.pending.is_none() {
+                self.trimmed.push(p.slot);
+            }
+        }
+        let paths: Vec<Path> = order[..keep].iter().map(|&(_, i)| self.paths[i]).collect();
+        self.keys = order[..keep].iter().map(|&(k, _)| k).collect();
+        self.paths = paths;
+    }
+
+    /// The best `BEAM` paths in order, each with bits of its own (the slots of the others go
+    /// back to the arena); the beam is left empty for the next step.
+    fn take(&mut self, arena: &mut Arena) -> Vec<Path> {
+        self.trim();
+        let mut paths = std::mem::take(&mut self.paths);
+        for p in &mut paths {
+            if let Some(m) = p.pending.take() {
+                p.slot = arena.copy_slot(p.slot);
+                arena.set_used(p.slot, &m);
+                arena.nodes.push((m, p.chain));
+                p.chain = (arena.nodes.len() - 1) as u32;
+            }
+        }
+        arena.free.append(&mut self.trimmed);
+        self.keys.clear();
+        self.seq = 0;
+        paths
+    }
 }
 
 #[allow(clippy::needless_range_loop)] // `current` runs one past the end, as in the jar
 fn resolve(stage: &[&[Match]], start: Path, arena: &mut Arena) -> Path {
     let n2 = stage.len();
-    let mut next = vec![start];
-    let mut paths: Vec<Path> = Vec::new();
+    let mut next = Beam::new();
+    next.push(start);
     let mut dropped: Vec<u32> = Vec::new();
-    let (mut keys, mut sorted) = (Vec::new(), Vec::new());
     for current in 0..=n2 {
-        std::mem::swap(&mut paths, &mut next);
-        next.clear();
-        sort_paths(&mut paths, &mut keys, &mut sorted);
+        let paths = next.take(arena);
         // The fallback's bits are never written during a step (only children's are), so a
         // copy of the head is enough; its slot is released only if the fallback is not used.
         let fallback = paths[0];
-        for p in paths.iter().skip(BEAM) {
-            dropped.push(p.slot);
-        }
-        for &path in paths.iter().take(BEAM) {
+        for &path in &paths {
             let mut path = path;
             if current == n2 {
                 if path.last_match_end != -1 {
@@ -631,7 +717,10 @@ fn resolve(stage: &[&[Match]], start: Path, arena: &mut Arena) -> Path {
                     // Matches the search chose all end before `idx`, so the match at `idx`
                     // is a fixed one.
                     path.count(&m);
-                    path.distance += (m.start as i32 - m.match_start as i32).abs();
+                    // Java `int` arithmetic: a long looping sentence wraps the sum, and so must we.
+                    path.distance = path
+                        .distance
+                        .wrapping_add((m.start as i32 - m.match_start as i32).abs());
                     next.push(path);
                 } else {
                     dropped.push(path.slot);
@@ -643,12 +732,12 @@ fn resolve(stage: &[&[Match]], start: Path, arena: &mut Arena) -> Path {
                     continue;
                 }
                 let mut child = path;
-                child.slot = arena.copy_slot(path.slot);
-                arena.set_used(child.slot, m);
-                arena.nodes.push((*m, path.chain));
-                child.chain = (arena.nodes.len() - 1) as u32;
+                child.pending = Some(*m);
                 child.count(m);
-                path.distance += (m.start as i32 - m.match_start as i32).abs();
+                // Java `int` arithmetic: a long looping sentence wraps the sum, and so must we.
+                path.distance = path
+                    .distance
+                    .wrapping_add((m.start as i32 - m.match_start as i32).abs());
                 next.push(child);
             }
             if path.last_match_end != -1 {
@@ -662,12 +751,44 @@ fn resolve(stage: &[&[Match]], start: Path, arena: &mut Arena) -> Path {
             dropped.retain(|&s| s != fallback.slot);
             next.push(fallback);
         }
+        // Dropped paths have no children, so nothing borrows their slots.
         arena.free.append(&mut dropped);
     }
-    // The first of the stable sort.
-    next.iter()
-        .enumerate()
-        .min_by(|(i, x), (j, y)| compare(x, y).then(i.cmp(j)))
-        .map(|(_, p)| *p)
-        .expect("the beam is never empty")
+    let mut last = next.take(arena);
+    last.swap_remove(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    struct NoParaphrases;
+    impl ParaphraseLookup for NoParaphrases {
+        fn paraphrases(&self, _: &[u32]) -> Option<&[u32]> {
+            None
+        }
+        fn max_len_from(&self, _: u32) -> usize {
+            0
+        }
+    }
+
+    #[test]
+    fn too_many_matches_is_an_error_not_an_allocation() {
+        let word = |s: &str| Word {
+            hash: java_hash(s),
+            stem_hash: java_hash(s),
+            synsets: Vec::new(),
+            para_id: NO_PARAPHRASE,
+            function: false,
+        };
+        let lex = Lexicon::new(vec![word("the"), word("door")]);
+        let h = vec![0u32; 100];
+        let r = vec![0u32, 1, 0];
+        // 200 exact matches: under the cap it aligns, over it the count is reported.
+        assert!(align_capped(&h, &r, &lex, &NoParaphrases, 200).is_ok());
+        match align_capped(&h, &r, &lex, &NoParaphrases, 150) {
+            Err(TooManyMatches(n)) => assert!(n > 150),
+            Ok(_) => panic!("over the cap"),
+        }
+    }
 }

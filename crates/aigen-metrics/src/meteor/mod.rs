@@ -15,7 +15,10 @@ pub mod stem;
 pub use jar::{installed_jar, locate_jar, meteor_with_jar, pycocoevalcap_dir};
 
 use crate::{MetricScore, TokenizedItem};
-use align::{align, java_hash, Lexicon, Params, ParaphraseLookup, Stats, Word, EN, NO_PARAPHRASE};
+use align::{
+    align, java_hash, Lexicon, Params, ParaphraseLookup, Stats, TooManyMatches, Word, EN,
+    NO_PARAPHRASE,
+};
 use data::{default_cache_dir, JarData, Paraphrases, RawParaphrases};
 use normalize::{java_trim, normalize_words};
 use rayon::prelude::*;
@@ -121,6 +124,18 @@ impl Meteor {
         items: &[TokenizedItem],
         params: &Params,
     ) -> Result<MetricScore, String> {
+        self.score_keyed(items, None, params)
+    }
+
+    /// [`Meteor::score_with`] naming items by `keys` (parallel to `items`) in errors; without
+    /// keys an item is named by its position. `Err` also when a pair has more candidate
+    /// matches than the aligner's cap ([`align::MAX_MATCHES`]).
+    pub fn score_keyed(
+        &self,
+        items: &[TokenizedItem],
+        keys: Option<&[String]>,
+        params: &Params,
+    ) -> Result<MetricScore, String> {
         let prefixes = &self.jar.prefixes;
         let texts: Vec<(Vec<String>, Vec<Vec<String>>)> = items
             .par_iter()
@@ -178,20 +193,33 @@ impl Meteor {
         let lex = Lexicon::new(lex);
         let best: Vec<Stats> = ids
             .par_iter()
-            .map(|(h, refs)| {
+            .enumerate()
+            .map(|(k, (h, refs))| {
                 let mut best = Stats::default();
                 let mut best_score = -1.0;
-                for r in refs {
-                    let s = align(h, r, &lex, &para);
+                for (j, r) in refs.iter().enumerate() {
+                    let s = align(h, r, &lex, &para).map_err(|TooManyMatches(n)| {
+                        let item = match keys.and_then(|keys| keys.get(k)) {
+                            Some(key) => format!("item `{key}`"),
+                            None => format!("item {k} (0-based)"),
+                        };
+                        format!(
+                            "METEOR: {item}: the candidate and reference {} have over {n} \
+                             candidate word matches, more than the aligner's cap of {} \
+                             (both repeat the same words thousands of times)",
+                            j + 1,
+                            align::MAX_MATCHES
+                        )
+                    })?;
                     let sc = s.score(params);
                     if sc > best_score {
                         best_score = sc;
                         best = s;
                     }
                 }
-                best
+                Ok(best)
             })
-            .collect();
+            .collect::<Result<_, String>>()?;
         let mut total = Stats::default();
         for s in &best {
             total.add(s);
