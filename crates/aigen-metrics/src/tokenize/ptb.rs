@@ -10,6 +10,7 @@
 //! two-letter contraction differently (`she'll` at the very end gives `she ` ll`, the backquote
 //! then being filtered).
 
+use super::classes;
 use rayon::prelude::*;
 
 /// Tokens the toolkit drops after tokenizing (`PUNCTUATIONS` in `ptbtokenizer.py`).
@@ -55,40 +56,38 @@ fn is_space(c: char) -> bool {
     )
 }
 
+/// The lexer's `LETTER`: `[:letter:]` of its (older) Unicode tables plus the combining and
+/// spacing marks it adds so that accented and Indic words stay whole (`cafe\u{301}`, `नमस्ते`).
 fn is_letter(c: char) -> bool {
-    c.is_alphabetic()
+    classes::contains(&classes::LETTER, c)
+}
+
+/// `[:letter:]` without the added marks: what the hyphenated-word rule joins.
+fn is_jletter(c: char) -> bool {
+    classes::contains(&classes::JLETTER, c)
 }
 
 fn is_digit(c: char) -> bool {
-    c.is_ascii_digit() || (!c.is_ascii() && c.is_numeric() && !is_vulgar_fraction(c))
+    classes::contains(&classes::DIGIT, c)
 }
 
 fn is_alnum(c: char) -> bool {
     is_letter(c) || is_digit(c)
 }
 
-fn is_vulgar_fraction(c: char) -> bool {
-    matches!(c, '\u{00BC}'..='\u{00BE}' | '\u{2150}'..='\u{215F}')
+fn is_jalnum(c: char) -> bool {
+    is_jletter(c) || is_digit(c)
 }
 
 fn is_apostrophe(c: char) -> bool {
     c == '\'' || c == '\u{2019}'
 }
 
-/// Symbols the 3.4.1 lexer emits as tokens of their own; any other non-word character is
-/// untokenizable there and silently deleted (its default `untokenizable=firstDelete`).
+/// Characters the 3.4.1 lexer emits as tokens of their own (symbols and punctuation its rules
+/// name); any other non-word character is untokenizable there and silently deleted (its default
+/// `untokenizable=firstDelete`).
 fn is_misc_symbol(c: char) -> bool {
-    matches!(c,
-        '+' | '%' | '&' | '~' | '^' | '|' | '\\' | '*' | '=' | '@' | '<' | '>' | '_' | '/' | '$'
-        | '#' | '\u{201E}'
-        | '\u{00A1}'..='\u{00BB}' | '\u{00BF}' | '\u{00D7}' | '\u{00F7}'
-        | '\u{2016}' | '\u{2017}' | '\u{2020}'..='\u{2023}' | '\u{2030}'..='\u{2038}'
-        | '\u{203B}' | '\u{203E}'..='\u{2042}' | '\u{2044}' | '\u{207A}'..='\u{207F}'
-        | '\u{208A}'..='\u{208E}' | '\u{20A0}'..='\u{20CF}' | '\u{2100}'..='\u{214F}'
-        | '\u{2190}'..='\u{23FF}' | '\u{2460}'..='\u{27BF}' | '\u{2800}'..='\u{28FF}'
-        | '\u{2E80}'..='\u{2EFF}' | '\u{3001}'..='\u{303F}' | '\u{3200}'..='\u{33FF}'
-        | '\u{FF01}'..='\u{FF0F}' | '\u{FF1A}'..='\u{FF20}' | '\u{FF3B}'..='\u{FF40}'
-        | '\u{FF5B}'..='\u{FF65}' | '\u{FFE0}'..='\u{FFEE}')
+    classes::contains(&classes::SYMBOL, c)
 }
 
 /// Abbreviations that may end a sentence: before a capitalised word (or at the end of the
@@ -240,13 +239,14 @@ impl Lexer<'_> {
     /// Lexes one token starting at `i` (not a space); returns the position after it.
     fn step(&mut self, i: usize) -> usize {
         let c = self.chars[i];
-        if let Some(end) = self.url_or_email(i) {
+        if let Some(end) = self.email(i).max(self.url_or_email(i)) {
             let t = self.text(i, end);
             self.emit(t);
             return end;
         }
+        // A number may start with its sign or with `.`/`:`/`,` (`.5` is one token).
         if is_alnum(c)
-            || ((c == '-' || c == '+') && self.at(i + 1).is_some_and(|d| d.is_ascii_digit()))
+            || (matches!(c, '-' | '+' | '.' | ':' | ',') && self.at(i + 1).is_some_and(is_digit))
         {
             return self.word(i);
         }
@@ -355,6 +355,10 @@ impl Lexer<'_> {
                 self.emit(t);
                 j
             }
+            // Currency signs as the lexer normalizes them (`¢`, CP1252's euro at U+0080, ...).
+            '\u{00A2}' => self.one(i, "cents"),
+            '\u{00A3}' => self.one(i, "#"),
+            '\u{0080}' | '\u{00A4}' | '\u{20A0}' | '\u{20AC}' => self.one(i, "$"),
             '\u{00BD}' => self.one(i, "1/2"),
             '\u{00BC}' => self.one(i, "1/4"),
             '\u{00BE}' => self.one(i, "3/4"),
@@ -411,6 +415,45 @@ impl Lexer<'_> {
             return None;
         }
         Some(j)
+    }
+
+    /// The lexer's e-mail rule: an ASCII letter or digit, anything up to an `@` (more `@`s
+    /// included), then dot-separated labels; only spaces, tabs, `"<>|(){}` and U+00A0 stop it.
+    /// The longest such prefix, as the lexer's longest match.
+    fn email(&self, i: usize) -> Option<usize> {
+        if !self.at(i).is_some_and(|c| c.is_ascii_alphanumeric()) {
+            return None;
+        }
+        let stop = |c: char| {
+            matches!(
+                c,
+                ' ' | '\t' | '"' | '<' | '>' | '|' | '(' | ')' | '{' | '}' | '\u{00A0}'
+            )
+        };
+        let mut run = i;
+        while self.at(run).is_some_and(|c| !stop(c)) {
+            run += 1;
+        }
+        let mut best = None;
+        // Scan hosts after each `@`: labels end at `.`, and a label must be non-empty.
+        for p in i + 1..run {
+            if self.chars[p] != '@' {
+                continue;
+            }
+            let mut label = 0;
+            for e in p + 1..run {
+                if self.chars[e] == '.' {
+                    if label == 0 {
+                        break;
+                    }
+                    label = 0;
+                } else {
+                    label += 1;
+                    best = best.max(Some(e + 1));
+                }
+            }
+        }
+        best
     }
 
     fn url_or_email(&self, i: usize) -> Option<usize> {
@@ -499,7 +542,8 @@ impl Lexer<'_> {
         }
         let a = self.at(i + 1)?.to_ascii_lowercase();
         let b = self.at(i + 2).map(|c| c.to_ascii_lowercase());
-        let boundary = |k: usize| !self.at(k).is_some_and(is_letter);
+        // The lexer's right context here is `[^A-Za-z]`: `'s` before any other letter splits.
+        let boundary = |k: usize| !self.at(k).is_some_and(|c| c.is_ascii_alphabetic());
         if matches!(a, 's' | 'm' | 'd') && boundary(i + 2) {
             return Some(2);
         }
@@ -531,10 +575,11 @@ impl Lexer<'_> {
             }
         }
         // Single letter followed by a period: an initial (`a T. Stop` keeps `t.`).
+        // Before a digit too: `c.3.5` lexes as `c.` `3.5`.
         if end == i + 1
-            && is_letter(self.chars[i])
+            && self.chars[i].is_ascii_alphabetic()
             && self.at(end) == Some('.')
-            && !self.at(end + 1).is_some_and(is_alnum)
+            && !self.at(end + 1).is_some_and(is_letter)
         {
             return self.finish_acronym(i, end + 1);
         }
@@ -598,18 +643,30 @@ impl Lexer<'_> {
         }
         if self.at(end).is_some_and(is_apostrophe) {
             let last = self.chars[end - 1];
+            // The lexer splits `n't` only off ASCII words (`[A-Za-z]*[A-MO-Za-mo-z]n't`).
+            let ascii_head = self.chars[i..end - 1].iter().all(char::is_ascii_alphabetic)
+                && !matches!(self.chars.get(end.wrapping_sub(2)), Some('n' | 'N') if end >= i + 2);
             if matches!(last, 'n' | 'N')
+                && ascii_head
                 && matches!(self.at(end + 1), Some('t' | 'T'))
-                && !self.at(end + 2).is_some_and(is_letter)
             {
                 // `don't` -> `do n't`; a bare `n't` (already split text) stays one token.
                 if end - i >= 2 {
                     let head = self.text(i, end - 1);
                     self.emit(head);
                 }
-                let t = format!("{}'{}", last, self.chars[end + 1]);
+                // What follows `n't` is not looked at: `n't` plus two or more letters is one
+                // word (`n'tnino`), as in the lexer's apostrophe-word rule.
+                let mut k = end + 2;
+                while self.at(k).is_some_and(is_jletter) {
+                    k += 1;
+                }
+                if k < end + 3 {
+                    k = end + 2;
+                }
+                let t = self.text(end - 1, k);
                 self.emit(t);
-                return end + 2;
+                return k;
             }
         }
         if !self.at(end).is_some_and(is_letter) {
@@ -672,13 +729,13 @@ impl Lexer<'_> {
                 .at(j)
                 .is_some_and(|c| matches!(c, 'd' | 'D' | 'o' | 'O' | 'l' | 'L'))
                 && self.at(j + 1).is_some_and(is_apostrophe)
-                && self.at(j + 2).is_some_and(is_alnum)
+                && self.at(j + 2).is_some_and(is_jalnum)
                 && self.aux_after(j + 1).is_none()
             {
                 j += 2;
             }
             let start = j;
-            while self.at(j).is_some_and(is_alnum) {
+            while self.at(j).is_some_and(is_jalnum) {
                 j += 1;
             }
             (j > start).then_some(j)
@@ -686,7 +743,10 @@ impl Lexer<'_> {
         let Some(mut j) = segment(i) else { return i };
         // At most two slashes join (`a/b/c/d` lexes as `a/b/c`, `/`, `d`).
         let mut slashes = 0;
-        while let Some(sep) = self.at(j).filter(|c| matches!(c, '-' | '_' | '/')) {
+        while let Some(sep) = self
+            .at(j)
+            .filter(|c| matches!(c, '-' | '_' | '/' | '\u{058A}' | '\u{2010}' | '\u{2011}'))
+        {
             if sep == '/' && slashes == 2 {
                 break;
             }
@@ -708,15 +768,15 @@ impl Lexer<'_> {
             j += 1;
         }
         let start = j;
-        while self.at(j).is_some_and(|c| c.is_ascii_digit()) {
+        while self.at(j).is_some_and(is_digit) {
             j += 1;
         }
         loop {
             if self.at(j).is_some_and(|c| matches!(c, '.' | ':' | ','))
-                && self.at(j + 1).is_some_and(|c| c.is_ascii_digit())
+                && self.at(j + 1).is_some_and(is_digit)
             {
                 j += 1;
-                while self.at(j).is_some_and(|c| c.is_ascii_digit()) {
+                while self.at(j).is_some_and(is_digit) {
                     j += 1;
                 }
             } else {
@@ -727,10 +787,10 @@ impl Lexer<'_> {
         if j > start
             && self.at(j) == Some('.')
             && self.at(j + 1) == Some('-')
-            && self.at(j + 2).is_some_and(|c| c.is_ascii_digit())
+            && self.at(j + 2).is_some_and(is_digit)
         {
             j += 2;
-            while self.at(j).is_some_and(|c| c.is_ascii_digit()) {
+            while self.at(j).is_some_and(is_digit) {
                 j += 1;
             }
         }
@@ -870,6 +930,19 @@ mod tests {
         assert_eq!(
             tok("the t.v. near ft. 5, you., ½"),
             "the t.v. near ft. 5 you. 1/2"
+        );
+    }
+
+    /// Issue 28: marks stay in their word, as in pycocoevalcap (`tests/ptb_unicode.rs` has the
+    /// full comparison over every general category).
+    #[test]
+    fn combining_marks_stay_attached() {
+        assert_eq!(tok("cafe\u{301} walk"), "cafe\u{301} walk");
+        assert_eq!(tok("nin\u{303}o walk"), "nin\u{303}o walk");
+        assert_eq!(tok("नमस्ते"), "नमस्ते");
+        assert_eq!(
+            tok("¢5 .5 c.3.5 it'sᢝ don'tnino"),
+            "cents 5 .5 c. 3.5 it 's ᢝ do n'tnino"
         );
     }
 
