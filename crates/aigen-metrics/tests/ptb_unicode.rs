@@ -12,8 +12,6 @@ fn code_points(s: &str) -> String {
 }
 
 #[test]
-#[ignore = "issue 28 item 1 in progress: 27 of 4004 strings still differ (grammar rules, not \
-            character classes: abbreviation vs word longest match, @names, acronyms before digits)"]
 fn tokens_agree_with_pycocoevalcap_on_every_general_category() {
     let text = include_str!("fixtures/ptb_unicode.jsonl");
     let cases: Vec<(String, String)> = text

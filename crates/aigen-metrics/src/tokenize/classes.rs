@@ -3,10 +3,11 @@
 //! Multilingual Plane only: the lexer reads UTF-16 units, and no class holds a surrogate.
 
 /// The lexer's letters (`[:letter:]` and the marks it adds).
-pub(super) const LETTER: [(u16, u16); 370] = [
+pub(super) const LETTER: [(u16, u16); 371] = [
     (0x0041, 0x005A),
     (0x0061, 0x007A),
     (0x00AA, 0x00AA),
+    (0x00AD, 0x00AD),
     (0x00B5, 0x00B5),
     (0x00BA, 0x00BA),
     (0x00C0, 0x00D6),

@@ -23,25 +23,42 @@ pub const PUNCTUATION_FILTER: [&str; 17] = [
 /// punctuation filter; returns one space-joined string per caption.
 ///
 /// Captions must not contain line breaks: the caller decides how `\r`/`\n` are handled (the
-/// protocol replaces both with spaces). The last caption of the call is lexed with the
-/// end-of-input quirk, so refs and candidates must be separate calls, as in the toolkit.
+/// protocol replaces both with spaces). The jar reads the call as one text, so a caption's
+/// last token can depend on the next caption's first characters (its lookahead crosses the
+/// line break) and the last caption is lexed at end of input: refs and candidates must be
+/// separate calls, in the toolkit's order.
 pub fn tokenize_call<S: AsRef<str> + Sync>(captions: &[S]) -> Vec<String> {
-    let n = captions.len();
-    // Lines are lexed independently (only the last one differs), so in parallel.
+    // Lines are lexed independently but for that lookahead, so in parallel.
     captions
         .par_iter()
         .enumerate()
         .map(|(i, c)| {
-            let tokens = lex_line(c.as_ref(), i + 1 == n);
-            let kept: Vec<String> = tokens
-                .into_iter()
-                .map(|t| t.to_lowercase())
-                .filter(|t| !is_filtered(t))
-                .collect();
+            let following = captions[i + 1..].iter().map(|c| c.as_ref());
+            let tokens = lex_line(c.as_ref(), following);
+            let mut kept: Vec<String> = tokens.into_iter().map(|t| t.to_lowercase()).collect();
+            // pycocoevalcap strips the jar's output line (`line.rstrip()`) before splitting.
+            while let Some(last) = kept.last_mut() {
+                let trimmed = last.trim_end_matches(is_python_space).len();
+                last.truncate(trimmed);
+                if !last.is_empty() {
+                    break;
+                }
+                kept.pop();
+            }
+            kept.retain(|t| !is_filtered(t));
             kept.join(" ")
         })
         .collect()
 }
+
+/// Python's `str.isspace`, which `rstrip` uses: Unicode white space and U+001C..U+001F.
+fn is_python_space(c: char) -> bool {
+    c.is_whitespace() || ('\u{1C}'..='\u{1F}').contains(&c)
+}
+
+/// How far past its line the lexer may look: the longest lookahead of its rules (a space run
+/// and a sentence-starting word after an acronym) stays well within this.
+const LOOKAHEAD: usize = 64;
 
 /// The filter compares against the lowercased tokens, which is why the upper-case bracket
 /// names in the toolkit's list never match.
@@ -52,7 +69,16 @@ fn is_filtered(token: &str) -> bool {
 fn is_space(c: char) -> bool {
     matches!(
         c,
-        ' ' | '\t' | '\u{000B}' | '\u{000C}' | '\u{00A0}' | '\u{3000}' | '\u{2000}'..='\u{200A}'
+        ' ' | '\t'
+            | '\n'
+            | '\r'
+            | '\u{000B}'
+            | '\u{000C}'
+            | '\u{2028}'
+            | '\u{2029}'
+            | '\u{00A0}'
+            | '\u{3000}'
+            | '\u{2000}'..='\u{200A}'
     )
 }
 
@@ -79,8 +105,36 @@ fn is_jalnum(c: char) -> bool {
     is_jletter(c) || is_digit(c)
 }
 
+/// The lexer's `APOS` (CP1252's right quote at U+0092 included).
 fn is_apostrophe(c: char) -> bool {
-    c == '\'' || c == '\u{2019}'
+    matches!(c, '\'' | '\u{2019}' | '\u{0092}')
+}
+
+/// `APOSETCETERA`: an apostrophe or a left single quote, as inside `d'Artagnan`-like words.
+fn is_apos_etc(c: char) -> bool {
+    is_apostrophe(c) || matches!(c, '`' | '\u{0091}' | '\u{2018}' | '\u{201B}')
+}
+
+/// Quote characters of which the lexer joins up to two into one token (`’“`).
+fn is_quote(c: char) -> bool {
+    matches!(
+        c,
+        '`' | '\u{2018}'..='\u{201F}' | '\u{0091}'..='\u{0094}' | '\u{2039}' | '\u{203A}' | '\u{00AB}' | '\u{00BB}'
+    )
+}
+
+/// A quote token as the lexer normalizes it (LaTeX style: left ones to backquotes, right ones
+/// to apostrophes; low and reversed double quotes stay).
+fn normalize_quote(c: char) -> &'static str {
+    match c {
+        '`' | '\u{0091}' | '\u{2018}' | '\u{201B}' | '\u{2039}' => "`",
+        '\'' | '\u{0092}' | '\u{2019}' | '\u{203A}' => "'",
+        '\u{0093}' | '\u{201C}' | '\u{00AB}' => "``",
+        '\u{0094}' | '\u{201D}' | '\u{00BB}' => "''",
+        '\u{201A}' => "\u{201A}",
+        '\u{201E}' => "\u{201E}",
+        _ => "\u{201F}",
+    }
 }
 
 /// Characters the 3.4.1 lexer emits as tokens of their own (symbols and punctuation its rules
@@ -194,17 +248,27 @@ fn split_special(word: &str) -> Option<usize> {
 }
 
 struct Lexer<'a> {
+    /// The line, then what the jar would see after it: a line break and the following lines
+    /// (at most [`LOOKAHEAD`] characters; nothing after the last line of a call).
     chars: &'a [char],
-    /// True for the last line of a tokenizer call: nothing follows its final character.
-    at_eof: bool,
+    /// Length of the line itself: tokens start and end inside it.
+    len: usize,
     out: Vec<String>,
 }
 
-fn lex_line(line: &str, at_eof: bool) -> Vec<String> {
-    let chars: Vec<char> = line.chars().collect();
+fn lex_line<'a>(line: &str, following: impl Iterator<Item = &'a str>) -> Vec<String> {
+    let mut chars: Vec<char> = line.chars().collect();
+    let len = chars.len();
+    for next in following {
+        if chars.len() >= len + LOOKAHEAD {
+            break;
+        }
+        chars.push('\n');
+        chars.extend(next.chars().take(len + LOOKAHEAD - chars.len()));
+    }
     let mut lexer = Lexer {
         chars: &chars,
-        at_eof,
+        len,
         out: Vec::new(),
     };
     lexer.run();
@@ -220,13 +284,22 @@ impl Lexer<'_> {
         self.chars[a..b].iter().collect()
     }
 
+    /// Emits a token with its soft hyphens removed, as the lexer does for words and numbers
+    /// (a token of soft hyphens alone becomes `-`).
     fn emit(&mut self, s: impl Into<String>) {
-        self.out.push(s.into());
+        let mut s = s.into();
+        if s.contains('\u{00AD}') {
+            s.retain(|c| c != '\u{00AD}');
+            if s.is_empty() {
+                s.push('-');
+            }
+        }
+        self.out.push(s);
     }
 
     fn run(&mut self) {
         let mut i = 0;
-        while i < self.chars.len() {
+        while i < self.len {
             let c = self.chars[i];
             if is_space(c) {
                 i += 1;
@@ -241,7 +314,7 @@ impl Lexer<'_> {
         let c = self.chars[i];
         if let Some(end) = self.email(i).max(self.url_or_email(i)) {
             let t = self.text(i, end);
-            self.emit(t);
+            self.out.push(t); // kept verbatim
             return end;
         }
         // A number may start with its sign or with `.`/`:`/`,` (`.5` is one token).
@@ -305,31 +378,30 @@ impl Lexer<'_> {
                 self.emit(if left { "``" } else { "''" });
                 i + 1
             }
-            '`' => {
-                if self.at(i + 1) == Some('`') {
-                    self.emit("``");
-                    i + 2
-                } else {
-                    self.emit("`");
-                    i + 1
+            c if is_apostrophe(c) => self.apostrophe(i),
+            c if is_quote(c) => self.quote_run(i),
+            '@' if self
+                .at(i + 1)
+                .is_some_and(|d| d.is_ascii_alphabetic() || d == '_') =>
+            {
+                // A Twitter name: `@[A-Za-z_][A-Za-z_0-9]*`.
+                let mut j = i + 1;
+                while self
+                    .at(j)
+                    .is_some_and(|d| d.is_ascii_alphanumeric() || d == '_')
+                {
+                    j += 1;
                 }
+                let t = self.text(i, j);
+                self.emit(t);
+                j
             }
-            '\'' | '\u{2019}' => self.apostrophe(i),
-            '\u{2018}' | '\u{2039}' => {
-                self.emit("`");
-                i + 1
-            }
-            '\u{203A}' => {
-                self.emit("'");
-                i + 1
-            }
-            '\u{201C}' | '\u{00AB}' => {
-                self.emit("``");
-                i + 1
-            }
-            '\u{201D}' | '\u{00BB}' => {
-                self.emit("''");
-                i + 1
+            // Runs of these are one token (`@@`, `##`, `__`, `**`).
+            '@' | '#' | '_' | '*' if self.at(i + 1) == Some(c) => {
+                let run = self.run_of(i, c);
+                let t = self.text(i, i + run);
+                self.emit(t);
+                i + run
             }
             '(' => self.one(i, "-LRB-"),
             ')' => self.one(i, "-RRB-"),
@@ -347,8 +419,9 @@ impl Lexer<'_> {
                 self.one(i, "&")
             }
             '#' if self.at(i + 1).is_some_and(is_letter) => {
+                // A hashtag: `#` and letters only (`#door3` gives `#door` `3`).
                 let mut j = i + 1;
-                while self.at(j).is_some_and(|d| is_alnum(d) || d == '_') {
+                while self.at(j).is_some_and(is_letter) {
                     j += 1;
                 }
                 let t = self.text(i, j);
@@ -367,6 +440,18 @@ impl Lexer<'_> {
             c if is_misc_symbol(c) => self.one(i, &c.to_string()),
             _ => i + 1, // untokenizable: deleted, as the 3.4.1 lexer does by default
         }
+    }
+
+    /// One or two quote characters, normalized one by one.
+    fn quote_run(&mut self, i: usize) -> usize {
+        let mut t = normalize_quote(self.chars[i]).to_string();
+        if self.at(i + 1).is_some_and(is_quote) {
+            t.push_str(normalize_quote(self.chars[i + 1]));
+            self.emit(t);
+            return i + 2;
+        }
+        self.emit(t);
+        i + 1
     }
 
     fn one(&mut self, i: usize, token: &str) -> usize {
@@ -427,7 +512,19 @@ impl Lexer<'_> {
         let stop = |c: char| {
             matches!(
                 c,
-                ' ' | '\t' | '"' | '<' | '>' | '|' | '(' | ')' | '{' | '}' | '\u{00A0}'
+                ' ' | '\t'
+                    | '\n'
+                    | '\r'
+                    | '\u{000C}'
+                    | '"'
+                    | '<'
+                    | '>'
+                    | '|'
+                    | '('
+                    | ')'
+                    | '{'
+                    | '}'
+                    | '\u{00A0}'
             )
         };
         let mut run = i;
@@ -505,10 +602,24 @@ impl Lexer<'_> {
             self.emit(t);
             return i + len;
         }
-        if matches!(self.at(i + 1), Some('n' | 'N')) && self.at(i + 2).is_some_and(is_apostrophe) {
-            let t = format!("'{}'", self.chars[i + 1]);
-            self.emit(t);
-            return i + 3;
+        let ascii = self.chars[i] == '\'';
+        if matches!(self.at(i + 1), Some('n' | 'N')) {
+            // `'n'` and `'n` (rock 'n' roll); an ASCII `'` before a letter and another
+            // character is the lexer's inverted quote, a longer match.
+            if self.at(i + 2).is_some_and(is_apostrophe) {
+                let t = self.text(i, i + 3);
+                self.emit(t);
+                return i + 3;
+            }
+            let invert = ascii
+                && self
+                    .at(i + 2)
+                    .is_some_and(|c| !matches!(c, ' ' | '\t' | '\n' | '\r' | '\u{00A0}'));
+            if !invert {
+                let t = self.text(i, i + 2);
+                self.emit(t);
+                return i + 2;
+            }
         }
         if self.at(i + 1).is_some_and(|c| c.is_ascii_digit())
             && self.at(i + 2).is_some_and(|c| c.is_ascii_digit())
@@ -524,7 +635,10 @@ impl Lexer<'_> {
                 return j;
             }
         }
-        if self.chars[i] == '\'' && self.at(i + 1) == Some('\'') {
+        if !ascii {
+            return self.quote_run(i);
+        }
+        if self.at(i + 1) == Some('\'') {
             self.emit("''");
             return i + 2;
         }
@@ -543,7 +657,10 @@ impl Lexer<'_> {
         let a = self.at(i + 1)?.to_ascii_lowercase();
         let b = self.at(i + 2).map(|c| c.to_ascii_lowercase());
         // The lexer's right context here is `[^A-Za-z]`: `'s` before any other letter splits.
-        let boundary = |k: usize| !self.at(k).is_some_and(|c| c.is_ascii_alphabetic());
+        // Only the ASCII `'` has a longer rival (the inverted quote before a letter), so `’d`
+        // splits off whatever follows.
+        let ascii = self.chars[i] == '\'';
+        let boundary = |k: usize| !ascii || !self.at(k).is_some_and(|c| c.is_ascii_alphabetic());
         if matches!(a, 's' | 'm' | 'd') && boundary(i + 2) {
             return Some(2);
         }
@@ -552,7 +669,7 @@ impl Lexer<'_> {
             ('r', Some('e')) | ('v', Some('e')) | ('l', Some('l'))
         );
         if two && boundary(i + 3) {
-            let something_follows = i + 3 < self.chars.len() || !self.at_eof;
+            let something_follows = !ascii || self.at(i + 3).is_some();
             if something_follows {
                 return Some(3);
             }
@@ -568,6 +685,22 @@ impl Lexer<'_> {
         let acronym_end = self.scan_acronym(i);
         let amp_end = self.scan_upper_amp(i);
         let end = word_end.max(thing_end).max(number_end).max(amp_end);
+
+        // `[A-HJ-XZn]` + apostrophe or left quote + two or more letters is one word
+        // (`n'tnino`, `d‘Ꝅown`); an earlier rule than the others, so it wins ties.
+        let apo_word = {
+            let mut j = i + 2;
+            while self.at(j).is_some_and(is_jletter) {
+                j += 1;
+            }
+            let head = matches!(self.chars[i], 'A'..='H' | 'J'..='X' | 'Z' | 'n');
+            (head && self.at(i + 1).is_some_and(is_apos_etc) && j >= i + 4).then_some(j)
+        };
+        if let Some(a) = apo_word.filter(|&a| a >= end) {
+            let t = self.text(i, a);
+            self.emit(t);
+            return a;
+        }
 
         if let Some(a) = acronym_end {
             if a > end {
@@ -592,18 +725,29 @@ impl Lexer<'_> {
             }
             k
         };
-        // A sentence-final abbreviation wins over a word joined by a period (`Feb.x`).
+        // A sentence-final abbreviation against a word joined by a period: the lexer's rules
+        // look two characters past the period, which counts in its longest match, and the
+        // word rule comes first (`Feb.x ` gives `Feb.` `x`, `etc.the` stays whole).
         if letters_end > i
             && self.at(letters_end) == Some('.')
             && ABBREV_SENTENCE_FINAL.contains(&self.text(i, letters_end).to_lowercase().as_str())
         {
-            return self.abbrev_sentence_final(i, letters_end);
+            let own = letters_end + 1 - i;
+            let matched = if self.at(letters_end + 2).is_some() {
+                own + 2
+            } else {
+                own
+            };
+            if matched > word_end - i && matched >= end - i {
+                return self.abbrev_sentence_final(i, letters_end);
+            }
         }
         if end == word_end && self.at(end) == Some('.') && token.chars().all(is_letter) {
             let lower = token.to_lowercase();
             let after = end + 1;
             let next_alnum = self.at(after).is_some_and(is_alnum);
-            if !next_alnum && ABBREV_INNER.contains(&lower.as_str()) {
+            // Only a letter (which continues the word) keeps `Mr.` from being one token.
+            if !self.at(after).is_some_and(is_letter) && ABBREV_INNER.contains(&lower.as_str()) {
                 self.emit(format!("{token}."));
                 return after;
             }
@@ -634,7 +778,7 @@ impl Lexer<'_> {
         if token.eq_ignore_ascii_case("y")
             && self.at(end).is_some_and(is_apostrophe)
             && self
-                .text(end + 1, (end + 4).min(self.chars.len()))
+                .text(end + 1, (end + 4).min(self.len))
                 .eq_ignore_ascii_case("all")
         {
             let t = format!("{token}{}", self.chars[end]);
@@ -688,15 +832,13 @@ impl Lexer<'_> {
         let token = self.text(i, end + 1);
         self.emit(token);
         let after = end + 1;
-        let upper_follows = self.at(after).is_some_and(is_space) && {
-            let mut k = after;
-            while self.at(k).is_some_and(is_space) {
-                k += 1;
-            }
-            self.at(k).is_some_and(|c| c.is_uppercase())
-        };
-        let at_end = after >= self.chars.len() && self.at_eof;
-        if upper_follows || at_end {
+        // The lexer's sentence end: a space or line break, then another or an upper-case
+        // letter; or fewer than two characters left (its end-of-input rule).
+        let sentence_end = self.at(after).is_some_and(is_space)
+            && self
+                .at(after + 1)
+                .is_some_and(|c| is_space(c) || c.is_uppercase());
+        if sentence_end || self.at(after + 1).is_none() {
             self.emit(".");
         }
         after
@@ -728,7 +870,7 @@ impl Lexer<'_> {
             if self
                 .at(j)
                 .is_some_and(|c| matches!(c, 'd' | 'D' | 'o' | 'O' | 'l' | 'L'))
-                && self.at(j + 1).is_some_and(is_apostrophe)
+                && self.at(j + 1).is_some_and(is_apos_etc)
                 && self.at(j + 2).is_some_and(is_jalnum)
                 && self.aux_after(j + 1).is_none()
             {
@@ -750,7 +892,14 @@ impl Lexer<'_> {
             if sep == '/' && slashes == 2 {
                 break;
             }
+            let ascii = |a: usize, b: usize| {
+                self.chars[a..b]
+                    .iter()
+                    .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '/'))
+            };
             match segment(j + 1) {
+                // Slashes join ASCII words only (the lexer's `THING3`).
+                Some(k) if sep == '/' && !ascii(i, k) => break,
                 Some(k) => {
                     slashes += usize::from(sep == '/');
                     j = k
@@ -772,8 +921,9 @@ impl Lexer<'_> {
             j += 1;
         }
         loop {
-            if self.at(j).is_some_and(|c| matches!(c, '.' | ':' | ','))
-                && self.at(j + 1).is_some_and(is_digit)
+            if self.at(j).is_some_and(|c| {
+                matches!(c, '.' | ':' | ',' | '\u{00AD}' | '\u{066B}' | '\u{066C}')
+            }) && self.at(j + 1).is_some_and(is_digit)
             {
                 j += 1;
                 while self.at(j).is_some_and(is_digit) {
@@ -805,11 +955,12 @@ impl Lexer<'_> {
     fn scan_acronym(&self, i: usize) -> Option<usize> {
         let mut j = i;
         let mut letters = 0;
-        while self.at(j).is_some_and(is_letter) && self.at(j + 1) == Some('.') {
+        while self.at(j).is_some_and(|c| c.is_ascii_alphabetic()) && self.at(j + 1) == Some('.') {
             letters += 1;
             j += 2;
         }
-        (letters >= 2 && !self.at(j).is_some_and(is_alnum)).then_some(j)
+        // ASCII letters only; a digit may follow (`U.S.1` gives `U.S.` `1`).
+        (letters >= 2 && !self.at(j).is_some_and(is_letter)).then_some(j)
     }
 
     /// Upper-case names joined by `&` (`AT&T`, `R&D`).
