@@ -319,7 +319,8 @@ impl Lexer<'_> {
         }
         // A number may start with its sign or with `.`/`:`/`,` (`.5` is one token).
         if is_alnum(c)
-            || (matches!(c, '-' | '+' | '.' | ':' | ',') && self.at(i + 1).is_some_and(is_digit))
+            || (matches!(c, '-' | '+' | '.' | ':' | ',' | '\u{066B}' | '\u{066C}')
+                && self.at(i + 1).is_some_and(is_digit))
         {
             return self.word(i);
         }
@@ -471,7 +472,7 @@ impl Lexer<'_> {
         j - i
     }
 
-    /// `[<>]?[:;=][-o*']?[()DPdpO\\{@|\[\]]` not followed by a letter or digit.
+    /// `[<>]?[:;=][-o*']?[()DPdpO\\{@|\[\]]` not followed by an ASCII letter or digit.
     fn smiley(&self, i: usize) -> Option<usize> {
         let mut j = i;
         if matches!(self.at(j), Some('<' | '>')) {
@@ -496,7 +497,7 @@ impl Lexer<'_> {
             return None;
         }
         j += 1;
-        if self.at(j).is_some_and(is_alnum) {
+        if self.at(j).is_some_and(|c| c.is_ascii_alphanumeric()) {
             return None;
         }
         Some(j)
@@ -621,18 +622,22 @@ impl Lexer<'_> {
                 return i + 2;
             }
         }
-        if self.at(i + 1).is_some_and(|c| c.is_ascii_digit())
-            && self.at(i + 2).is_some_and(|c| c.is_ascii_digit())
-            && !self.at(i + 3).is_some_and(|c| c.is_ascii_digit())
-        {
-            let mut j = i + 3;
-            if matches!(self.at(j), Some('s' | 'S')) {
-                j += 1;
-            }
-            if !self.at(j).is_some_and(is_alnum) {
-                let t = format!("'{}", self.text(i + 1, j));
+        // Decades: `'90s` (a 2-9, then 0s) anywhere, `'10` before a space or line break; the
+        // token keeps its apostrophe as written.
+        let (d1, d2) = (self.at(i + 1), self.at(i + 2));
+        if d1.is_some_and(|c| c.is_ascii_digit()) && d2.is_some_and(|c| c.is_ascii_digit()) {
+            if matches!(d1, Some('2'..='9'))
+                && d2 == Some('0')
+                && matches!(self.at(i + 3), Some('s' | 'S'))
+            {
+                let t = self.text(i, i + 4);
                 self.emit(t);
-                return j;
+                return i + 4;
+            }
+            if self.at(i + 3).is_some_and(is_space) {
+                let t = self.text(i, i + 3);
+                self.emit(t);
+                return i + 3;
             }
         }
         if !ascii {
@@ -645,6 +650,46 @@ impl Lexer<'_> {
         let left = self.at(i + 1).is_some_and(is_letter);
         self.emit(if left { "`" } else { "'" });
         i + 1
+    }
+
+    /// `'s 'm 'd 're 've 'll` at `i`, whatever follows: its length.
+    fn redaux_len(&self, i: usize) -> Option<usize> {
+        let a = self.at(i + 1)?.to_ascii_lowercase();
+        let b = self.at(i + 2).map(|c| c.to_ascii_lowercase());
+        if matches!(a, 's' | 'm' | 'd') {
+            return Some(2);
+        }
+        matches!(
+            (a, b),
+            ('r', Some('e')) | ('v', Some('e')) | ('l', Some('l'))
+        )
+        .then_some(3)
+    }
+
+    /// `(D{1,4}[- \u00A0])? D{1,4} (\\?/ | \u2044) D{1,4}` over every digit: its end.
+    fn scan_fraction(&self, i: usize) -> Option<usize> {
+        let digits = |k: usize| {
+            let mut j = k;
+            while j < k + 4 && self.at(j).is_some_and(is_digit) {
+                j += 1;
+            }
+            (j > k).then_some(j)
+        };
+        let simple = |k: usize| {
+            let j = digits(k)?;
+            let j = match self.at(j) {
+                Some('\\') if self.at(j + 1) == Some('/') => j + 2,
+                Some('/' | '\u{2044}') => j + 1,
+                _ => return None,
+            };
+            digits(j)
+        };
+        let whole = digits(i).and_then(|j| {
+            matches!(self.at(j), Some('-' | ' ' | '\u{00A0}'))
+                .then(|| simple(j + 1))
+                .flatten()
+        });
+        whole.or_else(|| simple(i))
     }
 
     /// Length (apostrophe included) of a reduced auxiliary starting at the apostrophe `i`:
@@ -696,8 +741,55 @@ impl Lexer<'_> {
             let head = matches!(self.chars[i], 'A'..='H' | 'J'..='X' | 'Z' | 'n');
             (head && self.at(i + 1).is_some_and(is_apos_etc) && j >= i + 4).then_some(j)
         };
-        if let Some(a) = apo_word.filter(|&a| a >= end) {
+        // Two or more letters ending in an ASCII vowel, a quote, a vowel or capital, letters
+        // (`ro’om`, `cafe‛Mr`).
+        let vowel_word = {
+            let mut k = i;
+            while self.at(k).is_some_and(is_jletter) {
+                k += 1;
+            }
+            let vowel = |c: char| "aeiouyAEIOUY".contains(c);
+            // At least one letter before the vowel (`Y'all` is not one).
+            let ok = k >= i + 2
+                && vowel(self.chars[k - 1])
+                && self.at(k).is_some_and(is_apos_etc)
+                && self
+                    .at(k + 1)
+                    .is_some_and(|c| "aeiou".contains(c) || c.is_ascii_uppercase());
+            ok.then(|| {
+                let mut j = k + 2;
+                while self.at(j).is_some_and(is_jletter) {
+                    j += 1;
+                }
+                j
+            })
+        };
+        // `d'` `l'` `j'` before anything but a reduced auxiliary (`d's` is `d` `'s`).
+        let elided = (matches!(self.chars[i], 'l' | 'L' | 'd' | 'D' | 'j' | 'J')
+            && self.at(i + 1).is_some_and(is_apostrophe)
+            && self.redaux_len(i + 1).is_none())
+        .then_some(i + 2);
+        if let Some(a) = apo_word.max(vowel_word).max(elided).filter(|&a| a >= end) {
             let t = self.text(i, a);
+            self.emit(t);
+            return a;
+        }
+        // Capitals and a dollar sign (`US$`).
+        let dollar = {
+            let mut k = i;
+            while self.at(k).is_some_and(|c| c.is_ascii_uppercase()) {
+                k += 1;
+            }
+            (self.at(k) == Some('$')).then_some(k + 1)
+        };
+        if let Some(a) = dollar.filter(|&a| a > end) {
+            let t = self.text(i, a);
+            self.emit(t);
+            return a;
+        }
+        if let Some(a) = self.scan_fraction(i).filter(|&a| a > end) {
+            // The lexer turns the space of `1 1/2` into a no-break space, so it stays one token.
+            let t = self.text(i, a).replace(' ', "\u{00A0}");
             self.emit(t);
             return a;
         }
@@ -872,6 +964,7 @@ impl Lexer<'_> {
                 .is_some_and(|c| matches!(c, 'd' | 'D' | 'o' | 'O' | 'l' | 'L'))
                 && self.at(j + 1).is_some_and(is_apos_etc)
                 && self.at(j + 2).is_some_and(is_jalnum)
+                && self.at(j + 3).is_some_and(is_jalnum)
                 && self.aux_after(j + 1).is_none()
             {
                 j += 2;
@@ -897,9 +990,21 @@ impl Lexer<'_> {
                     .iter()
                     .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '/'))
             };
+            if sep == '/' {
+                // Slashes join ASCII words only (the lexer's `THING3`), the part after the
+                // slash up to its first other character.
+                let mut k = j + 1;
+                while self.at(k).is_some_and(|c| c.is_ascii_alphanumeric()) {
+                    k += 1;
+                }
+                if !ascii(i, j) || k == j + 1 || slashes == 2 {
+                    break;
+                }
+                slashes += 1;
+                j = k;
+                continue;
+            }
             match segment(j + 1) {
-                // Slashes join ASCII words only (the lexer's `THING3`).
-                Some(k) if sep == '/' && !ascii(i, k) => break,
                 Some(k) => {
                     slashes += usize::from(sep == '/');
                     j = k
