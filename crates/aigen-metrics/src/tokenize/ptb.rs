@@ -4,7 +4,9 @@
 //!
 //! Only the lexer behaviour observable on caption-like text is reproduced, rule by rule, and
 //! checked against the real tokenizer's output on every R2R and REVERIE instruction
-//! (see the golden fixture `tests/fixtures/ptb_golden.json`). Notable quirks kept on purpose:
+//! (see the golden fixture `tests/fixtures/ptb_golden.json`) and on seeded strings over every
+//! Unicode general category (`tests/fixtures/ptb_unicode.jsonl`). Character classes and
+//! Java's lowercasing are tables measured on the jar and the JVM (`classes.rs`). Notable quirks kept on purpose:
 //! lowercasing happens before the filter (so `-lsb-` survives), letters joined by a period stay
 //! one token (`stairs.Turn -> stairs.turn`), and the last line of each call lexes its final
 //! two-letter contraction differently (`she'll` at the very end gives `she ` ll`, the backquote
@@ -35,7 +37,7 @@ pub fn tokenize_call<S: AsRef<str> + Sync>(captions: &[S]) -> Vec<String> {
         .map(|(i, c)| {
             let following = captions[i + 1..].iter().map(|c| c.as_ref());
             let tokens = lex_line(c.as_ref(), following);
-            let mut kept: Vec<String> = tokens.into_iter().map(|t| t.to_lowercase()).collect();
+            let mut kept: Vec<String> = tokens.into_iter().map(|t| java_lowercase(&t)).collect();
             // pycocoevalcap strips the jar's output line (`line.rstrip()`) before splitting.
             while let Some(last) = kept.last_mut() {
                 let trimmed = last.trim_end_matches(is_python_space).len();
@@ -49,6 +51,41 @@ pub fn tokenize_call<S: AsRef<str> + Sync>(captions: &[S]) -> Vec<String> {
             kept.join(" ")
         })
         .collect()
+}
+
+/// Java's `toLowerCase` (OpenJDK 17, English locale), which the jar's `-lowerCase` applies to
+/// each token: its own mapping table (so characters newer than its Unicode stay as they are)
+/// and its rule for a final capital sigma (a cased letter anywhere before it in its word, none
+/// after: `x10Σ` gives `x10ς`, where Unicode's rule wants the cased letter right before it).
+/// Both measured by `scripts/fixtures/ptb_char_classes.py`.
+fn java_lowercase(token: &str) -> String {
+    fn finds<'c>(mut run: impl Iterator<Item = &'c char>, cased: &[(u16, u16)]) -> bool {
+        let is = |table: &[(u16, u16)], c: char| classes::contains(table, c);
+        // The first character of the run that is cased or breaks the word decides.
+        run.find(|&&d| is(cased, d) || !is(&classes::SIGMA_JOINS, d))
+            .is_some_and(|&d| is(cased, d))
+    }
+    if token.is_ascii() {
+        return token.to_ascii_lowercase();
+    }
+    let chars: Vec<char> = token.chars().collect();
+    let mut out = String::with_capacity(token.len());
+    for (k, &c) in chars.iter().enumerate() {
+        match c {
+            '\u{03A3}' => {
+                let before = finds(chars[..k].iter().rev(), &classes::SIGMA_CASED);
+                let after = finds(chars[k + 1..].iter(), &classes::SIGMA_CASED_AFTER);
+                out.push(if before && !after {
+                    '\u{03C2}'
+                } else {
+                    '\u{03C3}'
+                });
+            }
+            '\u{0130}' => out.push_str("i\u{0307}"),
+            c => out.push(classes::java_lower(c)),
+        }
+    }
+    out
 }
 
 /// Python's `str.isspace`, which `rstrip` uses: Unicode white space and U+001C..U+001F.
@@ -321,6 +358,9 @@ impl Lexer<'_> {
         if is_alnum(c)
             || (matches!(c, '-' | '+' | '.' | ':' | ',' | '\u{066B}' | '\u{066C}')
                 && self.at(i + 1).is_some_and(is_digit))
+            || (matches!(c, '-' | '+')
+                && self.at(i + 1).is_some_and(|d| matches!(d, '.' | ':' | ','))
+                && self.at(i + 2).is_some_and(is_digit))
         {
             return self.word(i);
         }
@@ -652,6 +692,41 @@ impl Lexer<'_> {
         i + 1
     }
 
+    /// ASCII words with inner `.`/`,` joined by hyphens (`c.room-nino`, `3.5-d`, `turn-U.S.`):
+    /// `[A-Za-z0-9][A-Za-z0-9.,]* (-([A-Za-z0-9]+ | acronym.))+` (soft hyphens anywhere).
+    fn scan_hthing(&self, i: usize) -> usize {
+        let plain = |c: char| c.is_ascii_alphanumeric() || c == '\u{00AD}';
+        if !self.at(i).is_some_and(|c| c.is_ascii_alphanumeric()) {
+            return i;
+        }
+        let mut j = i + 1;
+        while self.at(j).is_some_and(|c| plain(c) || c == '.' || c == ',') {
+            j += 1;
+        }
+        let mut end = i;
+        while self.at(j) == Some('-') {
+            // `U.S.` (letters joined by periods, then one) or a plain run, the longer.
+            let mut acro = j + 1;
+            while self.at(acro).is_some_and(|c| c.is_ascii_alphabetic())
+                && self.at(acro + 1) == Some('.')
+            {
+                acro += 2;
+            }
+            let acro = (acro >= j + 5).then_some(acro);
+            let mut run = j + 1;
+            while self.at(run).is_some_and(plain) {
+                run += 1;
+            }
+            let next = acro.unwrap_or(0).max(run);
+            if next == j + 1 {
+                break;
+            }
+            j = next;
+            end = j;
+        }
+        end
+    }
+
     /// `'s 'm 'd 're 've 'll` at `i`, whatever follows: its length.
     fn redaux_len(&self, i: usize) -> Option<usize> {
         let a = self.at(i + 1)?.to_ascii_lowercase();
@@ -729,7 +804,12 @@ impl Lexer<'_> {
         let number_end = self.scan_number(i);
         let acronym_end = self.scan_acronym(i);
         let amp_end = self.scan_upper_amp(i);
-        let end = word_end.max(thing_end).max(number_end).max(amp_end);
+        let hthing_end = self.scan_hthing(i);
+        let end = word_end
+            .max(thing_end)
+            .max(number_end)
+            .max(amp_end)
+            .max(hthing_end);
 
         // `[A-HJ-XZn]` + apostrophe or left quote + two or more letters is one word
         // (`n'tnino`, `d‘Ꝅown`); an earlier rule than the others, so it wins ties.
@@ -854,14 +934,12 @@ impl Lexer<'_> {
                 }
             }
         }
-        // `word.` before `,;:` keeps its period.
-        if end == word_end
-            && word_end >= thing_end
-            && is_letter(self.chars[i])
+        // A word (plain, hyphenated or with digits) keeps its period before `,;:、`.
+        if (end == word_end || end == thing_end || end == hthing_end)
             && self.at(end) == Some('.')
             && self
                 .at(end + 1)
-                .is_some_and(|c| matches!(c, ',' | ';' | ':'))
+                .is_some_and(|c| matches!(c, ',' | ';' | ':' | '\u{3001}'))
         {
             self.emit(format!("{token}."));
             return end + 1;
@@ -880,8 +958,13 @@ impl Lexer<'_> {
         if self.at(end).is_some_and(is_apostrophe) {
             let last = self.chars[end - 1];
             // The lexer splits `n't` only off ASCII words (`[A-Za-z]*[A-MO-Za-mo-z]n't`).
-            let ascii_head = self.chars[i..end - 1].iter().all(char::is_ascii_alphabetic)
-                && !matches!(self.chars.get(end.wrapping_sub(2)), Some('n' | 'N') if end >= i + 2);
+            // (soft hyphens allowed, as the lexer's `[A-Za-z\u00AD]*[A-MO-Za-mo-z]\u00AD*`).
+            let head = &self.chars[i..end - 1];
+            let before_n = head.iter().rev().find(|&&c| c != '\u{00AD}');
+            let ascii_head = head
+                .iter()
+                .all(|&c| c.is_ascii_alphabetic() || c == '\u{00AD}')
+                && !matches!(before_n, Some('n' | 'N'));
             if matches!(last, 'n' | 'N')
                 && ascii_head
                 && matches!(self.at(end + 1), Some('t' | 'T'))
@@ -1200,6 +1283,22 @@ mod tests {
             tok("¢5 .5 c.3.5 it'sᢝ don'tnino"),
             "cents 5 .5 c. 3.5 it 's ᢝ do n'tnino"
         );
+    }
+
+    /// Rules of the jar's longest match that the Unicode fixtures exposed (issue 28); the
+    /// expected strings are pycocoevalcap 1.2's output for these lines.
+    #[test]
+    fn quotes_apostrophes_and_hyphenated_words_as_the_jar() {
+        assert_eq!(tok("’“ x \u{93}« ’d m’door"), "'`` x ```` 'd m 'd oor");
+        assert_eq!(
+            tok("c.room-nino 3.5-d turn-U.S. 1 1/2"),
+            "c.room-nino 3.5-d turn-u.s. 1\u{a0}1/2"
+        );
+        assert_eq!(
+            tok("x10Σ ΟΔΟΣ @dow #door3 US$5"),
+            "x10ς οδος @dow #door 3 us$ 5"
+        );
+        assert_eq!(tok("etc.the etc.at x Feb.x y"), "etc.the etc.at x feb. x y");
     }
 
     #[test]
