@@ -35,9 +35,9 @@ fn synthetic_meteor() -> Meteor {
 }
 
 /// A 1 MB looping candidate (`"walk down the hall " * 55189`, 220,756 words) against a normal
-/// reference scores in under 30 s with a peak RSS under 400 MiB in a release-profile test on
-/// one core (measured on a 2-core AMD EPYC: about 3 s and 190 MiB; before the fix 200 KB asked
-/// for 5.5 GB). The bounds leave room for a loaded CI machine; docs/reliability.md lists it.
+/// reference scores in under 30 s with a peak RSS under 400 MiB (measured in the test profile
+/// on a 2-core AMD EPYC: 0.8-1.3 s and 47 MiB; before the fix 200 KB asked for 5.5 GB). The
+/// bounds leave room for a loaded CI machine; docs/reliability.md lists the case.
 #[test]
 fn a_1mb_looping_candidate_scores_in_bounded_time_and_memory() {
     let meteor = synthetic_meteor();

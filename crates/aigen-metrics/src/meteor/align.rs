@@ -320,8 +320,8 @@ impl Path {
 /// have. The matches are stored and the search visits each once per beam path, so memory and
 /// time are linear in this count; it is quadratic in the sentence lengths only when both
 /// sentences repeat the same words (a 1 MB looping candidate against a normal reference has
-/// under a million). 2^24 matches take about 700 MB and a few seconds.
-pub const MAX_MATCHES: usize = 1 << 24;
+/// about 0.3 million). At the cap a pair takes about 340 MB and 4 s (2-core AMD EPYC).
+pub const MAX_MATCHES: usize = 1 << 23;
 
 /// A pair whose candidate matches exceed [`MAX_MATCHES`] (the count when the cap was passed).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -602,8 +602,9 @@ fn intersects(a: &[u32], b: &[u32]) -> bool {
 /// its parent's used-word arrays, so its memory grows with matches per step times sentence
 /// length (quadratic on looping text). Here a child borrows its parent's bits until it is
 /// known to be in the beam, and the step keeps at most `4 * BEAM` paths, trimming to the best
-/// `BEAM` when full: memory is bounded by the beam, whatever the number of matches, and the
-/// chosen paths and their order are those of the full sort.
+/// `BEAM` when full (and then refusing any path ranked below the `BEAM`-th): memory is bounded
+/// by the beam, whatever the number of matches, and the chosen paths and their order are
+/// those of the full sort.
 struct Beam {
     /// Sort keys: the comparator's fields, then the insertion position, which makes the key a
     /// total order, so any sort by it is the stable sort. Packed in a `u128`, sorted with
@@ -615,6 +616,9 @@ struct Beam {
     /// Slots of paths trimmed from the beam: freed only once the survivors that borrow them
     /// have their own bits.
     trimmed: Vec<u32>,
+    /// After a trim, the key of the `BEAM`-th best path: a path with a larger key can never
+    /// be among the best `BEAM` (keys are unique), so it is dropped at once.
+    worst_kept: Option<u128>,
 }
 
 impl Beam {
@@ -624,6 +628,7 @@ impl Beam {
             paths: Vec::new(),
             seq: 0,
             trimmed: Vec::new(),
+            worst_kept: None,
         }
     }
 
@@ -642,8 +647,15 @@ impl Beam {
     fn push(&mut self, p: Path) {
         // Ties beyond 2^32 insertions per step cannot be told apart; the match cap keeps a
         // step far below that (at most BEAM children per match).
-        self.keys.push(Self::key(&p, self.seq & 0xffff_ffff));
+        let key = Self::key(&p, self.seq & 0xffff_ffff);
         self.seq += 1;
+        if self.worst_kept.is_some_and(|worst| key > worst) {
+            if p.pending.is_none() {
+                self.trimmed.push(p.slot);
+            }
+            return;
+        }
+        self.keys.push(key);
         self.paths.push(p);
         if self.paths.len() >= 4 * BEAM {
             self.trim();
@@ -668,6 +680,9 @@ impl Beam {
         let paths: Vec<Path> = order[..keep].iter().map(|&(_, i)| self.paths[i]).collect();
         self.keys = order[..keep].iter().map(|&(k, _)| k).collect();
         self.paths = paths;
+        if keep == BEAM {
+            self.worst_kept = self.keys.last().copied();
+        }
     }
 
     /// The best `BEAM` paths in order, each with bits of its own (the slots of the others go
@@ -686,6 +701,7 @@ impl Beam {
         arena.free.append(&mut self.trimmed);
         self.keys.clear();
         self.seq = 0;
+        self.worst_kept = None;
         paths
     }
 }

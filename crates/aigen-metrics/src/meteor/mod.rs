@@ -204,7 +204,7 @@ impl Meteor {
                             None => format!("item {k} (0-based)"),
                         };
                         format!(
-                            "METEOR: {item}: the candidate and reference {} have over {n} \
+                            "METEOR: {item}: the candidate and reference {} share over {n} \
                              candidate word matches, more than the aligner's cap of {} \
                              (both repeat the same words thousands of times)",
                             j + 1,
