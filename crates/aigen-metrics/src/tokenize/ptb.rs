@@ -122,15 +122,24 @@ fn is_space(c: char) -> bool {
 /// The lexer's `LETTER`: `[:letter:]` of its (older) Unicode tables plus the combining and
 /// spacing marks it adds so that accented and Indic words stay whole (`cafe\u{301}`, `नमस्ते`).
 fn is_letter(c: char) -> bool {
+    if c.is_ascii() {
+        return c.is_ascii_alphabetic(); // the tables' ASCII rows, without the search
+    }
     classes::contains(&classes::LETTER, c)
 }
 
 /// `[:letter:]` without the added marks: what the hyphenated-word rule joins.
 fn is_jletter(c: char) -> bool {
+    if c.is_ascii() {
+        return c.is_ascii_alphabetic();
+    }
     classes::contains(&classes::JLETTER, c)
 }
 
 fn is_digit(c: char) -> bool {
+    if c.is_ascii() {
+        return c.is_ascii_digit();
+    }
     classes::contains(&classes::DIGIT, c)
 }
 
