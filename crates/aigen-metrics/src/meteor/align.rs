@@ -598,9 +598,10 @@ fn intersects(a: &[u32], b: &[u32]) -> bool {
 }
 
 /// The paths of one search step, of which only the first [`BEAM`] in the jar's order (a stable
-/// sort: more matches first, then fewer chunks, then less distance, then earlier) are ever used. The jar keeps every path of a step, and a child copies
-/// its parent's used-word arrays, so its memory grows with matches per step times sentence
-/// length (quadratic on looping text). Here a child borrows its parent's bits until it is
+/// sort: more matches first, then fewer chunks, then less distance, then earlier) are ever
+/// used. The jar keeps every path of a step, and a child copies its parent's used-word arrays,
+/// so its memory grows with matches per step times sentence length (quadratic on looping
+/// text). Here a child borrows its parent's bits until it is
 /// known to be in the beam, and the step keeps at most `4 * BEAM` paths, trimming to the best
 /// `BEAM` when full (and then refusing any path ranked below the `BEAM`-th): memory is bounded
 /// by the beam, whatever the number of matches, and the chosen paths and their order are

@@ -6,11 +6,11 @@
 //! checked against the real tokenizer's output on every R2R and REVERIE instruction
 //! (see the golden fixture `tests/fixtures/ptb_golden.json`) and on seeded strings over every
 //! Unicode general category (`tests/fixtures/ptb_unicode.jsonl`). Character classes and
-//! Java's lowercasing are tables measured on the jar and the JVM (`classes.rs`). Notable quirks kept on purpose:
-//! lowercasing happens before the filter (so `-lsb-` survives), letters joined by a period stay
-//! one token (`stairs.Turn -> stairs.turn`), and the last line of each call lexes its final
-//! two-letter contraction differently (`she'll` at the very end gives `she ` ll`, the backquote
-//! then being filtered).
+//! Java's lowercasing are tables measured on the jar and the JVM (`classes.rs`). Notable quirks
+//! kept on purpose: lowercasing happens before the filter (so `-lsb-` survives), letters joined
+//! by a period stay one token (`stairs.Turn -> stairs.turn`), and the last line of each call
+//! lexes its final two-letter contraction differently (`she'll` at the very end gives
+//! `she ` ll`, the backquote then being filtered).
 
 use super::classes;
 use rayon::prelude::*;
@@ -103,6 +103,8 @@ fn is_filtered(token: &str) -> bool {
     PUNCTUATION_FILTER.contains(&token)
 }
 
+/// The lexer's spaces and line ends (`SPACENL`): line ends only occur in the lookahead past a
+/// line, or in a caption whose caller left them (where the jar would split it).
 fn is_space(c: char) -> bool {
     matches!(
         c,
@@ -165,7 +167,12 @@ fn is_apos_etc(c: char) -> bool {
 fn is_quote(c: char) -> bool {
     matches!(
         c,
-        '`' | '\u{2018}'..='\u{201F}' | '\u{0091}'..='\u{0094}' | '\u{2039}' | '\u{203A}' | '\u{00AB}' | '\u{00BB}'
+        '`' | '\u{2018}'..='\u{201F}'
+            | '\u{0091}'..='\u{0094}'
+            | '\u{2039}'
+            | '\u{203A}'
+            | '\u{00AB}'
+            | '\u{00BB}'
     )
 }
 
