@@ -50,6 +50,11 @@ enum Command {
     /// Generate instructions for trajectories with a trained model (resumable, shardable).
     #[cfg(feature = "model")]
     Generate(cmd::generate::Args),
+    /// The two-stage benchmark speaker: a goal chooser over the final panorama's objects, then
+    /// a known-goal speaker (`aigen chooser fit`; `aigen generate` runs the directory).
+    #[cfg(feature = "model")]
+    #[command(subcommand)]
+    Chooser(cmd::chooser::ChooserCommand),
     /// Join the shards of `aigen generate --shard K/N` runs (checks completeness).
     #[cfg(feature = "model")]
     Merge(cmd::generate::MergeArgs),
@@ -95,6 +100,8 @@ fn main() -> ExitCode {
         #[cfg(feature = "model")]
         Command::Merge(args) => cmd::generate::merge(args),
         Command::Export(args) => cmd::export::run(args),
+        #[cfg(feature = "model")]
+        Command::Chooser(c) => cmd::chooser::run(c),
         Command::Features(c) => cmd::features::run(c),
         #[cfg(feature = "model")]
         Command::Eval(args) => cmd::eval_follower::run(args),

@@ -1550,3 +1550,128 @@ fn generate_output_is_independent_of_batch_size_and_bench_generate_agrees() {
     assert_eq!(o.status.code(), Some(2));
     assert!(text(&o.stderr).contains("fp8"), "{}", text(&o.stderr));
 }
+
+/// `aigen chooser fit` writes a two-stage directory that `aigen generate` runs: the goal named
+/// in each prompt is the chooser's, whatever the input says about the target (the benchmark
+/// setting), and a speaker not trained for known goals is refused.
+#[cfg(feature = "model")]
+#[test]
+fn two_stage_speaker_chooses_the_goal_and_ignores_the_target() {
+    let dir = tempfile::tempdir().unwrap();
+    demo(dir.path());
+    let model = tiny_model(dir.path());
+    let root = dir.path().to_str().unwrap().to_owned();
+    let two = dir.path().join("two");
+    let fit = |speaker: &Path| {
+        aigen(&[
+            "chooser",
+            "fit",
+            "--train",
+            &format!("{root}/REVERIE/REVERIE_train.json"),
+            "--speaker",
+            speaker.to_str().unwrap(),
+            "--out",
+            two.to_str().unwrap(),
+            "--data-root",
+            &root,
+        ])
+    };
+    let o = fit(&model);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stdout).contains("chooser counted on"),
+        "{}",
+        text(&o.stdout)
+    );
+    let spec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(two.join("two_stage.json")).unwrap())
+            .unwrap();
+    assert_eq!(spec["speaker"], "../run/best");
+    // The same instructions told the true target, and told another one by id and name.
+    let items: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("REVERIE/REVERIE_val_seen.json")).unwrap(),
+    )
+    .unwrap();
+    let lines = |target: &dyn Fn(&serde_json::Value) -> serde_json::Value| -> String {
+        items
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|it| {
+                let mut t = serde_json::json!({
+                    "id": it["id"], "scan": it["scan"], "path": it["path"],
+                    "heading": it["heading"], "pos_vps": []
+                });
+                for (k, v) in target(it).as_object().unwrap() {
+                    t[k] = v.clone();
+                }
+                format!("{t}\n")
+            })
+            .collect()
+    };
+    let input = dir.path().join("true_targets.jsonl");
+    std::fs::write(
+        &input,
+        lines(&|it| serde_json::json!({"objid": it["objId"].to_string()})),
+    )
+    .unwrap();
+    let other = dir.path().join("other_targets.jsonl");
+    std::fs::write(
+        &other,
+        lines(&|_| serde_json::json!({"objid": "999999", "obj_name": "zebra"})),
+    )
+    .unwrap();
+    let generate = |input: &Path, out: &Path| {
+        let mut a = generate_args(&two, input, &root, out);
+        a.push("--explain".into());
+        let o = aigen(&a.iter().map(String::as_str).collect::<Vec<_>>());
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        let lines = |p: &Path| -> Vec<serde_json::Value> {
+            std::fs::read_to_string(p)
+                .unwrap()
+                .lines()
+                .map(|l| serde_json::from_str(l).unwrap())
+                .collect()
+        };
+        let prompts = lines(&std::path::PathBuf::from(format!(
+            "{}.prompts.jsonl",
+            out.display()
+        )));
+        let texts: Vec<serde_json::Value> = lines(out)
+            .into_iter()
+            .map(|g| g["instruction"].clone())
+            .collect();
+        (prompts, texts)
+    };
+    let (prompts, texts) = generate(&input, &dir.path().join("a.jsonl"));
+    let (prompts2, texts2) = generate(&other, &dir.path().join("b.jsonl"));
+    assert_eq!(prompts, prompts2);
+    assert_eq!(texts, texts2);
+    assert!(prompts.iter().all(|p| p["setting"] == "known_goal"));
+    assert!(prompts
+        .iter()
+        .any(|p| !p["objects"].as_array().unwrap().is_empty()));
+    // A benchmark speaker cannot be told a goal.
+    let bench = dir.path().join("bench_speaker");
+    std::fs::create_dir_all(&bench).unwrap();
+    for e in std::fs::read_dir(&model).unwrap() {
+        let e = e.unwrap();
+        if e.path().is_file() {
+            std::fs::copy(e.path(), bench.join(e.file_name())).unwrap();
+        }
+    }
+    let cfg = std::fs::read_to_string(bench.join("train_config.toml")).unwrap();
+    assert!(cfg.contains("setting = \"known_goal\""));
+    std::fs::write(
+        bench.join("train_config.toml"),
+        cfg.replace("setting = \"known_goal\"", "setting = \"benchmark\""),
+    )
+    .unwrap();
+    let o = fit(&bench);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        text(&o.stderr).contains("known-goal"),
+        "{}",
+        text(&o.stderr)
+    );
+}

@@ -14,7 +14,7 @@
 //! Job::finish    -> <out> (checked chunks, min_score applied), <out>.provenance.json
 //! ```
 
-use crate::conditioning::{Conditioning, TrajectoryRef};
+use crate::conditioning::Conditioning;
 use crate::error::{InferError, Result};
 use crate::model::{GenerateOptions, Model};
 use aigen_data::digest::sha256_file;
@@ -233,7 +233,8 @@ impl<'m> Job<'m> {
         let mut text = String::new();
         for t in &self.items {
             let ctx = format!("{} trajectory {}", self.context, t.id);
-            let mut p = self.conditioning.explain(&TrajectoryRef::of(t, &ctx))?;
+            let r = self.model.trajectory_ref(&mut self.conditioning, t, &ctx)?;
+            let mut p = self.conditioning.explain(&r)?;
             p.id = t.id.clone();
             text.push_str(&serde_json::to_string(&p).expect("prompts serialise"));
             text.push('\n');

@@ -2,6 +2,7 @@
 //! ([`conditioning`]), and generation jobs that resume, shard and merge to the same bytes
 //! ([`job`]). The training crate builds its prompts here too; nothing here needs it.
 
+pub mod chooser;
 pub mod conditioning;
 pub mod error;
 pub mod job;

@@ -8,7 +8,8 @@
 //! `mix(seed, item index, candidate)`), beam search in batches grouped by prompt length within
 //! a fixed chunk.
 
-use crate::conditioning::{Conditioning, PrefixOptions, TrajectoryRef};
+use crate::chooser::{self, Chooser, TwoStage};
+use crate::conditioning::{Conditioning, PrefixOptions, Setting, TrajectoryRef};
 use crate::error::{InferError, Result};
 use crate::seed::mix;
 use aigen_data::digest::sha256_file;
@@ -38,8 +39,12 @@ pub struct Model {
     pub tokenizer: TextTokenizer,
     /// The prompt settings the model was trained with.
     pub prefix: PrefixOptions,
-    /// SHA-256 of the generator weights (provenance).
+    /// SHA-256 of the generator weights (provenance); for a two-stage speaker, of the
+    /// weights and the chooser's counts together.
     pub weights_sha256: String,
+    /// A two-stage benchmark speaker's chooser: the goal name it gives replaces whatever the
+    /// input says about the target ([`chooser`]).
+    pub chooser: Option<Chooser>,
     device: Device,
     dtype: InferDtype,
 }
@@ -126,6 +131,9 @@ impl Model {
     /// A tokenizer that does not belong to the generator (another vocabulary size or
     /// end-of-text id) is refused here, before any prompt is built with it.
     pub fn load(dir: &Path, device: Device, with_discriminator: bool) -> Result<Model> {
+        if dir.join(chooser::TWO_STAGE).exists() {
+            return Self::load_two_stage(dir, device, with_discriminator);
+        }
         let generator = model_dir::load_generator(dir, device)?;
         let tokenizer_path = dir.join(model_dir::TOKENIZER);
         let tokenizer = TextTokenizer::from_json(&tokenizer_path)?;
@@ -166,9 +174,81 @@ impl Model {
             discriminator,
             tokenizer,
             prefix,
+            chooser: None,
             device,
             dtype: InferDtype::F32,
         })
+    }
+
+    /// A two-stage directory: `two_stage.json` names the known-goal speaker (relative to the
+    /// directory), `chooser.json` holds the chooser.
+    fn load_two_stage(dir: &Path, device: Device, with_discriminator: bool) -> Result<Model> {
+        let spec_path = dir.join(chooser::TWO_STAGE);
+        let bad = |path: &Path, message: String| InferError::ModelDir {
+            path: path.to_owned(),
+            message,
+        };
+        let text = std::fs::read_to_string(&spec_path)
+            .map_err(|e| bad(&spec_path, format!("cannot read: {e}")))?;
+        let spec: TwoStage =
+            serde_json::from_str(&text).map_err(|e| bad(&spec_path, e.to_string()))?;
+        let speaker_dir = dir.join(&spec.speaker);
+        if speaker_dir.join(chooser::TWO_STAGE).exists() {
+            return Err(bad(
+                &spec_path,
+                format!("speaker `{}` is itself a two-stage directory", spec.speaker),
+            ));
+        }
+        let mut model = Self::load(&speaker_dir, device, with_discriminator)?;
+        if model.prefix.setting != Setting::KnownGoal {
+            return Err(bad(
+                &spec_path,
+                format!(
+                    "speaker `{}` was trained in the `{}` setting: a two-stage speaker tells it the chosen goal, so it must be a known-goal speaker",
+                    spec.speaker,
+                    model.prefix.setting.name()
+                ),
+            ));
+        }
+        let chooser_path = dir.join(chooser::CHOOSER);
+        model.chooser = Some(Chooser::load(&chooser_path)?);
+        let counts = std::fs::read(&chooser_path)
+            .map_err(|e| bad(&chooser_path, format!("cannot read: {e}")))?;
+        model.weights_sha256 = aigen_data::digest::sha256_hex(
+            format!(
+                "{}:{}",
+                model.weights_sha256,
+                aigen_data::digest::sha256_hex(&counts)
+            )
+            .as_bytes(),
+        );
+        Ok(model)
+    }
+
+    /// The trajectory as the model's prompt sees it: a two-stage speaker drops what the input
+    /// says about the target (the benchmark setting) and gives the chooser's name instead.
+    pub fn trajectory_ref<'a>(
+        &self,
+        conditioning: &mut Conditioning,
+        t: &'a Trajectory,
+        context: &'a str,
+    ) -> Result<TrajectoryRef<'a>> {
+        let mut r = TrajectoryRef::of(t, context);
+        let Some(chooser) = &self.chooser else {
+            return Ok(r);
+        };
+        r.objid = None;
+        let bin = chooser::final_heading_bin(conditioning, &t.scan, &t.path, t.heading, context)?;
+        let objects = conditioning.objects.as_ref().ok_or_else(|| {
+            InferError::Input(format!(
+                "{context}: a two-stage speaker chooses among the final panorama's objects: give the object boxes (--bboxes or --data-root)"
+            ))
+        })?;
+        let goal = t.path.last().ok_or_else(|| {
+            InferError::Input(format!("{context}: the trajectory has no viewpoints"))
+        })?;
+        r.obj_name = chooser.choose(&chooser::candidates(objects, &t.scan, goal, bin));
+        Ok(r)
     }
 
     /// Casts the generator (weights, hence prompts and KV cache) to `dtype`; the discriminator
@@ -199,7 +279,8 @@ impl Model {
             .iter()
             .map(|t| {
                 let ctx = format!("{context} trajectory {}", t.id);
-                conditioning.input(&TrajectoryRef::of(t, &ctx), &self.tokenizer)
+                let r = self.trajectory_ref(conditioning, t, &ctx)?;
+                conditioning.input(&r, &self.tokenizer)
             })
             .collect()
     }

@@ -5,6 +5,8 @@
 pub mod bench;
 #[cfg(feature = "model")]
 pub mod bench_generate;
+#[cfg(feature = "model")]
+pub mod chooser;
 pub mod data;
 pub mod demo;
 pub mod eval;
