@@ -11,6 +11,9 @@ const MODELS: [&str; 3] = [
     "r2r-speaker",
 ];
 
+/// The two-stage benchmark speaker: a chooser and a shipped speaker's directory, no weights.
+const TWO_STAGE: &str = "reverie-speaker-two-stage";
+
 fn model_dir(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../models")
@@ -85,12 +88,30 @@ fn shipped_models_are_complete_and_match_their_cards() {
 }
 
 #[test]
+fn the_two_stage_speaker_is_complete_and_matches_its_card() {
+    let dir = model_dir(TWO_STAGE);
+    let card = card(TWO_STAGE);
+    let sha = sha256_hex(&dir.join("chooser.json"));
+    assert_eq!(card["chooser_sha256"], sha.as_str());
+    assert!(std::fs::read_to_string(dir.join("README.md"))
+        .unwrap()
+        .contains(&sha));
+    let spec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("two_stage.json")).unwrap())
+            .unwrap();
+    assert_eq!(spec["speaker"], card["speaker"]);
+    let speaker = dir.join(spec["speaker"].as_str().unwrap());
+    let config = std::fs::read_to_string(speaker.join("train_config.toml")).unwrap();
+    assert!(config.contains("setting = \"known_goal\""));
+}
+
+#[test]
 fn shipped_models_reproduce_their_card_scores_on_50_items() {
     let Some(data) = aigen_testutil::real_data("shipped models regenerated on real data") else {
         return;
     };
     let tmp = tempfile::tempdir().unwrap();
-    for name in MODELS {
+    for name in MODELS.into_iter().chain([TWO_STAGE]) {
         let card = card(name);
         let check = &card["check"];
         let split = data.join(check["split"].as_str().unwrap());

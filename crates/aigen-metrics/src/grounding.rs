@@ -455,6 +455,9 @@ pub struct GroundingInputs<'a> {
     pub training: Option<&'a TrainingPhrases>,
 }
 
+/// Which text of an item is scored as the instruction, against which references.
+type Pick = dyn Fn(&TokenizedItem) -> Option<(String, Vec<String>)>;
+
 /// One item's trajectory facts.
 struct ItemFacts {
     scan: String,
@@ -520,7 +523,7 @@ pub fn grounding(
         });
     }
     let has_targets = facts.iter().any(|f| !f.targets.is_empty());
-    let rows = |pick: &dyn Fn(&TokenizedItem) -> Option<(String, Vec<String>)>| {
+    let rows = |pick: &Pick| {
         let mut per_item = Vec::new();
         let mut used = Vec::new();
         for (i, (item, f)) in items.iter().zip(&facts).enumerate() {
