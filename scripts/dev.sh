@@ -5,6 +5,9 @@
 #                               package's pytest against pycocoevalcap 1.2)
 #   scripts/dev.sh pytest       the Python package's tests alone (no libtorch)
 #   scripts/dev.sh env          set up only, then print the exports (eval "$(scripts/dev.sh env)")
+#   scripts/dev.sh venv NAME    make the reference scripts' venv NAME (scripts/requirements/NAME.txt,
+#                               or py-tests: the Python tests' venv) and print its python:
+#                               "$(scripts/dev.sh venv model)" scripts/fixtures/model_hf_parity.py
 # Set-up installs libtorch (torch==2.13.0's) and METEOR's data (pycocoevalcap==1.2's jar and
 # paraphrase table, for `aigen eval`) into the per-user cache.
 # Set-up is idempotent: the libtorch venv (and the Python tests' venv) live in a per-user cache
@@ -106,6 +109,48 @@ ensure_py_venv() {
   echo "$py_requirements" >"$py_venv/requirements.txt"
 }
 
+# The reference scripts' venvs (scripts/fixtures, scripts/bench), one per
+# scripts/requirements/NAME.txt, in the per-user cache like libtorch so that anyone can rerun the
+# evidence behind the fixtures and docs/benchmarks.md. Rebuilt when the file's text or the
+# interpreter's version changed. Only the venv's python goes to stdout: py=$(scripts/dev.sh venv X).
+req_dir=$root/scripts/requirements
+venv_names() {
+  local f
+  for f in "$req_dir"/*.txt; do printf '%s ' "$(basename "$f" .txt)"; done
+  echo py-tests
+}
+
+ensure_named_venv() {
+  local name=$1
+  if [ "$name" = py-tests ]; then  # pinned in py_requirements above; `pytest` adds the aigen wheel
+    ensure_py_venv >&2; echo "$py_venv/bin/python"; return
+  fi
+  local req=$req_dir/$name.txt
+  if [[ ! $name =~ ^[A-Za-z0-9_-]+$ ]] || [ ! -f "$req" ]; then
+    echo "scripts/dev.sh venv: unknown venv '$name'; available: $(venv_names)" >&2; exit 2
+  fi
+  local dir=${XDG_CACHE_HOME:-$HOME/.cache}/aigen/venv-$name
+  local base=${AIGEN_VENV_PYTHON:-python3} version stamp
+  version=$("$base" -c 'import platform; print(platform.python_version())') ||
+    { log "no usable $base (set AIGEN_VENV_PYTHON to a Python 3.11)"; exit 2; }
+  stamp="python $version
+$(cat "$req")"
+  if [ -x "$dir/bin/python" ] && [ "$(cat "$dir/aigen-requirements.txt" 2>/dev/null)" = "$stamp" ]; then
+    echo "$dir/bin/python"; return
+  fi
+  # The fixtures were made with 3.11; another minor version may resolve other wheels.
+  case $version in 3.11.*) ;; *) log "warning: $base is Python $version, the scripts pin 3.11 (AIGEN_VENV_PYTHON)" ;; esac
+  log "installing $req into $dir (once per machine)"
+  rm -rf "$dir"
+  mkdir -p "$(dirname "$dir")"
+  "$base" -m venv "$dir" >&2
+  "$dir/bin/pip" install --quiet --disable-pip-version-check -r "$req" >&2
+  # What the dependencies resolved to, for the record; the stamp last, so a failed install redoes.
+  "$dir/bin/pip" freeze --disable-pip-version-check >"$dir/aigen-freeze.txt"
+  printf '%s\n' "$stamp" >"$dir/aigen-requirements.txt"
+  echo "$dir/bin/python"
+}
+
 # Builds the `aigen` wheel once (release), installs it in the test venv and runs pytest.
 python_tests() {
   ensure_py_venv
@@ -159,6 +204,10 @@ case "$cmd" in
     ensure_torch; ensure_meteor; export_env
     echo "export LIBTORCH_USE_PYTORCH=1 PATH='$PATH' LD_LIBRARY_PATH='$LD_LIBRARY_PATH' AIGEN_LIBTORCH_LIB='$AIGEN_LIBTORCH_LIB'"
     ;;
+  venv)
+    [ $# -eq 1 ] || { echo "usage: scripts/dev.sh venv NAME (one of: $(venv_names))" >&2; exit 2; }
+    ensure_named_venv "$1"
+    ;;
   *)
-    echo "usage: scripts/dev.sh quickstart|test|pytest|env [args...]" >&2; exit 2 ;;
+    echo "usage: scripts/dev.sh quickstart|test|pytest|env [args...] | venv NAME" >&2; exit 2 ;;
 esac
