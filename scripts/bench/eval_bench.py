@@ -11,7 +11,8 @@
                     timed from imports to scores; prints one JSON line.
   summary JSON      prints an `aigen eval --json` report's corpus scores as one JSON line.
 
-Pinned versions: python 3.11, pycocoevalcap==1.2 (numpy 2.x), OpenJDK 17 for its jars.
+Pinned versions: python 3.11, pycocoevalcap==1.2 (numpy 2.x), OpenJDK 17 for its jars
+(scripts/requirements/metrics.txt; eval_bench.sh runs it in `scripts/dev.sh venv metrics`).
 """
 import json
 import random

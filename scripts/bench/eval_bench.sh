@@ -3,15 +3,16 @@
 # (docs/benchmarks.md, section "`aigen eval` vs pycocoevalcap 1.2").
 #   scripts/bench/eval_bench.sh [OUT_DIR]
 # Needs: AIGEN_DATA (R2R annotations), a python with pycocoevalcap==1.2 (AIGEN_PYTHON, default
-# python3) and java for its jars, and a release `aigen` (AIGEN_BIN, default
-# ${CARGO_TARGET_DIR:-target}/release/aigen; build it with `cargo build --release -p aigen-cli`).
+# the pinned one of `scripts/dev.sh venv metrics`, built only when AIGEN_PYTHON is unset) and java
+# for its jars, and a release `aigen` (AIGEN_BIN, default ${CARGO_TARGET_DIR:-target}/release/aigen;
+# build it with `cargo build --release -p aigen-cli`).
 # The native METEOR finds meteor-1.5.jar + paraphrase-en.gz in that pycocoevalcap; its binary
 # paraphrase cache is built before timing (the first run ever parses paraphrase-en.gz, ~10 s).
 # Prints the machine's load average and one line per run: wall seconds and corpus scores.
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 out=${1:-${TMPDIR:-/tmp}/aigen-eval-bench}
-py=${AIGEN_PYTHON:-python3}
+py=${AIGEN_PYTHON:-$("$root/scripts/dev.sh" venv metrics)}
 bin=${AIGEN_BIN:-${CARGO_TARGET_DIR:-$root/target}/release/aigen}
 data=${AIGEN_DATA:?set AIGEN_DATA to the data directory holding R2R/}
 helper="$root/scripts/bench/eval_bench.py"

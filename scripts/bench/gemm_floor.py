@@ -2,9 +2,10 @@
 
 The floor under any implementation that calls libtorch's GEMMs: a decode step cannot be faster
 than its own matmuls. Compare with the per-step times of `aigen bench decode` and of
-scripts/bench/model_decode_hf.py (median_s / new_tokens). Pinned: torch==2.13.0.
+scripts/bench/model_decode_hf.py (median_s / new_tokens). Pinned: torch==2.13.0
+(scripts/requirements/model.txt).
 
-    python scripts/bench/gemm_floor.py --batch 1 --threads 2
+    "$(scripts/dev.sh venv model)" scripts/bench/gemm_floor.py --batch 1 --threads 2
 
 Other modes (same --layers --hidden --vocab --dtype --threads --batch; one JSON line each):
   --mode prefill --prompt P   the 4 addmm shapes x layers on M = batch * P rows (a prompt of P
@@ -16,8 +17,8 @@ Other modes (same --layers --hidden --vocab --dtype --threads --batch; one JSON 
                               and the memory-bound floor of a decode step: weight bytes (the 4 layer
                               matrices x layers + the LM head, in --dtype) / read bandwidth.
 
-    python scripts/bench/gemm_floor.py --mode prefill --prompt 48 --batch 8 --threads 2
-    python scripts/bench/gemm_floor.py --mode bandwidth --threads 2
+    "$(scripts/dev.sh venv model)" scripts/bench/gemm_floor.py --mode prefill --prompt 48 --batch 8 --threads 2
+    "$(scripts/dev.sh venv model)" scripts/bench/gemm_floor.py --mode bandwidth --threads 2
 """
 import argparse
 import json

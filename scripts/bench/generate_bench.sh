@@ -18,7 +18,9 @@ data=${AIGEN_DATA:?set AIGEN_DATA to a directory laid out like ../shared/data}
 out=${1:-generate_bench.jsonl}
 work=${2:-$(mktemp -d)}
 aigen=${AIGEN_BIN:-$root/target/release/aigen}
-py=${AIGEN_BENCH_PYTHON:-/work/venvs/model/bin/python}
+# The HF side runs in the pinned model venv unless AIGEN_BENCH_PYTHON names another python; the
+# default is only built (once, several GB) when the variable is unset.
+py=${AIGEN_BENCH_PYTHON:-$("$root/scripts/dev.sh" venv model)}
 threads=${THREADS:-2}
 model=$root/models/reverie-speaker-known-goal
 split=$data/REVERIE/REVERIE_val_unseen.json

@@ -2,9 +2,9 @@
 """HF `generate` side of `aigen bench generate`: greedy static-batch generation from prompt
 embeddings with transformers, on the model and prompts that aigen exported, printing one JSON line.
 
-Pinned versions: python 3.11, torch==2.13.0, transformers==5.27.1 (venv /work/venvs/model, outside
-the repo). Run:
-    /work/venvs/model/bin/python scripts/bench/generate_hf.py --export DIR --batch 8 --dtype f32 \
+Pinned versions: python 3.11, torch==2.13.0, transformers==5.27.1 (scripts/requirements/model.txt).
+Run:
+    "$(scripts/dev.sh venv model)" scripts/bench/generate_hf.py --export DIR --batch 8 --dtype f32 \
         --threads 2 [--limit N] [--compare] [--dump-tokens FILE]
 
 Export directory (written by aigen):

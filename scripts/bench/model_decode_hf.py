@@ -2,8 +2,8 @@
 """HF `generate` side of `aigen bench decode`: greedy decoding with the KV cache on a randomly
 initialised GPT2LMHeadModel of the same sizes, printing one JSON line with the same fields.
 
-Pinned versions: python 3.11, torch==2.13.0, transformers==5.27.1 (venv outside the repo).
-Run:  /work/venvs/model/bin/python scripts/bench/model_decode_hf.py --batch 1 --threads 2
+Pinned versions: python 3.11, torch==2.13.0, transformers==5.27.1 (scripts/requirements/model.txt).
+Run:  "$(scripts/dev.sh venv model)" scripts/bench/model_decode_hf.py --batch 1 --threads 2
 """
 import argparse
 import json

@@ -2,11 +2,12 @@
 """pycocoevalcap 1.2 against aigen.coco inside one Python process (docs/benchmarks.md, section
 "Python: aigen.coco vs pycocoevalcap 1.2").
 
-    AIGEN_DATA=../shared/data python scripts/bench/python_coco_bench.py [--repeats 3]
+    scripts/dev.sh pytest   # builds the release `aigen` wheel into the Python tests' venv
+    AIGEN_DATA=../shared/data "$(scripts/dev.sh venv py-tests)" scripts/bench/python_coco_bench.py [--repeats 3]
 
 Needs a Python with pycocoevalcap==1.2 (and java for it), numpy, and the `aigen` wheel
-(crates/aigen-py; `scripts/dev.sh test` installs both in its venv). Input: eval_bench.py's
-5,000 R2R-sized items (seeded: 5,000 paths from train + val_unseen, the other 2-3
+(crates/aigen-py): the venv of `scripts/dev.sh pytest` (or `test`) holds all three. Input:
+eval_bench.py's 5,000 R2R-sized items (seeded: 5,000 paths from train + val_unseen, the other 2-3
 instructions as references, the candidate one instruction with a few adjacent words swapped).
 
 Each row times, in this process, the PTB tokenizer on the references and on the candidates

@@ -9,7 +9,9 @@ set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 out=${1:-train_bench.jsonl}
 aigen=${AIGEN_BIN:-$root/target/release/aigen}
-py=${AIGEN_BENCH_PYTHON:-/work/venvs/model/bin/python}
+# The HF side runs in the pinned model venv unless AIGEN_BENCH_PYTHON names another python; the
+# default is only built (once, several GB) when the variable is unset.
+py=${AIGEN_BENCH_PYTHON:-$("$root/scripts/dev.sh" venv model)}
 : >"$out"
 main() {
   local paper=(--steps 5)

@@ -3,9 +3,9 @@
 the instruction positions only (labels -100 on the prefix, HF's own shift), backward,
 clip_grad_norm_(1.0), torch.optim.Adam(lr=2e-4), dropout 0.1, random weights and inputs.
 This is how a user writes the step with transformers (`GPT2LMHeadModel(..., labels=...)`).
-Pinned: torch==2.13.0, transformers==5.27.1.
+Pinned: torch==2.13.0, transformers==5.27.1 (scripts/requirements/model.txt).
 
-    python scripts/bench/train_step_hf.py --threads 2
+    "$(scripts/dev.sh venv model)" scripts/bench/train_step_hf.py --threads 2
 """
 import argparse
 import json
