@@ -112,7 +112,8 @@ ensure_py_venv() {
 # The reference scripts' venvs (scripts/fixtures, scripts/bench), one per
 # scripts/requirements/NAME.txt, in the per-user cache like libtorch so that anyone can rerun the
 # evidence behind the fixtures and docs/benchmarks.md. Rebuilt when the file's text or the
-# interpreter's version changed. Only the venv's python goes to stdout: py=$(scripts/dev.sh venv X).
+# interpreter's version changed (AIGEN_VENV_PYTHON, default python3; the scripts pin 3.11).
+# Only the venv's python goes to stdout: py=$(scripts/dev.sh venv X).
 req_dir=$root/scripts/requirements
 venv_names() {
   local f
