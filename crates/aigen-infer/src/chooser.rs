@@ -9,7 +9,7 @@
 //! the chosen name. A model directory holding `two_stage.json` (`{"speaker": DIR}`, relative to
 //! it) and `chooser.json` is such a speaker; `aigen generate` loads it like any other.
 
-use crate::conditioning::Conditioning;
+use crate::conditioning::{where_seen, Conditioning};
 use crate::error::{InferError, Result};
 use aigen_data::objects::{display_name, ObjectSource, ObjectTable};
 use aigen_data::{ScanId, ViewpointId};
@@ -66,18 +66,9 @@ pub fn candidates(
     goal: &ViewpointId,
     heading_bin: usize,
 ) -> Vec<Candidate> {
-    let offset = |v: usize| {
-        let d = (v % 12 + 12 - heading_bin % 12) % 12;
-        d.min(12 - d)
-    };
     let mut by_name: BTreeMap<String, (usize, f64, usize)> = BTreeMap::new();
     for o in objects.panorama_objects(scan, goal) {
-        let near = o.views.iter().map(|&(v, _)| offset(v)).min().unwrap_or(6);
-        let area = o
-            .views
-            .iter()
-            .filter_map(|&(_, b)| b.map(|b| b[2] * b[3]))
-            .fold(0.0f64, f64::max);
+        let (near, area) = where_seen(o, heading_bin);
         let e = by_name
             .entry(display_name(&o.name))
             .or_insert((OFFSETS - 1, 0.0, 0));

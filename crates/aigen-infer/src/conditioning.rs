@@ -270,20 +270,11 @@ fn final_panorama_by_direction<'o>(
     goal: &ViewpointId,
     heading_bin: usize,
 ) -> Vec<&'o ViewpointObject> {
-    let offset = |v: usize| {
-        let d = (v % 12 + 12 - heading_bin) % 12;
-        d.min(12 - d)
-    };
     let mut list: Vec<_> = objects
         .panorama_objects(scan, goal)
         .into_iter()
         .map(|o| {
-            let near = o.views.iter().map(|&(v, _)| offset(v)).min().unwrap_or(6);
-            let area = o
-                .views
-                .iter()
-                .filter_map(|&(_, b)| b.map(|b| b[2] * b[3]))
-                .fold(0.0f64, f64::max);
+            let (near, area) = where_seen(o, heading_bin);
             (near, area, o)
         })
         .collect();
@@ -294,6 +285,22 @@ fn final_panorama_by_direction<'o>(
             .then_with(|| a.2.obj_id.cmp(&b.2.obj_id))
     });
     list.into_iter().map(|(_, _, o)| o).collect()
+}
+
+/// Where a detector sees an object: the smallest heading offset (0..=6 view columns) between a
+/// view showing it and the heading's column, and its largest box's area (0 without boxes).
+pub fn where_seen(o: &ViewpointObject, heading_bin: usize) -> (usize, f64) {
+    let offset = |v: usize| {
+        let d = (v % 12 + 12 - heading_bin % 12) % 12;
+        d.min(12 - d)
+    };
+    let near = o.views.iter().map(|&(v, _)| offset(v)).min().unwrap_or(6);
+    let area = o
+        .views
+        .iter()
+        .filter_map(|&(_, b)| b.map(|b| b[2] * b[3]))
+        .fold(0.0f64, f64::max);
+    (near, area)
 }
 
 #[cfg(test)]
