@@ -174,6 +174,8 @@ fn adversarial_init_from_a_model_directory() {
     let mle_cider = t.state.best_cider;
 
     let mut config = tiny_with_every_fix(0, 6);
+    // Validated where the MLE model was, so the starting score can be compared with its own.
+    config.data.selection = aigen_train::config::Selection::Val;
     config.adversarial.init_from = Some(mle.path().join("best"));
     let straight = tempfile::tempdir().unwrap();
     let mut t = Trainer::new(config.clone(), straight.path(), false).unwrap();
