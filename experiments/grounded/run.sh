@@ -4,7 +4,8 @@
 # measures (references by `id`).
 #   AIGEN_DATA=../shared/data bash experiments/grounded/run.sh SETTING VARIANT
 # SETTING: known_goal | benchmark. VARIANT: base | subst (mle.object_substitution = 0.5) |
-# drop (mle.object_dropout = 0.3) | smooth (mle.label_smoothing = 0.1) | all (the three).
+# drop (mle.object_dropout = 0.3) | smooth (mle.label_smoothing = 0.1) | all (the three) |
+# copy (generator.copy = true, issue #25 item 4), or several joined by `+` (`copy+drop`).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 : "${AIGEN_DATA:?set AIGEN_DATA}"
@@ -21,16 +22,20 @@ trap 'rm -f "$cfg"' EXIT
   sed -n '/^preset/,$p' experiments/grounded/base.toml | sed '/^\[mle\]/q' | sed '$d'
   printf '\n[prefix]\nsetting = "%s"\n\n[mle]\n' "$setting"
   sed -n '/^\[mle\]/,/^\[adversarial\]/p' experiments/grounded/base.toml | sed '1d;$d'
-  case "$variant" in
-    base) ;;
-    subst) echo "object_substitution = 0.5" ;;
-    drop) echo "object_dropout = 0.3" ;;
-    smooth) echo "label_smoothing = 0.1" ;;
-    all) printf 'object_substitution = 0.5\nobject_dropout = 0.3\nlabel_smoothing = 0.1\n' ;;
-    *) echo "unknown variant $variant" >&2; exit 2 ;;
-  esac
+  for part in ${variant//+/ }; do
+    case "$part" in
+      base) ;;
+      subst) echo "object_substitution = 0.5" ;;
+      drop) echo "object_dropout = 0.3" ;;
+      smooth) echo "label_smoothing = 0.1" ;;
+      all) printf 'object_substitution = 0.5\nobject_dropout = 0.3\nlabel_smoothing = 0.1\n' ;;
+      copy) ;;
+      *) echo "unknown variant part $part" >&2; exit 2 ;;
+    esac
+  done
   echo
   sed -n '/^\[adversarial\]/,$p' experiments/grounded/base.toml
+  case "+$variant+" in *+copy+*) printf '\n[generator]\ncopy = true\n' ;; esac
 } > "$cfg"
 cp "$cfg" "$out/config.toml"
 (while sleep 30; do echo "$(date +%s) $(cat /proc/loadavg)"; done) >> "$out/loadavg.txt" &

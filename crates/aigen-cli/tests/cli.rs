@@ -629,6 +629,75 @@ fn tiny_model(dir: &Path) -> std::path::PathBuf {
     run.join("best")
 }
 
+/// `aigen bench generate` on one thread with `extra` flags.
+#[cfg(feature = "model")]
+fn bench_generate(model: &Path, input: &Path, root: &str, extra: &[&str]) -> std::process::Output {
+    let mut a = vec![
+        "bench",
+        "generate",
+        "--model",
+        model.to_str().unwrap(),
+        "--input",
+        input.to_str().unwrap(),
+        "--data-root",
+        root,
+        "--threads",
+        "1",
+    ];
+    a.extend(extra);
+    aigen(&a)
+}
+
+/// `generator.copy = true` trains a copying speaker from the CLI; `aigen generate` decodes it
+/// (the same lines for any batch size), and the Hugging Face export is refused with the reason.
+#[cfg(feature = "model")]
+#[test]
+fn a_copying_speaker_trains_generates_and_refuses_the_hf_export() {
+    let dir = tempfile::tempdir().unwrap();
+    demo(dir.path());
+    let cfg = dir.path().join("copy.toml");
+    std::fs::write(
+        &cfg,
+        "preset = \"demo\"\n[generator]\ncopy = true\n[mle]\nsteps = 30\n[adversarial]\nsteps = 4\n",
+    )
+    .unwrap();
+    let run = dir.path().join("run");
+    let o = aigen(&[
+        "train",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let model = run.join("best");
+    let config = std::fs::read_to_string(model.join("aigen_generator.json")).unwrap();
+    assert!(config.contains("\"copy\": true"), "{config}");
+    let input = dir.path().join("REVERIE/REVERIE_train.json");
+    let root = dir.path().to_str().unwrap().to_owned();
+    let lines = |name: &str, batch: &str| {
+        let out = dir.path().join(name);
+        let mut a = generate_args(&model, &input, &root, &out);
+        a.extend(["--batch-size".to_string(), batch.to_string()]);
+        let o = aigen(&a.iter().map(String::as_str).collect::<Vec<_>>());
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        std::fs::read_to_string(out).unwrap()
+    };
+    let one = lines("one.jsonl", "1");
+    assert_eq!(one.lines().count(), 12);
+    assert_eq!(one, lines("five.jsonl", "5"));
+    let export = dir.path().join("export");
+    let o = bench_generate(
+        &model,
+        &input,
+        &root,
+        &["--export", export.to_str().unwrap()],
+    );
+    assert!(!o.status.success());
+    let err = text(&o.stderr);
+    assert!(err.contains("GPT2LMHeadModel cannot represent"), "{err}");
+}
+
 #[cfg(feature = "model")]
 #[test]
 fn generate_resumes_after_kill_9_and_shards_merge_to_the_same_bytes() {
@@ -1449,20 +1518,7 @@ fn generate_output_is_independent_of_batch_size_and_bench_generate_agrees() {
     }
 
     let bench_on = |model: &std::path::Path, input: &std::path::Path, extra: &[&str]| {
-        let mut a = vec![
-            "bench",
-            "generate",
-            "--model",
-            model.to_str().unwrap(),
-            "--input",
-            input.to_str().unwrap(),
-            "--data-root",
-            &root,
-            "--threads",
-            "1",
-        ];
-        a.extend(extra);
-        aigen(&a)
+        bench_generate(model, input, &root, extra)
     };
     let bench = |extra: &[&str]| bench_on(&model, &input, extra);
     let mut tokens = Vec::new();

@@ -12,7 +12,8 @@
 //! beam search keeps its own batches (an item's hypotheses reorder together every step), from
 //! which finished items leave.
 
-use crate::decode::{ban, choose, to_vec_i64, DecodeOptions, DecodeStart, Strategy};
+use crate::copy::CopyHead;
+use crate::decode::{ban, choose, to_vec_i64, DecodeOptions, DecodeStart, Head, Strategy};
 use crate::error::{ModelError, Result};
 use crate::gpt2::{Gpt2Input, Gpt2Model, KvCache, SlotCache};
 use rand::{Rng, SeedableRng};
@@ -113,6 +114,7 @@ struct Row {
 #[allow(clippy::too_many_arguments)]
 pub fn decode_continuous(
     lm: &Gpt2Model,
+    copy: Option<&CopyHead>,
     requests: &[Request],
     order: &[usize],
     prompt: &mut dyn FnMut(&[usize]) -> Result<DecodeStart>,
@@ -168,6 +170,7 @@ pub fn decode_continuous(
     let h = lm.config.n_embd;
     let mut slots = schedule.slots.min(requests.len());
     let mut cache = SlotCache::new(&lm.config, slots as i64, capacity, kind, device);
+    let mut head = Head::slots(lm, copy, slots as i64, max_prompt as i64);
     let mut rows: Vec<Option<Row>> = (0..slots).map(|_| None).collect();
     // Per slot: the hidden state that predicts its next token, and that token once chosen.
     let mut last = Tensor::zeros([slots as i64, h], (kind, device));
@@ -225,6 +228,10 @@ pub fn decode_continuous(
             let target_rows: Vec<i64> = targets.iter().map(|&s| s as i64).collect();
             cache.admit(&target_rows, &scratch, &start.mask)?;
             let index = Tensor::from_slice(&target_rows).to_device(device);
+            head.admit(
+                &index,
+                &Head::new(lm, copy, &hidden, start.objects.as_ref())?,
+            )?;
             let _ = last.index_copy_(0, &index, &hidden.select(1, p - 1));
             for (j, (&i, &s)) in group.iter().zip(targets).enumerate() {
                 rows[s] = Some(Row {
@@ -243,7 +250,7 @@ pub fn decode_continuous(
             break;
         }
         // Select one token per busy row (idle rows are computed and ignored).
-        let mut logits = lm.logits(&last).to_kind(Kind::Float);
+        let mut logits = head.scores(&last)?;
         let histories: Vec<Vec<i64>> = rows
             .iter()
             .map(|r| r.as_ref().map(|r| r.tokens.clone()).unwrap_or_default())
@@ -290,7 +297,9 @@ pub fn decode_continuous(
         if !schedule.static_batches && queue.peek().is_none() && busy.len() * 2 <= slots {
             let keep: Vec<i64> = busy.iter().map(|&s| s as i64).collect();
             cache.keep(&keep);
-            last = last.index_select(0, &Tensor::from_slice(&keep).to_device(device));
+            let index = Tensor::from_slice(&keep).to_device(device);
+            head.select_rows(&index);
+            last = last.index_select(0, &index);
             rows = busy.iter().map(|&s| rows[s].take()).collect();
             next_ids = busy.iter().map(|&s| next_ids[s]).collect();
             advance = busy.iter().map(|&s| advance[s]).collect();

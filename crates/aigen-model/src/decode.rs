@@ -3,6 +3,7 @@
 //! Runs without autograd. Sampling draws from an explicit seeded ChaCha RNG on the CPU, so a
 //! seed gives the same instructions on every device and thread count.
 
+use crate::copy::{CopyHead, CopyMemory};
 use crate::error::{ModelError, Result};
 use crate::gpt2::{Gpt2Input, Gpt2Model, KvCache};
 use rand::{Rng, SeedableRng};
@@ -92,6 +93,75 @@ pub struct DecodeStart {
     pub mask: Tensor,
     /// `(B, P)` int64 positions.
     pub positions: Tensor,
+    /// `(B, P)` int64: the object-name token at each prompt position, -1 elsewhere
+    /// ([`crate::copy::object_ids`]); what a copying head may point at. `None` without one.
+    pub objects: Option<Tensor>,
+}
+
+/// Next-token scores of the rows being decoded: the tied LM head's logits, or with a copying
+/// head the log-probabilities of its mixture. Its rows follow the cache's reorderings.
+pub(crate) struct Head<'a> {
+    lm: &'a Gpt2Model,
+    copy: Option<(&'a CopyHead, CopyMemory)>,
+}
+
+impl<'a> Head<'a> {
+    /// The head of a prefilled prompt (`hidden: (B, P, H)` at the prompt's positions).
+    pub(crate) fn new(
+        lm: &'a Gpt2Model,
+        copy: Option<&'a CopyHead>,
+        hidden: &Tensor,
+        objects: Option<&Tensor>,
+    ) -> Result<Self> {
+        let copy = match (copy, objects) {
+            (None, _) => None,
+            (Some(head), Some(objects)) => Some((head, head.memory(hidden, objects)?)),
+            (Some(_), None) => {
+                return Err(ModelError::input(
+                    "objects",
+                    "a copying generator needs the prompt's object positions",
+                ))
+            }
+        };
+        Ok(Head { lm, copy })
+    }
+
+    /// A copying head whose `rows` hold nothing yet ([`Self::admit`] fills them).
+    pub(crate) fn slots(
+        lm: &'a Gpt2Model,
+        copy: Option<&'a CopyHead>,
+        rows: i64,
+        width: i64,
+    ) -> Self {
+        let (kind, device, h) = (lm.wte.kind(), lm.wte.device(), lm.config.n_embd);
+        Head {
+            lm,
+            copy: copy.map(|c| (c, CopyMemory::empty(rows, width, h, kind, device))),
+        }
+    }
+
+    /// `(R, H) -> (R, V)` float32 scores.
+    pub(crate) fn scores(&self, last: &Tensor) -> Result<Tensor> {
+        let logits = self.lm.logits(last);
+        match &self.copy {
+            None => Ok(logits.to_kind(Kind::Float)),
+            Some((head, memory)) => head.log_probs(last, &logits, memory),
+        }
+    }
+
+    pub(crate) fn select_rows(&mut self, index: &Tensor) {
+        if let Some((_, memory)) = &mut self.copy {
+            memory.select_rows(index);
+        }
+    }
+
+    /// Rows `index` take the prompts of `group` (a head built by [`Self::new`]).
+    pub(crate) fn admit(&mut self, index: &Tensor, group: &Head) -> Result<()> {
+        if let (Some((_, memory)), Some((_, new))) = (&mut self.copy, &group.copy) {
+            memory.admit(index, new)?;
+        }
+        Ok(())
+    }
 }
 
 /// Tokens that would complete an n-gram already present in `seq`.
@@ -204,6 +274,7 @@ fn sample_step(logits: &Tensor, temperature: f64, top_k: usize, top_p: f64, u: &
 /// Decodes from `start`; `embed` turns `(B, 1)` new token ids into `(B, 1, H)` inputs.
 pub fn decode(
     lm: &Gpt2Model,
+    copy: Option<&CopyHead>,
     start: &DecodeStart,
     embed: &dyn Fn(&Tensor) -> Tensor,
     eos: i64,
@@ -245,6 +316,7 @@ pub fn decode(
         attention_mask: padded.then_some(&start.mask),
     };
     let hidden = lm.forward(&input, Some(&mut cache), false)?;
+    let mut head = Head::new(lm, copy, &hidden, start.objects.as_ref())?;
     let last = hidden.select(1, p - 1);
     let next_pos = start.positions.select(1, p - 1) + 1;
     let mut step_fn = |cache: &mut KvCache, ids: &Tensor, pos: &Tensor| -> Result<Tensor> {
@@ -263,7 +335,7 @@ pub fn decode(
     };
     match opts.strategy {
         Strategy::Beam { length_penalty, .. } => beam(
-            lm,
+            &mut head,
             &mut cache,
             last,
             next_pos,
@@ -282,7 +354,7 @@ pub fn decode(
             let mut last = last;
             let mut pos = next_pos;
             for step in 0..opts.max_new_tokens {
-                let mut logits = lm.logits(&last).to_kind(Kind::Float);
+                let mut logits = head.scores(&last)?;
                 ban(&mut logits, &tokens, opts.no_repeat_ngram);
                 let u: Vec<f64> = match opts.strategy {
                     Strategy::Sample { .. } => (0..b).map(|_| rng.gen::<f64>()).collect(),
@@ -320,7 +392,7 @@ type StepFn<'a> = dyn FnMut(&mut KvCache, &Tensor, &Tensor) -> Result<Tensor> + 
 
 #[allow(clippy::too_many_arguments)]
 fn beam(
-    lm: &Gpt2Model,
+    head: &mut Head,
     cache: &mut KvCache,
     last: Tensor,
     next_pos: Tensor,
@@ -335,6 +407,7 @@ fn beam(
     let expand =
         Tensor::arange(b, (Kind::Int64, device)).repeat_interleave_self_int(w, Some(0), None);
     cache.select_rows(&expand);
+    head.select_rows(&expand);
     let mut last = last.index_select(0, &expand);
     let mut pos = next_pos.index_select(0, &expand);
     let (bu, wu) = (b as usize, w as usize);
@@ -352,10 +425,7 @@ fn beam(
     let norm = |score: f64, len: usize| score / (len as f64).powf(length_penalty);
     for step in 0..opts.max_new_tokens {
         let n = active.len();
-        let mut logp = lm
-            .logits(&last)
-            .to_kind(Kind::Float)
-            .log_softmax(-1, Kind::Float);
+        let mut logp = head.scores(&last)?.log_softmax(-1, Kind::Float);
         ban(&mut logp, &running, opts.no_repeat_ngram);
         let v = logp.size()[1];
         let total = logp
@@ -422,6 +492,7 @@ fn beam(
         }
         let src_t = Tensor::from_slice(&src).to_device(device);
         cache.select_rows(&src_t);
+        head.select_rows(&src_t);
         pos = pos.index_select(0, &src_t);
         last = step_fn(
             cache,
@@ -488,10 +559,12 @@ pub fn decode_ids(
             embeds: lm.embed_ids(prompt),
             mask: prompt.ones_like(),
             positions: crate::gpt2::arange_positions(b, p, 0, prompt.device()),
+            objects: None,
         }
     };
     decode(
         lm,
+        None,
         &start,
         &|ids: &Tensor| lm.embed_ids(ids),
         eos.unwrap_or(-1),

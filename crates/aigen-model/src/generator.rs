@@ -6,6 +6,7 @@ use crate::batch::{positions_from_mask, PrefixTensors, TextBatch};
 use crate::batch::{PrefixBatch, TrajectoryInput};
 use crate::config::Gpt2Config;
 use crate::continuous::{decode_continuous, Item, Request, Schedule, Stats};
+use crate::copy::{object_ids, CopyHead, CopyMemory};
 use crate::decode::{decode, DecodeOptions, DecodeStart, Decoded};
 use crate::error::{ModelError, Result};
 use crate::gpt2::{Gpt2Input, Gpt2Model, GrowingCache};
@@ -19,6 +20,7 @@ pub struct RolloutState {
     cache: GrowingCache,
     /// `(B, 1)` position of the next token.
     next_position: Tensor,
+    copy: Option<CopyMemory>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -29,6 +31,10 @@ pub struct GeneratorConfig {
     pub prefix: PrefixConfig,
     pub bos_token_id: i64,
     pub eos_token_id: i64,
+    /// A pointer-generator head over the prompt's object names ([`crate::copy`]); absent from
+    /// the file when off, so directories written before it read and write back unchanged.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub copy: bool,
 }
 
 impl GeneratorConfig {
@@ -39,6 +45,7 @@ impl GeneratorConfig {
             prefix: PrefixConfig::paper(),
             bos_token_id: 50256,
             eos_token_id: 50256,
+            copy: false,
         }
     }
 
@@ -60,11 +67,12 @@ impl GeneratorConfig {
     }
 }
 
-/// Parameters: `transformer.*` (HF GPT-2 names) and `prefix.*`.
+/// Parameters: `transformer.*` (HF GPT-2 names), `prefix.*` and, when copying, `copy.*`.
 pub struct Generator {
     pub vs: VarStore,
     pub lm: Gpt2Model,
     pub prefix: TrajectoryPrefix,
+    pub copy: Option<CopyHead>,
     pub config: GeneratorConfig,
 }
 
@@ -89,10 +97,15 @@ impl Generator {
             g.initializer_range,
             g.layer_norm_epsilon,
         )?;
+        // Built last, so a model without it draws the same initialisation as before it existed.
+        let copy = config
+            .copy
+            .then(|| CopyHead::new(vs.root() / "copy", g.n_embd, g.initializer_range));
         Ok(Generator {
             vs,
             lm,
             prefix,
+            copy,
             config: config.clone(),
         })
     }
@@ -125,6 +138,17 @@ impl Generator {
         text_mask: &Tensor,
         train: bool,
     ) -> Result<Tensor> {
+        Ok(self.forward_all(prefix, text, text_mask, train)?.0)
+    }
+
+    /// [`Self::forward_text`] and, for a copying generator, the prompt's copy memory.
+    fn forward_all(
+        &self,
+        prefix: &PrefixTensors,
+        text: TextInput,
+        text_mask: &Tensor,
+        train: bool,
+    ) -> Result<(Tensor, Option<CopyMemory>)> {
         let (pe, pmask, _) = self.prefix_state(prefix)?;
         let (b, p) = (prefix.batch(), prefix.len());
         let t = text_mask.size()[1];
@@ -176,10 +200,34 @@ impl Generator {
             attention_mask: padded.then_some(&mask),
         };
         let hidden = self.lm.forward(&input, None, train)?;
-        Ok(hidden.narrow(1, p - 1, t))
+        let memory = self.memory(&hidden.narrow(1, 0, p), prefix)?;
+        Ok((hidden.narrow(1, p - 1, t), memory))
     }
 
-    /// Teacher-forced next-token logits for `text.targets`.
+    /// The copy memory of a prompt whose prefix positions gave `hidden: (B, P, H)`.
+    fn memory(&self, hidden: &Tensor, prefix: &PrefixTensors) -> Result<Option<CopyMemory>> {
+        match &self.copy {
+            None => Ok(None),
+            Some(head) => Ok(Some(head.memory(hidden, &object_ids(prefix))?)),
+        }
+    }
+
+    /// Next-token scores of decoder states `(.., H)`: the tied LM head's logits, or with
+    /// copying the mixture's log-probabilities (the same to softmax and cross-entropy).
+    pub fn scores(&self, hidden: &Tensor, memory: Option<&CopyMemory>) -> Result<Tensor> {
+        let logits = self.lm.logits(hidden);
+        match (&self.copy, memory) {
+            (None, _) => Ok(logits),
+            (Some(head), Some(memory)) => head.log_probs(hidden, &logits, memory),
+            (Some(_), None) => Err(ModelError::input(
+                "copy",
+                "a copying generator scores with its prompt's copy memory",
+            )),
+        }
+    }
+
+    /// Teacher-forced next-token scores for `text.targets` (logits, or log-probabilities with
+    /// copying: see [`Self::scores`]).
     ///
     /// # Shapes
     /// `prefix: (B, P)`, `text.targets: (B, T)` -> `(B, T, V)`; row `j` scores target `j`.
@@ -189,8 +237,9 @@ impl Generator {
         text: &TextBatch,
         train: bool,
     ) -> Result<Tensor> {
-        let h = self.forward_text(prefix, TextInput::Ids(&text.targets), &text.mask, train)?;
-        Ok(self.lm.logits(&h))
+        let (h, memory) =
+            self.forward_all(prefix, TextInput::Ids(&text.targets), &text.mask, train)?;
+        self.scores(&h, memory.as_ref())
     }
 
     /// Like [`Self::teacher_forced_logits`] with soft inputs `(B, T, V)` (differentiable rollouts).
@@ -201,8 +250,8 @@ impl Generator {
         mask: &Tensor,
         train: bool,
     ) -> Result<Tensor> {
-        let h = self.forward_text(prefix, TextInput::Soft(probs), mask, train)?;
-        Ok(self.lm.logits(&h))
+        let (h, memory) = self.forward_all(prefix, TextInput::Soft(probs), mask, train)?;
+        self.scores(&h, memory.as_ref())
     }
 
     /// Starts a differentiable rollout: the prefix through the decoder, returning the state
@@ -226,12 +275,15 @@ impl Generator {
         let hidden = self.lm.forward_growing(&input, &mut cache, train)?;
         let last = hidden.select(1, hidden.size()[1] - 1);
         let next_position = mask.sum_dim_intlist(1, true, Kind::Int64);
+        let copy = self.memory(&hidden, prefix)?;
+        let logits = self.scores(&last, copy.as_ref())?;
         Ok((
             RolloutState {
                 cache,
                 next_position,
+                copy,
             },
-            self.lm.logits(&last),
+            logits,
         ))
     }
 
@@ -263,7 +315,7 @@ impl Generator {
         };
         let hidden = self.lm.forward_growing(&input, &mut state.cache, train)?;
         state.next_position = &state.next_position + 1;
-        Ok(self.lm.logits(&hidden.select(1, 0)))
+        self.scores(&hidden.select(1, 0), state.copy.as_ref())
     }
 
     /// Decodes one instruction per trajectory (no autograd; see [`crate::decode`]).
@@ -277,9 +329,17 @@ impl Generator {
             embeds,
             mask,
             positions,
+            objects: self.copy.is_some().then(|| object_ids(prefix)),
         };
         let embed = |ids: &Tensor| self.prefix.embed_text(ids, &self.lm.wte);
-        decode(&self.lm, &start, &embed, self.config.eos_token_id, options)
+        decode(
+            &self.lm,
+            self.copy.as_ref(),
+            &start,
+            &embed,
+            self.config.eos_token_id,
+            options,
+        )
     }
 
     /// Decodes `requests[i]` for `inputs[i]` by continuous batching ([`crate::continuous`]):
@@ -309,11 +369,13 @@ impl Generator {
                 embeds,
                 mask,
                 positions,
+                objects: self.copy.is_some().then(|| object_ids(&prefix)),
             })
         };
         let embed = |ids: &Tensor| self.prefix.embed_text(ids, &self.lm.wte);
         decode_continuous(
             &self.lm,
+            self.copy.as_ref(),
             requests,
             order,
             &mut prompt,

@@ -6,6 +6,7 @@ pub mod batch;
 pub mod bert;
 pub mod config;
 pub mod continuous;
+pub mod copy;
 pub mod decode;
 pub mod device;
 pub mod discriminator;

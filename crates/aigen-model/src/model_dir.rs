@@ -78,7 +78,16 @@ pub fn load_discriminator(dir: &Path, device: Device) -> Result<Discriminator> {
 }
 
 /// Writes the generator's GPT-2 as a plain HF directory (the prefix is not part of it).
+/// Refused for a copying generator: `GPT2LMHeadModel` has no copy head, so the exported model
+/// would write other instructions than the one it came from.
 pub fn export_lm(generator: &Generator, dir: &Path) -> Result<()> {
+    if generator.copy.is_some() {
+        return Err(ModelError::config(
+            "copy",
+            "this generator copies object names from its prompt (a pointer-generator head); a \
+             Hugging Face GPT2LMHeadModel cannot represent that, so it is not exported",
+        ));
+    }
     let lm: Vec<_> = weights::named_vars(&generator.vs)
         .into_iter()
         .filter(|(n, _)| n.starts_with("transformer."))

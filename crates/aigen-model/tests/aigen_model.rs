@@ -418,15 +418,19 @@ mod bridge {
 
 mod decoding {
     use super::*;
-    use aigen_model::batch::{PrefixBatch, PrefixTensors, StepGeometry, TrajectoryInput};
+    use aigen_model::batch::{
+        PrefixBatch, PrefixTensors, StepGeometry, TextBatch, TrajectoryInput,
+    };
     use aigen_model::config::Gpt2Config;
     use aigen_model::decode::{DecodeOptions, Strategy};
-    use aigen_model::generator::{Generator, GeneratorConfig, TextInput};
+    use aigen_model::generator::{Generator, GeneratorConfig};
     use aigen_model::prefix::PrefixConfig;
 
     const V: i64 = 40;
 
-    fn generator() -> Generator {
+    /// A random generator; `copy` adds the pointer-generator head, so that every decoding
+    /// path is checked with the copy mixture too.
+    fn generator(copy: bool) -> Generator {
         let config = GeneratorConfig {
             gpt2: Gpt2Config::sized(V, 64, 32, 2, 4),
             prefix: PrefixConfig {
@@ -437,6 +441,7 @@ mod decoding {
             },
             bos_token_id: V - 1,
             eos_token_id: V - 1,
+            copy,
         };
         let g = Generator::new(&config, Device::Cpu).unwrap();
         // Larger weights than HF's init, so that greedy paths are long and varied, drawn from a
@@ -445,7 +450,8 @@ mod decoding {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
         let mut vars: Vec<(String, Tensor)> = g.vs.variables().into_iter().collect();
-        vars.sort_by(|a, b| a.0.cmp(&b.0));
+        // The copy head's variables last, so every other weight is the plain generator's.
+        vars.sort_by_key(|(name, _)| (name.starts_with("copy."), name.clone()));
         tch::no_grad(|| {
             for (_, mut v) in vars {
                 // Constant-initialised LayerNorm scales stay around 1, everything else around 0.
@@ -458,6 +464,15 @@ mod decoding {
                 let noise: Vec<f32> = (0..n).map(|_| rng.gen_range(-0.52f32..0.52)).collect();
                 let fresh = Tensor::from_slice(&noise).view(v.size().as_slice()) + base;
                 v.copy_(&fresh);
+            }
+            // A copy gate that leans to generating (p_gen about 0.8), so that EOS still wins
+            // at times and outputs vary in length, while copying moves many choices.
+            for (name, mut v) in g.vs.variables() {
+                if name == "copy.gate.weight" {
+                    let _ = v.g_mul_scalar_(0.1);
+                } else if name == "copy.gate.bias" {
+                    let _ = v.fill_(1.5);
+                }
             }
         });
         g
@@ -490,40 +505,42 @@ mod decoding {
     /// gradients of the full recomputation it replaces, on left-padded prefixes.
     #[test]
     fn growing_cache_rollout_equals_full_recomputation() {
-        let g = generator();
-        let xs = [
-            trajectory(3, vec![3, 4, 5], 0.0),
-            trajectory(1, vec![7], 1.5),
-        ];
-        let prefix = batch(&g, &xs);
-        let soft: Vec<Tensor> = (0..4)
-            .map(|t| {
-                Tensor::randn([2, V], (tch::Kind::Float, Device::Cpu)).softmax(-1, tch::Kind::Float)
-                    * (1.0 + t as f64 * 0.1)
-            })
-            .collect();
-        let leaf = Tensor::stack(&soft, 1).set_requires_grad(true);
-        let (mut state, first) = g.rollout_start(&prefix, false).unwrap();
-        let mut incremental = vec![first];
-        for t in 0..4 {
-            incremental.push(
-                g.rollout_next(&mut state, &leaf.select(1, t), false)
-                    .unwrap(),
-            );
+        for g in [generator(false), generator(true)] {
+            let xs = [
+                trajectory(3, vec![3, 4, 5], 0.0),
+                trajectory(1, vec![7], 1.5),
+            ];
+            let prefix = batch(&g, &xs);
+            let soft: Vec<Tensor> = (0..4)
+                .map(|t| {
+                    Tensor::randn([2, V], (tch::Kind::Float, Device::Cpu))
+                        .softmax(-1, tch::Kind::Float)
+                        * (1.0 + t as f64 * 0.1)
+                })
+                .collect();
+            let leaf = Tensor::stack(&soft, 1).set_requires_grad(true);
+            let (mut state, first) = g.rollout_start(&prefix, false).unwrap();
+            let mut incremental = vec![first];
+            for t in 0..4 {
+                incremental.push(
+                    g.rollout_next(&mut state, &leaf.select(1, t), false)
+                        .unwrap(),
+                );
+            }
+            let incremental = Tensor::stack(&incremental, 1);
+            let mut parts = vec![leaf.shallow_clone()];
+            parts.push(Tensor::zeros([2, 1, V], (tch::Kind::Float, Device::Cpu)));
+            let input = Tensor::cat(&parts, 1);
+            let mask = Tensor::ones([2, 5], (tch::Kind::Int64, Device::Cpu));
+            let full = g.soft_logits(&prefix, &input, &mask, false).unwrap();
+            assert_close("rollout logits", &incremental, &full, 1e-5);
+            let w = Tensor::randn([2, 5, V], (tch::Kind::Float, Device::Cpu));
+            let grad = |y: &Tensor| {
+                let loss = (y * &w).sum(tch::Kind::Float);
+                Tensor::run_backward(&[loss], &[&leaf], true, false).remove(0)
+            };
+            assert_close("rollout gradients", &grad(&incremental), &grad(&full), 1e-4);
         }
-        let incremental = Tensor::stack(&incremental, 1);
-        let mut parts = vec![leaf.shallow_clone()];
-        parts.push(Tensor::zeros([2, 1, V], (tch::Kind::Float, Device::Cpu)));
-        let input = Tensor::cat(&parts, 1);
-        let mask = Tensor::ones([2, 5], (tch::Kind::Int64, Device::Cpu));
-        let full = g.soft_logits(&prefix, &input, &mask, false).unwrap();
-        assert_close("rollout logits", &incremental, &full, 1e-5);
-        let w = Tensor::randn([2, 5, V], (tch::Kind::Float, Device::Cpu));
-        let grad = |y: &Tensor| {
-            let loss = (y * &w).sum(tch::Kind::Float);
-            Tensor::run_backward(&[loss], &[&leaf], true, false).remove(0)
-        };
-        assert_close("rollout gradients", &grad(&incremental), &grad(&full), 1e-4);
     }
 
     /// Greedy without a cache: recompute the whole sequence for every new token.
@@ -531,17 +548,10 @@ mod decoding {
         let prefix = batch(g, std::slice::from_ref(x));
         let mut seq: Vec<i64> = Vec::new();
         for _ in 0..max_new {
-            let mut ids = seq.clone();
-            ids.push(0);
-            let n = ids.len() as i64;
-            let ids = Tensor::from_slice(&ids).view([1, n]);
-            let mask = ids.ones_like();
-            let h = tch::no_grad(|| g.forward_text(&prefix, TextInput::Ids(&ids), &mask, false))
-                .unwrap();
-            let next =
-                g.lm.logits(&h.select(1, n - 1))
-                    .argmax(-1, false)
-                    .int64_value(&[0]);
+            let next = teacher_forced(g, &prefix, &seq)
+                .select(1, seq.len() as i64)
+                .argmax(-1, false)
+                .int64_value(&[0]);
             if next == g.config.eos_token_id {
                 break;
             }
@@ -550,40 +560,51 @@ mod decoding {
         seq
     }
 
+    /// Next-token scores `(1, n + 1, V)` after BOS and each of `tokens` (through the copy
+    /// mixture when the generator has one).
+    fn teacher_forced(g: &Generator, prefix: &PrefixTensors, tokens: &[i64]) -> Tensor {
+        let text = TextBatch::new(
+            &[tokens.to_vec()],
+            g.config.eos_token_id,
+            V,
+            64,
+            Device::Cpu,
+        )
+        .unwrap();
+        tch::no_grad(|| g.teacher_forced_logits(prefix, &text, false)).unwrap()
+    }
+
     #[test]
     fn cached_batched_greedy_equals_naive_recomputation_per_row() {
-        let g = generator();
-        let xs = vec![
-            trajectory(3, vec![4, 5], 0.0),
-            trajectory(1, vec![], 1.0),
-            trajectory(2, vec![7, 8, 9, 10], 2.0),
-        ];
-        let out = g
-            .generate(&batch(&g, &xs), &DecodeOptions::greedy(12))
-            .unwrap();
-        for (i, x) in xs.iter().enumerate() {
-            assert_eq!(out.tokens[i], naive_greedy(&g, x, 12), "row {i}");
+        for g in [generator(false), generator(true)] {
+            let xs = vec![
+                trajectory(3, vec![4, 5], 0.0),
+                trajectory(1, vec![], 1.0),
+                trajectory(2, vec![7, 8, 9, 10], 2.0),
+            ];
+            let out = g
+                .generate(&batch(&g, &xs), &DecodeOptions::greedy(12))
+                .unwrap();
+            for (i, x) in xs.iter().enumerate() {
+                assert_eq!(out.tokens[i], naive_greedy(&g, x, 12), "row {i}");
+            }
+            assert!(
+                out.tokens.iter().any(|t| t.len() >= 3),
+                "degenerate test: {:?}",
+                out.tokens
+            );
         }
-        assert!(
-            out.tokens.iter().any(|t| t.len() >= 3),
-            "degenerate test: {:?}",
-            out.tokens
-        );
     }
 
     fn sum_logprob(g: &Generator, x: &TrajectoryInput, tokens: &[i64], with_eos: bool) -> f64 {
         let prefix = batch(g, std::slice::from_ref(x));
         let mut ids = tokens.to_vec();
-        if with_eos {
-            ids.push(g.config.eos_token_id);
-        }
-        let n = ids.len() as i64;
-        let ids_t = Tensor::from_slice(&ids).view([1, n]);
-        let h = tch::no_grad(|| {
-            g.forward_text(&prefix, TextInput::Ids(&ids_t), &ids_t.ones_like(), false)
-        })
-        .unwrap();
-        let logp = g.lm.logits(&h).log_softmax(-1, Kind::Double);
+        ids.push(g.config.eos_token_id);
+        let n = ids.len() as i64 - i64::from(!with_eos);
+        let logp = teacher_forced(g, &prefix, tokens)
+            .narrow(1, 0, n)
+            .log_softmax(-1, Kind::Double);
+        let ids_t = Tensor::from_slice(&ids[..n as usize]).view([1, n]);
         logp.gather(2, &ids_t.unsqueeze(-1), false)
             .sum(Kind::Double)
             .double_value(&[])
@@ -591,44 +612,45 @@ mod decoding {
 
     #[test]
     fn beam_search_scores_are_length_normalised_log_probabilities() {
-        let g = generator();
-        let xs = vec![trajectory(2, vec![3], 0.5), trajectory(3, vec![], 1.5)];
-        let prefix = batch(&g, &xs);
-        let greedy = g.generate(&prefix, &DecodeOptions::greedy(10)).unwrap();
-        let beam1 = DecodeOptions {
-            strategy: Strategy::Beam {
-                width: 1,
-                length_penalty: 1.0,
-            },
-            ..DecodeOptions::greedy(10)
-        };
-        assert_eq!(g.generate(&prefix, &beam1).unwrap().tokens, greedy.tokens);
-        let lp = 0.7;
-        let beam = DecodeOptions {
-            strategy: Strategy::Beam {
-                width: 4,
-                length_penalty: lp,
-            },
-            ..DecodeOptions::greedy(10)
-        };
-        let out = g.generate(&prefix, &beam).unwrap();
-        for (i, x) in xs.iter().enumerate() {
-            // The n-best list: `width` distinct hypotheses, best first, headed by the answer,
-            // each scored by its own length-normalised log-probability.
-            let nbest = &out.nbest[i];
-            assert_eq!(nbest.len(), 4, "row {i}: {nbest:?}");
-            assert_eq!(nbest[0], (out.scores[i], out.tokens[i].clone()));
-            for w in nbest.windows(2) {
-                assert!(w[0].0 >= w[1].0 && w[0].1 != w[1].1, "row {i}: {nbest:?}");
-            }
-            for (score, t) in nbest {
-                let ended = t.len() < 10;
-                let len = t.len() + usize::from(ended);
-                let want = sum_logprob(&g, x, t, ended) / (len as f64).powf(lp);
-                assert!(
-                    (score - want).abs() < 1e-4,
-                    "row {i}: beam score {score} vs recomputed {want} for {t:?}"
-                );
+        for g in [generator(false), generator(true)] {
+            let xs = vec![trajectory(2, vec![3], 0.5), trajectory(3, vec![], 1.5)];
+            let prefix = batch(&g, &xs);
+            let greedy = g.generate(&prefix, &DecodeOptions::greedy(10)).unwrap();
+            let beam1 = DecodeOptions {
+                strategy: Strategy::Beam {
+                    width: 1,
+                    length_penalty: 1.0,
+                },
+                ..DecodeOptions::greedy(10)
+            };
+            assert_eq!(g.generate(&prefix, &beam1).unwrap().tokens, greedy.tokens);
+            let lp = 0.7;
+            let beam = DecodeOptions {
+                strategy: Strategy::Beam {
+                    width: 4,
+                    length_penalty: lp,
+                },
+                ..DecodeOptions::greedy(10)
+            };
+            let out = g.generate(&prefix, &beam).unwrap();
+            for (i, x) in xs.iter().enumerate() {
+                // The n-best list: `width` distinct hypotheses, best first, headed by the answer,
+                // each scored by its own length-normalised log-probability.
+                let nbest = &out.nbest[i];
+                assert_eq!(nbest.len(), 4, "row {i}: {nbest:?}");
+                assert_eq!(nbest[0], (out.scores[i], out.tokens[i].clone()));
+                for w in nbest.windows(2) {
+                    assert!(w[0].0 >= w[1].0 && w[0].1 != w[1].1, "row {i}: {nbest:?}");
+                }
+                for (score, t) in nbest {
+                    let ended = t.len() < 10;
+                    let len = t.len() + usize::from(ended);
+                    let want = sum_logprob(&g, x, t, ended) / (len as f64).powf(lp);
+                    assert!(
+                        (score - want).abs() < 1e-4,
+                        "row {i}: beam score {score} vs recomputed {want} for {t:?}"
+                    );
+                }
             }
         }
     }
@@ -637,33 +659,34 @@ mod decoding {
     fn beam_search_of_a_batch_equals_each_item_alone() {
         // Items leave the batch as their search ends (and the cache is reordered into a spare
         // buffer every step): neither may change what any item gets.
-        let g = generator();
-        let xs = varied();
-        for (width, no_repeat, max) in [(3, 2, 12), (4, 2, 10), (2, 1, 9)] {
-            let opts = DecodeOptions {
-                strategy: Strategy::Beam {
-                    width,
-                    length_penalty: 0.8,
-                },
-                no_repeat_ngram: no_repeat,
-                ..DecodeOptions::greedy(max)
-            };
-            let together = g.generate(&batch(&g, &xs), &opts).unwrap();
-            let lens: std::collections::BTreeSet<usize> =
-                together.tokens.iter().map(Vec::len).collect();
-            assert!(lens.len() > 2, "degenerate: {:?}", together.tokens);
-            for (i, x) in xs.iter().enumerate() {
-                let alone = g
-                    .generate(&batch(&g, std::slice::from_ref(x)), &opts)
-                    .unwrap();
-                assert_eq!(
-                    together.tokens[i], alone.tokens[0],
-                    "item {i}, width {width}"
-                );
-                assert_eq!(together.nbest[i].len(), alone.nbest[0].len(), "item {i}");
-                for ((sa, ta), (sb, tb)) in together.nbest[i].iter().zip(&alone.nbest[0]) {
-                    assert_eq!(ta, tb, "item {i}, width {width}");
-                    assert!((sa - sb).abs() < 1e-4, "item {i}: {sa} vs {sb}");
+        for g in [generator(false), generator(true)] {
+            let xs = varied();
+            for (width, no_repeat, max) in [(3, 2, 12), (4, 2, 10), (2, 1, 9)] {
+                let opts = DecodeOptions {
+                    strategy: Strategy::Beam {
+                        width,
+                        length_penalty: 0.8,
+                    },
+                    no_repeat_ngram: no_repeat,
+                    ..DecodeOptions::greedy(max)
+                };
+                let together = g.generate(&batch(&g, &xs), &opts).unwrap();
+                let lens: std::collections::BTreeSet<usize> =
+                    together.tokens.iter().map(Vec::len).collect();
+                assert!(lens.len() > 2, "degenerate: {:?}", together.tokens);
+                for (i, x) in xs.iter().enumerate() {
+                    let alone = g
+                        .generate(&batch(&g, std::slice::from_ref(x)), &opts)
+                        .unwrap();
+                    assert_eq!(
+                        together.tokens[i], alone.tokens[0],
+                        "item {i}, width {width}"
+                    );
+                    assert_eq!(together.nbest[i].len(), alone.nbest[0].len(), "item {i}");
+                    for ((sa, ta), (sb, tb)) in together.nbest[i].iter().zip(&alone.nbest[0]) {
+                        assert_eq!(ta, tb, "item {i}, width {width}");
+                        assert!((sa - sb).abs() < 1e-4, "item {i}: {sa} vs {sb}");
+                    }
                 }
             }
         }
@@ -671,40 +694,75 @@ mod decoding {
 
     #[test]
     fn sampling_is_seeded_and_top_k_one_is_greedy() {
-        let g = generator();
-        let xs = vec![trajectory(2, vec![3], 0.5), trajectory(3, vec![6], 1.5)];
-        let prefix = batch(&g, &xs);
-        let sample = |seed, top_k, top_p| {
-            let o = DecodeOptions {
-                strategy: Strategy::Sample {
-                    temperature: 1.3,
-                    top_k,
-                    top_p,
-                },
-                max_new_tokens: 15,
-                no_repeat_ngram: 0,
-                seed,
+        for g in [generator(false), generator(true)] {
+            let xs = vec![trajectory(2, vec![3], 0.5), trajectory(3, vec![6], 1.5)];
+            let prefix = batch(&g, &xs);
+            let sample = |seed, top_k, top_p| {
+                let o = DecodeOptions {
+                    strategy: Strategy::Sample {
+                        temperature: 1.3,
+                        top_k,
+                        top_p,
+                    },
+                    max_new_tokens: 15,
+                    no_repeat_ngram: 0,
+                    seed,
+                };
+                g.generate(&prefix, &o).unwrap().tokens
             };
-            g.generate(&prefix, &o).unwrap().tokens
-        };
-        assert_eq!(sample(5, 0, 0.9), sample(5, 0, 0.9));
-        let draws: Vec<_> = (0..6).map(|s| sample(s, 0, 1.0)).collect();
+            assert_eq!(sample(5, 0, 0.9), sample(5, 0, 0.9));
+            let draws: Vec<_> = (0..6).map(|s| sample(s, 0, 1.0)).collect();
+            assert!(
+                draws.iter().any(|d| d != &draws[0]),
+                "six seeds gave identical samples"
+            );
+            assert_eq!(
+                sample(9, 1, 1.0),
+                g.generate(&prefix, &DecodeOptions::greedy(15))
+                    .unwrap()
+                    .tokens
+            );
+            // top_p that keeps only the top token is greedy too.
+            assert_eq!(
+                sample(9, 0, 1e-6),
+                g.generate(&prefix, &DecodeOptions::greedy(15))
+                    .unwrap()
+                    .tokens
+            );
+        }
+    }
+
+    /// The copy variant of the tests above is not the plain one again: its scores are
+    /// normalised log-probabilities that move mass onto the prompt's object tokens, and they
+    /// change what greedy decoding writes.
+    #[test]
+    fn the_copy_mixture_is_normalised_and_changes_decoding() {
+        let (plain, copy) = (generator(false), generator(true));
+        let xs = varied();
+        let prefix = batch(&copy, &xs);
+        let tokens = [2i64, 5, 7];
+        let text =
+            TextBatch::new(&vec![tokens.to_vec(); xs.len()], V - 1, V, 8, Device::Cpu).unwrap();
+        let scores = tch::no_grad(|| copy.teacher_forced_logits(&prefix, &text, false)).unwrap();
+        let total = scores
+            .to_kind(Kind::Double)
+            .exp()
+            .sum_dim_intlist(-1, false, Kind::Double);
+        assert_close("sum of p", &total, &total.ones_like(), 1e-5);
+        let (a, b) = (
+            plain.generate(&prefix, &DecodeOptions::greedy(12)).unwrap(),
+            copy.generate(&prefix, &DecodeOptions::greedy(12)).unwrap(),
+        );
+        let differ = a
+            .tokens
+            .iter()
+            .zip(&b.tokens)
+            .filter(|(x, y)| x != y)
+            .count();
         assert!(
-            draws.iter().any(|d| d != &draws[0]),
-            "six seeds gave identical samples"
-        );
-        assert_eq!(
-            sample(9, 1, 1.0),
-            g.generate(&prefix, &DecodeOptions::greedy(15))
-                .unwrap()
-                .tokens
-        );
-        // top_p that keeps only the top token is greedy too.
-        assert_eq!(
-            sample(9, 0, 1e-6),
-            g.generate(&prefix, &DecodeOptions::greedy(15))
-                .unwrap()
-                .tokens
+            differ * 2 > xs.len(),
+            "{differ} of {} rows differ",
+            xs.len()
         );
     }
 
@@ -742,92 +800,93 @@ mod decoding {
     #[test]
     fn continuous_batching_equals_static_decoding_for_any_slots_and_order() {
         use aigen_model::continuous::Schedule;
-        let g = generator();
-        let xs = varied();
-        let n = xs.len();
-        let greedy = DecodeOptions {
-            no_repeat_ngram: 2,
-            ..DecodeOptions::greedy(12)
-        };
-        let mut want = Vec::new();
-        for chunk in xs.chunks(4) {
-            want.extend(g.generate(&batch(&g, chunk), &greedy).unwrap().tokens);
-        }
-        assert!(
-            want.iter()
-                .map(Vec::len)
-                .collect::<std::collections::BTreeSet<_>>()
-                .len()
-                > 2,
-            "degenerate: {want:?}"
-        );
-        let forward: Vec<usize> = (0..n).collect();
-        let backward: Vec<usize> = (0..n).rev().collect();
-        let reqs = requests(&g, &xs, 0);
-        for slots in [1, 3, 5, n, 2 * n] {
-            for order in [&forward, &backward] {
-                for schedule in [
-                    Schedule::continuous(slots),
-                    Schedule::static_batches(slots),
-                    Schedule {
-                        admit_at: 1,
-                        ..Schedule::continuous(slots)
-                    },
-                ] {
-                    let (items, stats) = g
-                        .generate_continuous(&xs, &reqs, order, &greedy, &schedule)
-                        .unwrap();
-                    let got: Vec<Vec<i64>> = items.iter().map(|i| i.tokens.clone()).collect();
-                    assert_eq!(got, want, "slots {slots}, {schedule:?}");
-                    let useful: usize = want.iter().map(|t| (t.len() + 1).min(12)).sum();
-                    assert_eq!(stats.useful_row_steps, useful);
+        for g in [generator(false), generator(true)] {
+            let xs = varied();
+            let n = xs.len();
+            let greedy = DecodeOptions {
+                no_repeat_ngram: 2,
+                ..DecodeOptions::greedy(12)
+            };
+            let mut want = Vec::new();
+            for chunk in xs.chunks(4) {
+                want.extend(g.generate(&batch(&g, chunk), &greedy).unwrap().tokens);
+            }
+            assert!(
+                want.iter()
+                    .map(Vec::len)
+                    .collect::<std::collections::BTreeSet<_>>()
+                    .len()
+                    > 2,
+                "degenerate: {want:?}"
+            );
+            let forward: Vec<usize> = (0..n).collect();
+            let backward: Vec<usize> = (0..n).rev().collect();
+            let reqs = requests(&g, &xs, 0);
+            for slots in [1, 3, 5, n, 2 * n] {
+                for order in [&forward, &backward] {
+                    for schedule in [
+                        Schedule::continuous(slots),
+                        Schedule::static_batches(slots),
+                        Schedule {
+                            admit_at: 1,
+                            ..Schedule::continuous(slots)
+                        },
+                    ] {
+                        let (items, stats) = g
+                            .generate_continuous(&xs, &reqs, order, &greedy, &schedule)
+                            .unwrap();
+                        let got: Vec<Vec<i64>> = items.iter().map(|i| i.tokens.clone()).collect();
+                        assert_eq!(got, want, "slots {slots}, {schedule:?}");
+                        let useful: usize = want.iter().map(|t| (t.len() + 1).min(12)).sum();
+                        assert_eq!(stats.useful_row_steps, useful);
+                    }
                 }
             }
-        }
-        let sampling = DecodeOptions {
-            strategy: Strategy::Sample {
-                temperature: 1.2,
-                top_k: 20,
-                top_p: 0.9,
-            },
-            max_new_tokens: 12,
-            no_repeat_ngram: 0,
-            seed: 0,
-        };
-        let reqs = requests(&g, &xs, 40);
-        let alone: Vec<(Vec<i64>, f64)> = xs
-            .iter()
-            .zip(&reqs)
-            .map(|(x, r)| {
-                let d = g
-                    .generate(
-                        &batch(&g, std::slice::from_ref(x)),
-                        &DecodeOptions {
-                            seed: r.seed,
-                            ..sampling.clone()
-                        },
+            let sampling = DecodeOptions {
+                strategy: Strategy::Sample {
+                    temperature: 1.2,
+                    top_k: 20,
+                    top_p: 0.9,
+                },
+                max_new_tokens: 12,
+                no_repeat_ngram: 0,
+                seed: 0,
+            };
+            let reqs = requests(&g, &xs, 40);
+            let alone: Vec<(Vec<i64>, f64)> = xs
+                .iter()
+                .zip(&reqs)
+                .map(|(x, r)| {
+                    let d = g
+                        .generate(
+                            &batch(&g, std::slice::from_ref(x)),
+                            &DecodeOptions {
+                                seed: r.seed,
+                                ..sampling.clone()
+                            },
+                        )
+                        .unwrap();
+                    (d.tokens[0].clone(), d.scores[0])
+                })
+                .collect();
+            for slots in [1, 4, n] {
+                let (items, _) = g
+                    .generate_continuous(
+                        &xs,
+                        &reqs,
+                        &backward,
+                        &sampling,
+                        &Schedule::continuous(slots),
                     )
                     .unwrap();
-                (d.tokens[0].clone(), d.scores[0])
-            })
-            .collect();
-        for slots in [1, 4, n] {
-            let (items, _) = g
-                .generate_continuous(
-                    &xs,
-                    &reqs,
-                    &backward,
-                    &sampling,
-                    &Schedule::continuous(slots),
-                )
-                .unwrap();
-            for (i, (item, (tokens, score))) in items.iter().zip(&alone).enumerate() {
-                assert_eq!(&item.tokens, tokens, "item {i}, slots {slots}");
-                assert!(
-                    (item.score - score).abs() < 1e-4,
-                    "item {i}: {} vs {score}",
-                    item.score
-                );
+                for (i, (item, (tokens, score))) in items.iter().zip(&alone).enumerate() {
+                    assert_eq!(&item.tokens, tokens, "item {i}, slots {slots}");
+                    assert!(
+                        (item.score - score).abs() < 1e-4,
+                        "item {i}: {} vs {score}",
+                        item.score
+                    );
+                }
             }
         }
     }
@@ -835,7 +894,7 @@ mod decoding {
     #[test]
     fn continuous_batching_forces_lengths_and_rejects_bad_requests() {
         use aigen_model::continuous::Schedule;
-        let g = generator();
+        let g = generator(false);
         let xs = varied();
         let mut reqs = requests(&g, &xs, 0);
         for (i, r) in reqs.iter_mut().enumerate() {
@@ -875,7 +934,7 @@ mod decoding {
 
     #[test]
     fn no_repeat_ngram_forbids_repeated_bigrams() {
-        let g = generator();
+        let g = generator(false);
         let xs = vec![trajectory(2, vec![3], 0.5), trajectory(3, vec![6], 1.5)];
         let prefix = batch(&g, &xs);
         for strategy in [
@@ -902,7 +961,7 @@ mod decoding {
 
     #[test]
     fn bad_decoding_options_are_errors() {
-        let g = generator();
+        let g = generator(false);
         let prefix = batch(&g, &[trajectory(1, vec![], 0.0)]);
         let too_long = DecodeOptions::greedy(1000);
         let e = g.generate(&prefix, &too_long).unwrap_err().to_string();

@@ -108,6 +108,10 @@ pub struct GeneratorSize {
     pub heads: i64,
     pub positions: i64,
     pub dropout: f64,
+    /// A pointer-generator head that copies object names from the prompt
+    /// (`aigen_model::copy`); recorded in the model directory.
+    #[serde(default)]
+    pub copy: bool,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -323,6 +327,7 @@ impl TrainConfig {
                 heads: 12,
                 positions: 1024,
                 dropout: 0.1,
+                copy: false,
             },
             discriminator: DiscriminatorSize {
                 layers: 12,
@@ -414,6 +419,7 @@ impl TrainConfig {
                     heads: 4,
                     positions: 256,
                     dropout: 0.1,
+                    copy: false,
                 },
                 discriminator: DiscriminatorSize {
                     layers: 2,
@@ -464,6 +470,7 @@ impl TrainConfig {
                     heads: 2,
                     positions: 128,
                     dropout: 0.0,
+                    copy: false,
                 },
                 discriminator: DiscriminatorSize {
                     layers: 1,

@@ -112,6 +112,8 @@ fn tiny_with_every_fix(mle: u64, adv: u64) -> TrainConfig {
     c.mle.object_substitution = 0.5;
     c.mle.object_dropout = 0.3;
     c.data.selection = aigen_train::config::Selection::HeldoutScans;
+    // The copying head: MLE, differentiable rollouts and decoding through its mixture.
+    c.generator.copy = true;
     c
 }
 
@@ -169,6 +171,7 @@ fn adversarial_init_from_a_model_directory() {
     let mle = tempfile::tempdir().unwrap();
     let mut base = tiny(40, 0);
     base.adversarial.enabled = false;
+    base.generator.copy = true;
     let mut t = Trainer::new(base.clone(), mle.path(), false).unwrap();
     t.run(&mut Silent, Limits::default()).unwrap();
     let mle_cider = t.state.best_cider;

@@ -87,6 +87,7 @@ pub fn run(a: GenerateBenchArgs) -> anyhow::Result<Outcome> {
         let config = match size.as_str() {
             "paper" => GeneratorConfig {
                 prefix: own.prefix.clone(),
+                copy: own.copy,
                 ..GeneratorConfig::paper()
             },
             "model" => own.clone(),
@@ -239,6 +240,12 @@ fn export_prompts(
     dir: &Path,
 ) -> anyhow::Result<()> {
     let g = &model.generator;
+    if g.copy.is_some() {
+        bail!(
+            "--export: this generator copies object names from its prompt (a pointer-generator \
+             head), which a Hugging Face GPT2LMHeadModel cannot represent"
+        );
+    }
     let _guard = tch::no_grad_guard();
     // The decoder as an untied GPT2LMHeadModel that computes exactly what aigen's does: text
     // tokens enter as `wte + segment[text]` (the input table), logits come from `wte` alone.

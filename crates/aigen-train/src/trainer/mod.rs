@@ -149,6 +149,7 @@ fn generator_config(c: &TrainConfig, vocab: i64, visual_width: i64, eos: i64) ->
         prefix: prefix_config(c, visual_width),
         bos_token_id: eos,
         eos_token_id: eos,
+        copy: g.copy,
     }
 }
 

@@ -146,6 +146,7 @@ mod tests {
             },
             bos_token_id: EOS,
             eos_token_id: EOS,
+            copy: false,
         };
         let generator = {
             let _rng = aigen_model::torch_rng_lock();
