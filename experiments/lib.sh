@@ -5,7 +5,8 @@
 # default target/release/aigen), RUNS (run directories, default experiments/runs, not committed),
 # DECODE (decoding flags for `aigen generate`, default greedy) and MODEL (`best`, the default:
 # best validation CIDEr; or `final`: the end of training) with TAG (a suffix that keeps those
-# outputs apart inside the run directory).
+# outputs apart inside the run directory), and EVAL_FLAGS (more `aigen eval` flags, e.g.
+# `--grounding --data-root DIR`).
 set -euo pipefail
 
 : "${AIGEN_DATA:?set AIGEN_DATA to the data root (laid out like ../shared/data)}"
@@ -38,11 +39,11 @@ run_experiment() {
     elif [ -f "$run/config.toml" ]; then
         echo "== resuming $run"
         "$AIGEN" train --out "$run" --resume --dataset "$dataset" --data-root "$AIGEN_DATA" \
-            "${train_args[@]}" "${stop[@]}"
+            "${train_args[@]}" "${stop[@]}" 2> >(tee -a "$run.train.log" >&2)
     else
         echo "== training $run: ${train_args[*]} ${stop[*]}"
         "$AIGEN" train --out "$run" --dataset "$dataset" --data-root "$AIGEN_DATA" \
-            "${train_args[@]}" "${stop[@]}"
+            "${train_args[@]}" "${stop[@]}" 2> >(tee -a "$run.train.log" >&2)
     fi
     t1=$(now)
     if [ ! -f "$run/trained" ]; then
@@ -65,7 +66,7 @@ run_experiment() {
         "$AIGEN" export --input "$run/$split${TAG:-}.jsonl" --format predictions \
             --out "$outdir/${split}_predictions.json"
         "$AIGEN" eval --refs "$file" --preds "$outdir/${split}_predictions.json" \
-            --train "$train_file" --json "$run/${split}${TAG:-}_eval.json" | tee "$run/${split}${TAG:-}_eval.txt"
+            --train "$train_file" ${EVAL_FLAGS:-} --json "$run/${split}${TAG:-}_eval.json" | tee "$run/${split}${TAG:-}_eval.txt"
         python3 - "$run/${split}${TAG:-}_eval.json" "$outdir/${split}_eval.json" <<'PY'
 import json, sys
 r = json.load(open(sys.argv[1]))

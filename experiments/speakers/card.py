@@ -103,6 +103,48 @@ split_files = {
             "R2R val_seen (340 paths) and val_unseen (783 paths)"),
 }[dataset]
 g, d = cfg["generator"], cfg["mle"]
+heldout = cfg.get("data", {}).get("selection") == "heldout_scans"
+if heldout:
+    # The trainer's own count (its first message, kept in RUN.train.log by experiments/lib.sh): the
+    # training file without the eight held-out scans.
+    import re
+    said = re.search(r"\((\d+) examples\)", open(run.rstrip("/") + ".train.log").read())
+    examples = int(said.group(1))
+    epochs = last_step * cfg["mle"]["batch_size"] / examples
+    train_text = "`" + split_files[0].split(" (")[0] + f"` without the held-out scans ({examples:,} instructions)"
+    selection_text = ("the training file's records of eight held-out training scans "
+                      "(`data.selection = \"heldout_scans\"`, `aigen_data::selection`)")
+else:
+    train_text, selection_text = f"`{split_files[0]}`", f"`{split_files[1]}`"
+stopping = (f"early stopping after {d['early_stopping_patience']} evaluations without a better CIDEr-D"
+            if d.get("early_stopping_patience") else "no early stopping")
+keys = [f"`mle.{k} = {d[k]}`" for k in ("object_substitution", "object_dropout", "label_smoothing") if d.get(k)]
+if g.get("copy"):
+    keys.append("`generator.copy = true` (a pointer-generator head over the prompt's object names)")
+extra_keys = (", " + ", ".join(keys)) if keys else ""
+
+
+def grounding_rows():
+    out = []
+    for split in ["val_seen", "val_unseen"]:
+        ev = json.load(open(os.path.join(outdir, f"{split}_eval.json")))
+        gr = ev.get("grounding")
+        if not gr:
+            continue
+        for who in ["model", "human"]:
+            m = gr[who]
+            target = m.get("target") or {}
+            named = f"{target['per_item']:.3f}" if target.get("per_item") is not None else "-"
+            out.append(f"| {split}, {'this model' if who == 'model' else 'human (one reference against the others)'} | "
+                       f"{m['mentions_per_instruction']:.2f} | {m['off_path']['per_mention']:.3f} | "
+                       f"{m['recitation']:.3f} | {named} |")
+    return out
+
+
+grounding = grounding_rows()
+grounding_text = ("\n## Grounding (`aigen eval --grounding`, references by `id`)\n"
+                  "| split | mentions / instr. | off-path (per mention) | recitation | target named |\n"
+                  "|---|---:|---:|---:|---:|\n" + "\n".join(grounding) + "\n") if grounding else ""
 tok = cfg["tokenizer"]
 stopped = "early stopping" if last_step < d["steps"] else "the step budget"
 text = f"""# {os.path.basename(model)}: {title}
@@ -123,11 +165,11 @@ Files: `model.safetensors` (generator weights, f32, {size_mb:.1f} MB), `aigen_ge
 SHA-256 of `model.safetensors`: `{sha}`
 
 ## Data and configuration
-- Training: `{split_files[0]}`; model selection by CIDEr-D on `{split_files[1]}`; reported on
+- Training: {train_text}; model selection by CIDEr-D on {selection_text}; reported on
   {split_files[2]}.
 - `experiments/speakers/{name}.toml`: preset `cpu`, setting `{setting or 'n/a'}`, batch {d['batch_size']}, Adam lr {d['lr']}
   (warm-up {d['warmup_steps']}, linear decay to {d['min_lr_ratio']} x lr at step {d['steps']}), seed {cfg['seed']}, {cfg['threads']} libtorch threads,
-  evaluation every {cfg['eval']['every']} steps, early stopping after {d['early_stopping_patience']} evaluations without a better CIDEr-D.
+  evaluation every {cfg['eval']['every']} steps, {stopping}{extra_keys}.
 
 ## Training
 {last_step} MLE steps ({epochs:.1f} epochs; ended by {stopped}); best validation CIDEr-D {best['val_CIDEr']:.3f} at step
@@ -144,6 +186,7 @@ bit-exact with pycocoevalcap 1.2 (METEOR where the jar's data is installed, else
 |---|---:|---:|---:|---:|---:|---:|---:|---:|
 {chr(10).join(rows)}
 
+{grounding_text}
 Check (the test in `crates/aigen-cli/tests/shipped_models.rs`): the first 50 items of `{check_split}`,
 {', '.join(f'{k} {v:.6f}' for k, v in sorted(check_scores.items()))}.
 

@@ -34,7 +34,7 @@ mkdir -p "$run"
 (while sleep 30; do echo "$(date +%s) $(cat /proc/loadavg)"; done) >> "$run/loadavg.txt" &
 sampler=$!
 trap 'kill $sampler 2>/dev/null || true' EXIT
-run_experiment "$dataset" "speaker-$name" "$out" "$train" \
+EVAL_FLAGS="--grounding --data-root $AIGEN_DATA" run_experiment "$dataset" "speaker-$name" "$out" "$train" \
     --config "experiments/speakers/$name.toml" --seed "${SEED:-0}" -- "${splits[@]}"
 if [ "$dataset" = reverie ]; then
     for spec in "${splits[@]}"; do
@@ -58,6 +58,8 @@ for f in "$run/best"/*; do
     [ "$(basename "$f")" = discriminator ] || cp -r "$f" "$model.tmp/"
 done
 [ -f "$model/README.md" ] && cp "$model/README.md" "$model.tmp/README.md"
+# The recorded configuration names no machine's data root (data.root falls back to --data-root).
+sed -i '/^root = /d' "$model.tmp/train_config.toml"
 rm -rf "$model" && mv "$model.tmp" "$model"
 # The model card's check: the first 50 items of val_unseen, decoded with the shipped directory
 # exactly as the test in crates/aigen-cli/tests/shipped_models.rs does.
