@@ -353,6 +353,25 @@ fn bad_models_are_refused_at_load() {
         err.contains("tensor `") && err.contains("unknown dtype `Q4`"),
         "{err}"
     );
+    // No discriminator: the flags that need one are named (issue #28, item 5).
+    let mle_only = copy("mle-only");
+    std::fs::remove_dir_all(mle_only.join("discriminator")).unwrap();
+    let (code, err, _) = generate(&mle_only, &["--strategy", "sample", "--candidates", "3"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("no discriminator") && err.contains("--candidates"),
+        "{err}"
+    );
+    // A follower's directory is named as one (issue #28, item 6).
+    let follower = dir.path().join("follower");
+    std::fs::create_dir_all(&follower).unwrap();
+    std::fs::write(follower.join("aigen_follower.json"), "{}").unwrap();
+    let (code, err, _) = generate(&follower, &[]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("follower directory") && err.contains("aigen follower run"),
+        "{err}"
+    );
     // Numbers and devices that cannot be honoured.
     for (extra, says) in [
         (

@@ -100,6 +100,74 @@ pub struct Summary {
     pub empty: Vec<String>,
 }
 
+/// A resumed or sharded job whose directory was planned with other settings or inputs is
+/// refused naming each setting that differs with both values (as `aigen train --resume` does);
+/// the plan's fingerprint check behind it still catches what the provenance does not show.
+fn refuse_other_settings(dir: &Path, now: &Provenance) -> Result<()> {
+    let path = dir.join("provenance.json");
+    if !path.exists() {
+        return Ok(());
+    }
+    let before = Provenance::read(&path)?;
+    if before.fingerprint() == now.fingerprint() {
+        return Ok(());
+    }
+    let old: std::collections::BTreeMap<String, String> = before.fields().into_iter().collect();
+    let new: std::collections::BTreeMap<String, String> = now.fields().into_iter().collect();
+    let keys: std::collections::BTreeSet<&String> = old.keys().chain(new.keys()).collect();
+    let none = "(absent)".to_string();
+    let differ: Vec<String> = keys
+        .into_iter()
+        .filter(|k| old.get(*k) != new.get(*k))
+        .flat_map(|k| {
+            let (a, b) = (old.get(k).unwrap_or(&none), new.get(k).unwrap_or(&none));
+            differing_parts(a, b)
+                .unwrap_or_else(|| vec![(String::new(), a.clone(), b.clone())])
+                .into_iter()
+                .map(move |(part, a, b)| format!("{k}{part} was {a}, now {b}"))
+        })
+        .collect();
+    Err(DataError::invalid(
+        path.display().to_string(),
+        format!(
+            "this directory holds a run with other arguments or inputs ({}): use another \
+             output, the same arguments, or delete it",
+            differ.join("; ")
+        ),
+    )
+    .into())
+}
+
+/// The `name: value` parts that differ between two values written as `Name { a: x, .. }`
+/// (the decoding options), as `(".a", x, y)`; `None` when they are not of one shape.
+fn differing_parts(a: &str, b: &str) -> Option<Vec<(String, String, String)>> {
+    let parts = |s: &str| -> Vec<String> {
+        s.replace(['{', '}'], ",")
+            .split(',')
+            .map(str::trim)
+            .filter(|p| !p.is_empty())
+            .map(str::to_owned)
+            .collect()
+    };
+    let (pa, pb) = (parts(a), parts(b));
+    if pa.len() != pb.len() || pa.len() < 2 {
+        return None;
+    }
+    let mut out = Vec::new();
+    for (x, y) in pa.iter().zip(&pb) {
+        if x == y {
+            continue;
+        }
+        let (kx, vx) = x.split_once(": ")?;
+        let (ky, vy) = y.split_once(": ")?;
+        if kx != ky {
+            return None;
+        }
+        out.push((format!(".{kx}"), vx.to_owned(), vy.to_owned()));
+    }
+    (!out.is_empty()).then_some(out)
+}
+
 /// The shard directory of an output file: `<out>.shards`.
 pub fn shard_dir(out: &Path) -> PathBuf {
     PathBuf::from(format!("{}.shards", out.display()))
@@ -161,6 +229,7 @@ impl<'m> Job<'m> {
             empty_instructions: None,
         };
         let dir = shard_dir(out);
+        refuse_other_settings(&dir, &provenance)?;
         let shards = ShardDir::open(
             &dir,
             ShardPlan {
@@ -315,9 +384,8 @@ mod tests {
         )
     }
 
-    /// A shard directory as `Job::plan` and `run_chunk` leave it, without a model.
-    fn planned(dir: &Path, min_score: Option<f64>, lines: &[String]) {
-        let provenance = Provenance {
+    fn provenance(min_score: Option<f64>) -> Provenance {
+        Provenance {
             aigen_version: "test".into(),
             model: "m".into(),
             model_weights_sha256: "0".repeat(64),
@@ -333,7 +401,12 @@ mod tests {
             dtype: "f32".into(),
             dropped_below_min_score: None,
             empty_instructions: None,
-        };
+        }
+    }
+
+    /// A shard directory as `Job::plan` and `run_chunk` leave it, without a model.
+    fn planned(dir: &Path, min_score: Option<f64>, lines: &[String]) {
+        let provenance = provenance(min_score);
         let shards = ShardDir::open(
             dir,
             ShardPlan {
@@ -350,6 +423,55 @@ mod tests {
                 .write_chunk(c, &lines[shards.plan().chunk_range(c)])
                 .unwrap();
         }
+    }
+
+    /// A job resumed with other settings names each one with both values, the decoding
+    /// options part by part (issue #28, item 4); the same settings pass.
+    #[test]
+    fn a_resume_with_other_settings_names_them() {
+        let d = tempfile::tempdir().unwrap();
+        let dir = d.path().join("out.jsonl.shards");
+        std::fs::create_dir_all(&dir).unwrap();
+        let decoding = |n: usize| {
+            format!(
+                "{:?}",
+                aigen_model::decode::DecodeOptions {
+                    no_repeat_ngram: 3,
+                    ..aigen_model::decode::DecodeOptions::greedy(n)
+                }
+            )
+        };
+        let before = Provenance {
+            decoding: decoding(60),
+            ..provenance(None)
+        };
+        let text = serde_json::to_string(&before).unwrap();
+        write_atomic(&dir.join("provenance.json"), text.as_bytes()).unwrap();
+        refuse_other_settings(&dir, &before).unwrap();
+        let now = Provenance {
+            seed: 5,
+            chunk_size: 4,
+            decoding: decoding(40),
+            ..before.clone()
+        };
+        let e = refuse_other_settings(&dir, &now).unwrap_err().to_string();
+        for says in [
+            "seed was 0, now 5",
+            "chunk_size was 2, now 4",
+            "decoding.max_new_tokens was 60, now 40",
+        ] {
+            assert!(e.contains(says), "{says}: {e}");
+        }
+        assert!(!e.contains("no_repeat_ngram"), "{e}");
+        let beam = Provenance {
+            decoding: "DecodeOptions { strategy: Beam { width: 4, length_penalty: 1.0 } }".into(),
+            ..before
+        };
+        let e = refuse_other_settings(&dir, &beam).unwrap_err().to_string();
+        assert!(
+            e.contains("decoding was DecodeOptions { strategy: Greedy"),
+            "{e}"
+        );
     }
 
     #[test]

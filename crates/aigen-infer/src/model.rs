@@ -134,6 +134,19 @@ impl Model {
         if dir.join(chooser::TWO_STAGE).exists() {
             return Self::load_two_stage(dir, device, with_discriminator);
         }
+        if !dir.join(model_dir::GENERATOR_CONFIG).exists()
+            && dir.join(aigen_model::follower::FOLLOWER_CONFIG).exists()
+        {
+            return Err(InferError::ModelDir {
+                path: dir.to_owned(),
+                message: format!(
+                    "this is a follower directory ({}), not a speaker's: instructions come from a \
+                     speaker directory (models/reverie-speaker-known-goal, a training run's best/); \
+                     a follower is run with `aigen follower run`",
+                    aigen_model::follower::FOLLOWER_CONFIG
+                ),
+            });
+        }
         let generator = model_dir::load_generator(dir, device)?;
         let tokenizer_path = dir.join(model_dir::TOKENIZER);
         let tokenizer = TextTokenizer::from_json(&tokenizer_path)?;
@@ -161,7 +174,10 @@ impl Model {
             if !d.join(model_dir::WEIGHTS).exists() {
                 return Err(InferError::ModelDir {
                     path: d,
-                    message: "no discriminator in this model directory".into(),
+                    message: "no discriminator in this model directory: scoring, a minimum \
+                              score and reranking candidates need one (`--score`, `--min-score`, \
+                              `--candidates` above 1); speakers trained by MLE alone have none"
+                        .into(),
                 });
             }
             Some(model_dir::load_discriminator(&d, device)?)
