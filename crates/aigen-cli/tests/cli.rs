@@ -801,6 +801,31 @@ fn generate_resumes_after_kill_9_and_shards_merge_to_the_same_bytes() {
     )
     .unwrap();
     assert_eq!(prov["model_weights_sha256"].as_str().unwrap().len(), 64);
+    for input in ["objects_sha256", "graphs_sha256"] {
+        assert_eq!(prov[input].as_str().unwrap().len(), 64, "{input}");
+    }
+
+    // The same job on another data root whose boxes name an object otherwise (the same world
+    // made again, one name changed) is refused naming the input and both digests, not mixed
+    // in (issue #28, item 2); the graphs are the same and are not named.
+    let other = tempfile::tempdir().unwrap();
+    demo(other.path());
+    let boxes = other.path().join("REVERIE/BBoxes.json");
+    let renamed = std::fs::read_to_string(&boxes)
+        .unwrap()
+        .replace("\"name\":\"mirror\"", "\"name\":\"lamp\"");
+    std::fs::write(&boxes, renamed).unwrap();
+    let mut a = generate_args(&model, &input, other.path().to_str().unwrap(), &sharded);
+    a.extend(["--chunk-size", "2", "--score", "--shard", "1/2"].map(String::from));
+    let o = aigen(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let err = text(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    let before = prov["objects_sha256"].as_str().unwrap();
+    assert!(
+        err.contains(&format!("objects_sha256 was {before}, now "))
+            && !err.contains("graphs_sha256"),
+        "{err}"
+    );
 
     // A finished chunk edited afterwards (valid JSON, changed text) is never passed on: merge
     // names it and the command that redoes it; that command restores the same bytes.

@@ -524,6 +524,18 @@ impl GraphSet {
         Ok(&self.graphs[scan])
     }
 
+    /// SHA-256 over the connectivity files of `scans` (each scan's id and its file's digest, in
+    /// sorted order): the graphs a generation job's prompts are built from.
+    pub fn digest(&self, scans: &std::collections::BTreeSet<ScanId>) -> Result<String> {
+        let mut text = String::new();
+        for scan in scans {
+            let file = self.dir.join(format!("{}_connectivity.json", scan.0));
+            let digest = crate::digest::sha256_file(&file)?;
+            text.push_str(&format!("{} {digest}\n", scan.0));
+        }
+        Ok(crate::digest::sha256_hex(text.as_bytes()))
+    }
+
     /// Loads every scan of the directory.
     pub fn load_all(&mut self) -> Result<()> {
         for scan in self.available_scans()? {

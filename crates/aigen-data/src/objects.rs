@@ -82,6 +82,32 @@ impl ObjectSource for ObjectTable {
 }
 
 impl ObjectTable {
+    /// SHA-256 of the table's contents (viewpoints in sorted order; ids, names, views and box
+    /// coordinates bit for bit), whatever file or format it was read from: what a generation
+    /// job records so that a resume with other boxes is refused.
+    pub fn digest(&self) -> String {
+        let mut keys: Vec<&String> = self.by_viewpoint.keys().collect();
+        keys.sort();
+        let mut text = String::new();
+        for k in keys {
+            text.push_str(k);
+            text.push('\n');
+            for o in &self.by_viewpoint[k] {
+                text.push_str(&format!("\t{}\t{}", o.obj_id, o.name));
+                for (view, bbox) in &o.views {
+                    text.push_str(&format!("\t{view}"));
+                    if let Some(b) = bbox {
+                        for x in b {
+                            text.push_str(&format!(",{:016x}", x.to_bits()));
+                        }
+                    }
+                }
+                text.push('\n');
+            }
+        }
+        crate::digest::sha256_hex(text.as_bytes())
+    }
+
     pub fn len(&self) -> usize {
         self.by_viewpoint.len()
     }

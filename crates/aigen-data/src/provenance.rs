@@ -26,6 +26,17 @@ pub struct Provenance {
     /// The generator's number format at inference (absent = f32, as before it was recorded).
     #[serde(default = "f32_name", skip_serializing_if = "is_f32")]
     pub dtype: String,
+    /// SHA-256 of the object table the prompts name objects from ([`crate::objects::ObjectTable::digest`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub objects_sha256: Option<String>,
+    /// SHA-256 of the connectivity graphs of the job's scans ([`crate::graph::GraphSet::digest`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub graphs_sha256: Option<String>,
+    /// SHA-256 of the feature store as the job reads it: its format, width, keys and the
+    /// features of the first trajectory's viewpoints (not every value: reading them all would
+    /// cost what the job itself costs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub features_sha256: Option<String>,
     /// Instructions dropped by `min_score` (written when the job is merged).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub dropped_below_min_score: Option<usize>,

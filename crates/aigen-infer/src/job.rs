@@ -211,6 +211,7 @@ impl<'m> Job<'m> {
             )));
         }
         let g = &settings.generate;
+        let scans: std::collections::BTreeSet<_> = items.iter().map(|t| t.scan.clone()).collect();
         let provenance = Provenance {
             aigen_version: env!("CARGO_PKG_VERSION").into(),
             model: model_dir.display().to_string(),
@@ -225,6 +226,21 @@ impl<'m> Job<'m> {
             min_score: settings.min_score,
             chunk_size: settings.chunk_size,
             dtype: model.dtype().name().into(),
+            objects_sha256: conditioning.objects.as_ref().map(|o| o.digest()),
+            graphs_sha256: Some(conditioning.graphs.digest(&scans)?),
+            features_sha256: match &conditioning.features {
+                Some(store) => {
+                    let first = &items[0];
+                    let probe: Vec<_> = first
+                        .path
+                        .iter()
+                        .filter(|vp| store.contains(&first.scan, vp))
+                        .map(|vp| (first.scan.clone(), vp.clone()))
+                        .collect();
+                    Some(aigen_data::features::store_digest(store.as_ref(), &probe)?)
+                }
+                None => None,
+            },
             dropped_below_min_score: None,
             empty_instructions: None,
         };
@@ -399,6 +415,9 @@ mod tests {
             min_score,
             chunk_size: 2,
             dtype: "f32".into(),
+            objects_sha256: Some("2".repeat(64)),
+            graphs_sha256: Some("3".repeat(64)),
+            features_sha256: None,
             dropped_below_min_score: None,
             empty_instructions: None,
         }

@@ -186,6 +186,29 @@ pub struct StoreInfo {
     pub dtypes: Vec<StoredDtype>,
 }
 
+/// SHA-256 of a feature store as a job reads it: its width, its sorted keys and the features
+/// of the panoramas `probe` (bit for bit), not its file name or format, so a store converted
+/// to another format digests the same and one of other features (another network, other
+/// views) does not. Every value is not read: that would cost what the job costs.
+pub fn store_digest(store: &dyn FeatureStore, probe: &[(ScanId, ViewpointId)]) -> Result<String> {
+    let mut keys: Vec<String> = store
+        .keys()
+        .iter()
+        .map(|k| format!("{} {}", k.scan.0, k.viewpoint.0))
+        .collect();
+    keys.sort();
+    let mut text = format!("dim {}\n{}\n", store.dim(), keys.join("\n"));
+    for (scan, vp) in probe {
+        text.push_str(&format!("probe {} {}\n", scan.0, vp.0));
+        let f = store.get(scan, vp)?;
+        for x in f.as_slice() {
+            text.push_str(&format!("{:08x}", x.to_bits()));
+        }
+        text.push('\n');
+    }
+    Ok(crate::digest::sha256_hex(text.as_bytes()))
+}
+
 /// Precomputed features of panoramas, keyed by `(scan, viewpoint)`.
 ///
 /// `Send + Sync` so that data loaders can share one store across threads; implementations read
@@ -361,6 +384,22 @@ pub(crate) fn io_error(path: &Path, source: std::io::Error) -> DataError {
 
 #[cfg(test)]
 mod tests {
+
+    /// The store digest a generation job records: equal for the same features, different for
+    /// other features under the same keys (another seed of the synthetic store) or another width.
+    #[test]
+    fn store_digest_follows_the_features_not_the_keys_alone() {
+        use super::synthetic::SyntheticStore;
+        let keys = || (0..4).map(|i| FeatureKey::new("s", format!("v{i}")));
+        let probe = [(ScanId("s".into()), ViewpointId("v1".into()))];
+        let digest = |dim, seed| {
+            let store = SyntheticStore::new(dim, seed, keys()).unwrap();
+            store_digest(&store, &probe).unwrap()
+        };
+        assert_eq!(digest(8, 1), digest(8, 1));
+        assert_ne!(digest(8, 1), digest(8, 2));
+        assert_ne!(digest(8, 1), digest(16, 1));
+    }
     use super::*;
 
     #[test]
