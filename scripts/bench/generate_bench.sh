@@ -22,7 +22,10 @@ aigen=${AIGEN_BIN:-$root/target/release/aigen}
 # default is only built (once, several GB) when the variable is unset.
 py=${AIGEN_BENCH_PYTHON:-$("$root/scripts/dev.sh" venv model)}
 threads=${THREADS:-2}
-model=$root/models/reverie-speaker-known-goal
+# A shipped speaker of the cpu size without the copying head: the Hugging Face side cannot
+# represent a copying speaker (`--export` refuses one), so the REVERIE speakers (issue #25) are
+# not compared here; the R2R speaker has the same size and prompt kinds.
+model=$root/models/r2r-speaker
 split=$data/REVERIE/REVERIE_val_unseen.json
 mkdir -p "$work"
 : >"$out"

@@ -85,9 +85,9 @@ pub fn run(a: GenerateBenchArgs) -> anyhow::Result<Outcome> {
         tch::manual_seed(a.seed as i64);
         let own = &model.generator.config;
         let config = match size.as_str() {
+            // The paper's GPT-2 as it is: no copy head, so it exports to Hugging Face.
             "paper" => GeneratorConfig {
                 prefix: own.prefix.clone(),
-                copy: own.copy,
                 ..GeneratorConfig::paper()
             },
             "model" => own.clone(),
