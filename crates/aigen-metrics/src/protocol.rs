@@ -253,7 +253,13 @@ pub fn parse_candidates(path: &Path, text: &str, refs: &References) -> Result<Ca
             ))
         }
     }
-    let known: HashMap<&str, ()> = refs.keys.iter().map(|k| (k.as_str(), ())).collect();
+    // Item key -> its reference count, which bounds an `<item>_<k>` instruction index.
+    let known: HashMap<&str, usize> = refs
+        .keys
+        .iter()
+        .zip(&refs.texts)
+        .map(|(k, t)| (k.as_str(), t.len()))
+        .collect();
     let mut seen_ids: HashMap<String, ()> = HashMap::new();
     let mut by_item: HashMap<String, String> = HashMap::new();
     let mut entries = Vec::new();
@@ -268,13 +274,29 @@ pub fn parse_candidates(path: &Path, text: &str, refs: &References) -> Result<Ca
         let key = if known.contains_key(id.as_str()) {
             Some(id.clone())
         } else {
-            id.rsplit_once('_')
-                .filter(|(head, tail)| {
-                    !tail.is_empty()
-                        && tail.bytes().all(|b| b.is_ascii_digit())
-                        && known.contains_key(head)
-                })
-                .map(|(head, _)| head.to_string())
+            match id.rsplit_once('_').filter(|(head, tail)| {
+                !tail.is_empty()
+                    && tail.bytes().all(|b| b.is_ascii_digit())
+                    && known.contains_key(head)
+            }) {
+                Some((head, tail)) => {
+                    // An instruction index the item does not have (`4332_7` for a path of three
+                    // instructions) names no instruction: refused, as `nav-eval` refuses it.
+                    let count = known[head];
+                    if tail.parse::<usize>().map_or(true, |k| k >= count) {
+                        return Err(format_err(
+                            path,
+                            format!("record `{id}`"),
+                            format!(
+                                "item `{head}` has {count} instruction(s) (indices 0-{}): `{tail}` is not one of them",
+                                count - 1
+                            ),
+                        ));
+                    }
+                    Some(head.to_string())
+                }
+                None => None,
+            }
         };
         let Some(key) = key else {
             unknown.push(id);

@@ -554,3 +554,22 @@ mod fuzz {
         }
     }
 }
+
+/// `aigen eval` refuses an instruction index the item does not have (`4332_7` for a path of
+/// three instructions: issue #28, item 12), as `nav-eval` does; an index it has is the item.
+#[test]
+fn an_instruction_index_beyond_the_item_is_refused() {
+    use aigen_metrics::protocol::{parse_candidates, parse_references};
+    let p = std::path::Path::new("refs.json");
+    let refs = parse_references(p, r#"{"4332": ["a b", "c d", "e f"]}"#, None).unwrap();
+    let ok =
+        parse_candidates(p, r#"[{"instr_id": "4332_2", "instruction": "go"}]"#, &refs).unwrap();
+    assert_eq!(ok.entries[0].0, "4332");
+    let e = parse_candidates(p, r#"[{"instr_id": "4332_7", "instruction": "go"}]"#, &refs)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("4332_7") && e.contains("has 3 instruction(s)"),
+        "{e}"
+    );
+}
