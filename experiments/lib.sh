@@ -80,7 +80,8 @@ PY
 import json, sys
 run, outdir, train_s = sys.argv[1], sys.argv[2], float(sys.argv[3])
 summary = {"run": run, "train_seconds": train_s, "splits": {}}
-cfg = open(f"{run}/config.toml").read()
+# The run's configuration without the machine's data root (data.root falls back to --data-root).
+cfg = "".join(l for l in open(f"{run}/config.toml").readlines(True) if not l.startswith("root = "))
 summary["config_toml"] = cfg
 for spec in sys.argv[4:]:
     split, gen_s = spec.split("=")

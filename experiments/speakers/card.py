@@ -13,6 +13,7 @@ SHA-256 and the scores of the first 50 val_unseen items. Standard library only.
 import hashlib
 import json
 import os
+import re
 import sys
 import tomllib
 
@@ -107,7 +108,6 @@ heldout = cfg.get("data", {}).get("selection") == "heldout_scans"
 if heldout:
     # The trainer's own count (its first message, kept in RUN.train.log by experiments/lib.sh): the
     # training file without the eight held-out scans.
-    import re
     said = re.search(r"\((\d+) examples\)", open(run.rstrip("/") + ".train.log").read())
     examples = int(said.group(1))
     epochs = last_step * cfg["mle"]["batch_size"] / examples

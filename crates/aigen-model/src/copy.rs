@@ -151,10 +151,6 @@ impl CopyMemory {
         }
     }
 
-    pub fn rows(&self) -> i64 {
-        self.ids.size()[0]
-    }
-
     /// Keeps (or repeats) rows `index`, as the KV cache's rows are reordered.
     pub fn select_rows(&mut self, index: &Tensor) {
         self.keys = self.keys.index_select(0, index);
