@@ -14,6 +14,18 @@ import statistics
 import sys
 
 VARIANTS = ["baseline", "aug10k", "aug10k-sampled", "aug50k"]
+
+
+def variants_of(work, dataset):
+    """The variants with runs in WORK: the standard ones in order, then tagged ones (run.sh's
+    TAG, e.g. `aug10k-old`, `aug10k-new`) sorted."""
+    found = set()
+    for name in os.listdir(work):
+        if name.startswith(dataset + "-") and os.path.isdir(os.path.join(work, name)):
+            variant, _, seed = name[len(dataset) + 1:].rpartition("-s")
+            if variant and seed.isdigit():
+                found.add(variant)
+    return [v for v in VARIANTS if v in found] + sorted(found - set(VARIANTS))
 # (column, key in `aigen nav-eval --json`'s summary, scale)
 METRICS = [("SR", "SR", 100), ("SPL", "SPL", 100), ("OSR", "OSR", 100), ("TL (m)", "TL", 1),
            ("NE (m)", "NE", 1), ("RGS", "RGS", 100), ("RGSPL", "RGSPL", 100)]
@@ -61,7 +73,7 @@ def main(work, outdir):
         lines += [f"## {dataset} val_unseen (mean ± sample std over seeds, rates x100)", "",
                   "| variant | seeds | " + " | ".join(m for m, _, _ in METRICS) + " |",
                   "|---|---|" + "---|" * len(METRICS)]
-        for variant in VARIANTS:
+        for variant in variants_of(work, dataset):
             runs = {}
             for seed in range(10):
                 run = os.path.join(work, f"{dataset}-{variant}-s{seed}")
@@ -80,6 +92,17 @@ def main(work, outdir):
                 os.makedirs(dst, exist_ok=True)
                 shutil.copyfile(os.path.join(work, f"{dataset}-{variant}-s0", "val_unseen_preds.json"),
                                 os.path.join(dst, "val_unseen_preds.json"))
+        # Speakers compared on the same paths (run.sh's TAG -old / -new): the SPL difference
+        # against twice the larger seed spread (the #25 goal).
+        for variant in VARIANTS:
+            old = out["variants"].get(f"{dataset}-{variant}-old")
+            new = out["variants"].get(f"{dataset}-{variant}-new")
+            if old and new:
+                diff = new["SPL"]["mean"] - old["SPL"]["mean"]
+                spread = max(old["SPL"]["std"], new["SPL"]["std"])
+                out["variants"][f"{dataset}-{variant}-new"]["spl_minus_old"] = diff
+                lines.append(f"\n{variant}: new speaker SPL {100 * diff:+.2f} over the old one; twice the "
+                             f"larger seed spread is {200 * spread:.2f}")
         lines.append("")
     gdir = os.path.join(outdir, "grounded")
     if os.path.isdir(gdir):

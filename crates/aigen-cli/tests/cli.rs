@@ -1483,6 +1483,24 @@ fn follower_trains_walks_and_scores_instructions_on_the_demo_world() {
         g["human"]["items"].as_u64().unwrap() > g["generated"]["items"].as_u64().unwrap(),
         "{g}"
     );
+    // Without a data root the one flag that gives the graphs is named (eval has no
+    // --connectivity), before any metric runs.
+    let out = aigen(&[
+        "eval",
+        "--refs",
+        split.to_str().unwrap(),
+        "--preds",
+        gen_file.to_str().unwrap(),
+        "--follower",
+        model.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let e = text(&out.stderr);
+    assert!(
+        e.contains("--data-root") && !e.contains("--connectivity"),
+        "{e}"
+    );
+    assert!(text(&out.stdout).is_empty(), "{}", text(&out.stdout));
     // Bad input: a split whose scan has no graph is refused naming the file and the scan.
     let bad = dir.path().join("bad.json");
     let mut eps = episodes.clone();
@@ -1561,6 +1579,71 @@ fn generate_output_is_independent_of_batch_size_and_bench_generate_agrees() {
         }
     }
 
+    // JSON lines are told by content: named `.json`, `.JSONL` or with a byte-order mark, the
+    // sampler's paths generate the same lines as from `.jsonl`.
+    let paths = dir.path().join("paths.jsonl");
+    let o = aigen(&[
+        "sample-paths",
+        "--connectivity",
+        dir.path()
+            .join("Matterport3D/connectivity")
+            .to_str()
+            .unwrap(),
+        "--objects",
+        dir.path().join("REVERIE/BBoxes.json").to_str().unwrap(),
+        "--out",
+        paths.to_str().unwrap(),
+        "--per-scan",
+        "2",
+        "--min-length-m",
+        "0",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let from = |name: &str, content: String| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, content).unwrap();
+        let out = dir.path().join(format!("{name}.out.jsonl"));
+        let a = generate_args(&model, &p, &root, &out);
+        let o = aigen(&a.iter().map(String::as_str).collect::<Vec<_>>());
+        assert!(o.status.success(), "{name}: {}", text(&o.stderr));
+        std::fs::read_to_string(out).unwrap()
+    };
+    let lines = std::fs::read_to_string(&paths).unwrap();
+    let want = from("p.jsonl", lines.clone());
+    assert_eq!(want.lines().count(), 6);
+    assert_eq!(from("p.json", lines.clone()), want);
+    assert_eq!(from("p.JSONL", format!("\u{feff}{lines}")), want);
+    // A generated-lines input whose target the object table does not list, or whose id reads
+    // as a path, is refused naming the record and the field.
+    let first: serde_json::Value = serde_json::from_str(lines.lines().next().unwrap()).unwrap();
+    for (name, field, value, says) in [
+        (
+            "objid",
+            "objid",
+            serde_json::json!("nosuch"),
+            "no object `nosuch`",
+        ),
+        ("dots", "id", serde_json::json!(".."), "read as a path"),
+    ] {
+        let mut bad = first.clone();
+        bad[field] = value;
+        let p = dir.path().join(format!("{name}.jsonl"));
+        std::fs::write(&p, format!("{bad}\n")).unwrap();
+        let a = generate_args(
+            &model,
+            &p,
+            &root,
+            &dir.path().join(format!("{name}.out.jsonl")),
+        );
+        let o = aigen(&a.iter().map(String::as_str).collect::<Vec<_>>());
+        assert_eq!(o.status.code(), Some(2), "{name}");
+        let e = text(&o.stderr);
+        assert!(
+            e.contains(&format!("field `{field}`")) && e.contains(says),
+            "{name}: {e}"
+        );
+    }
+
     let bench_on = |model: &std::path::Path, input: &std::path::Path, extra: &[&str]| {
         bench_generate(model, input, &root, extra)
     };
@@ -1602,10 +1685,36 @@ fn generate_output_is_independent_of_batch_size_and_bench_generate_agrees() {
         (Some(30), Some("human (forced)"))
     );
 
+    // The batch recorded is the one that ran: 12 items cannot fill a billion slots.
+    let o = bench(&["--batch", "1000000000"]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let r: serde_json::Value = serde_json::from_str(text(&o.stdout).trim()).unwrap();
+    assert_eq!(
+        (r["batch"].as_u64(), r["batch_requested"].as_u64()),
+        (Some(12), Some(1_000_000_000))
+    );
+
     // Bad input: the errors aigen generate gives.
     let o = bench(&["--batch", "0"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(text(&o.stderr).contains("--batch"), "{}", text(&o.stderr));
+    let o = aigen(&[
+        "bench",
+        "generate",
+        "--model",
+        model.to_str().unwrap(),
+        "--input",
+        input.to_str().unwrap(),
+        "--data-root",
+        &root,
+        "--threads=-4",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        text(&o.stderr).contains("-4") && text(&o.stderr).contains("--threads"),
+        "{}",
+        text(&o.stderr)
+    );
     let empty = dir.path().join("empty.json");
     std::fs::write(&empty, "[]").unwrap();
     let o = bench_on(&model, &empty, &[]);
@@ -1774,4 +1883,56 @@ fn two_stage_speaker_chooses_the_goal_and_ignores_the_target() {
         "{}",
         text(&o.stderr)
     );
+}
+
+/// A write that fails on the way (here the file-size limit, which fails a write as a full disk
+/// does) is reported as a write, with the OS's words said once, and leaves no half-written
+/// temporary directory or file behind.
+#[cfg(all(unix, feature = "model"))]
+#[test]
+fn a_failed_write_is_named_once_and_leaves_no_temporary() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    // dash counts 512-byte blocks: files up to 64 KiB (configuration, log) are written, the
+    // follower's weights are not. SIGXFSZ ignored, so the write returns EFBIG.
+    let o = Command::new("sh")
+        .arg("-c")
+        .arg("trap '' XFSZ; ulimit -f 128; exec \"$0\" \"$@\"")
+        .arg(env!("CARGO_BIN_EXE_aigen"))
+        .args([
+            "follower",
+            "train",
+            "--preset",
+            "demo",
+            "--threads",
+            "1",
+            "--out",
+        ])
+        .arg(&run)
+        .env_remove("AIGEN_DATA")
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));
+    let e = text(&o.stderr);
+    let os = std::io::Error::from_raw_os_error(27).to_string();
+    assert!(
+        e.contains("cannot write") && e.contains(".safetensors"),
+        "{e}"
+    );
+    assert_eq!(e.matches(&os).count(), 1, "{e}");
+    assert!(
+        !e.contains("IoError(") && !e.contains("invalid safetensors"),
+        "{e}"
+    );
+    let mut stack = vec![run.clone()];
+    while let Some(d) = stack.pop() {
+        for entry in std::fs::read_dir(&d).unwrap() {
+            let p = entry.unwrap().path();
+            let name = p.file_name().unwrap().to_string_lossy().into_owned();
+            assert!(!name.contains(".tmp"), "left behind: {}", p.display());
+            if p.is_dir() {
+                stack.push(p);
+            }
+        }
+    }
 }

@@ -128,8 +128,21 @@ pub fn instr_id(
 /// record (by its id, or its index when the id itself is broken) and the field. Duplicate ids
 /// are an error: an output keyed by a non-unique id would silently keep one of them.
 pub fn load_episodes(path: &Path) -> Result<Vec<Episode>> {
-    let value = json::read_json(path)?;
-    episodes_from_value(path, &value)
+    let value = json::read_json(path);
+    if !matches!(value, Ok(Value::Array(_))) {
+        // Said before serde's "trailing characters": a JSON-lines file given where an
+        // annotation file is expected.
+        if let json::JsonShape::Lines(_) = json::json_shape(path)? {
+            return Err(DataError::field(
+                path,
+                "<file>",
+                "<root>",
+                "holds JSON lines (one object per line); expected an annotation file: a JSON \
+                 list of R2R/REVERIE records",
+            ));
+        }
+    }
+    episodes_from_value(path, &value?)
 }
 
 /// Parses already-read JSON (see [`load_episodes`]); `path` is used in errors only.

@@ -200,9 +200,14 @@ pub fn load_generated_jsonl(path: &std::path::Path) -> Result<Vec<GeneratedInstr
         if line.trim().is_empty() {
             continue;
         }
-        let item: GeneratedInstruction = serde_json::from_str(line).map_err(|e| {
-            DataError::field(path, format!("line {}", i + 1), "<record>", e.to_string())
-        })?;
+        let record = format!("line {}", i + 1);
+        let item: GeneratedInstruction = serde_json::from_str(line)
+            .map_err(|e| DataError::field(path, &record, "<record>", e.to_string()))?;
+        // The same checks as every reader of generated lines (`json::Record`).
+        let value = serde_json::json!({"id": item.id, "heading": item.heading});
+        let rec = crate::json::Record::new(path, record, &value)?;
+        rec.item_id()?;
+        rec.opt_heading("heading")?;
         out.push(item);
     }
     Ok(out)

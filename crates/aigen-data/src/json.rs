@@ -13,10 +13,62 @@ pub fn read_text(path: &Path) -> Result<String> {
         path: path.to_owned(),
         source,
     })?;
-    String::from_utf8(bytes).map_err(|e| DataError::Utf8 {
+    let mut text = String::from_utf8(bytes).map_err(|e| DataError::Utf8 {
         path: path.to_owned(),
         offset: e.utf8_error().valid_up_to(),
-    })
+    })?;
+    // Editors on Windows save a byte-order mark; it is not data (RFC 8259 lets a parser skip
+    // it), so it is skipped rather than reported as bad JSON at line 1, column 1.
+    if text.starts_with(BOM) {
+        text.drain(..BOM.len_utf8());
+    }
+    Ok(text)
+}
+
+/// The UTF-8 byte-order mark, skipped at the start of any JSON or JSON-lines file.
+const BOM: char = '\u{feff}';
+
+/// What a JSON input holds, told from its content, whatever its name says.
+#[derive(Debug)]
+pub enum JsonShape {
+    /// Starts with `[`: one JSON list (annotation files).
+    List,
+    /// The first non-blank line is a whole JSON object (given here): JSON lines.
+    Lines(Value),
+    /// Anything else: one JSON document (a pretty-printed object, or text whose error the
+    /// document reader reports with line and column).
+    Document,
+}
+
+/// Reads the start of `path` (to the end of its first non-blank line) and says which
+/// [`JsonShape`] it has.
+pub fn json_shape(path: &Path) -> Result<JsonShape> {
+    use std::io::BufRead;
+    let io = |source| DataError::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let mut reader = std::io::BufReader::new(std::fs::File::open(path).map_err(io)?);
+    let mut bytes = Vec::new();
+    loop {
+        bytes.clear();
+        if reader.read_until(b'\n', &mut bytes).map_err(io)? == 0 {
+            return Ok(JsonShape::Document);
+        }
+        let line = String::from_utf8_lossy(&bytes);
+        let line = line.trim_start_matches(BOM).trim();
+        if line.is_empty() {
+            continue;
+        }
+        return Ok(if line.starts_with('[') {
+            JsonShape::List
+        } else {
+            match serde_json::from_str::<Value>(line) {
+                Ok(v @ Value::Object(_)) => JsonShape::Lines(v),
+                _ => JsonShape::Document,
+            }
+        });
+    }
 }
 
 /// Parses JSON text, mapping serde's error to one with line and column (truncated files say
@@ -32,6 +84,23 @@ pub fn parse_json(path: &Path, text: &str) -> Result<Value> {
 
 pub fn read_json(path: &Path) -> Result<Value> {
     parse_json(path, &read_text(path)?)
+}
+
+/// Whether `id` can key an item: ids become keys of score files and DUET exports and names in
+/// reports, so an empty one, one with surrounding blanks or control characters, and one that
+/// reads as a path (`.`, `..`, a `/` or `\\`) are refused.
+pub fn check_id(id: &str) -> std::result::Result<(), &'static str> {
+    if id.is_empty() {
+        Err("an id must not be empty")
+    } else if id.trim() != id {
+        Err("an id must not begin or end with blanks")
+    } else if id.chars().any(char::is_control) {
+        Err("an id must not hold control characters")
+    } else if id == "." || id == ".." || id.contains(['/', '\\']) {
+        Err("an id must not read as a path (`.`, `..`, `/`, `\\`)")
+    } else {
+        Ok(())
+    }
 }
 
 /// A view of one JSON object record, carrying what an error needs to say where it is.
@@ -91,6 +160,41 @@ impl<'a> Record<'a> {
             None => Ok(None),
             Some(_) => self.f64(field).map(Some),
         }
+    }
+
+    /// An optional start heading in radians; beyond one turn either way it is a unit or
+    /// data mistake (degrees, or garbage such as `1e300`, whose sine means nothing).
+    pub fn opt_heading(&self, field: &str) -> Result<Option<f64>> {
+        let h = self.opt_f64(field)?;
+        match h {
+            Some(x) if x.abs() > std::f64::consts::TAU + 1e-9 => Err(self.err(
+                field,
+                format!("{x} is not a heading in radians (expected a value in [-2π, 2π])"),
+            )),
+            _ => Ok(h),
+        }
+    }
+
+    /// The record's id, from `id` or else `instr_id` (a string or an integer), checked with
+    /// [`check_id`].
+    pub fn item_id(&self) -> Result<String> {
+        let (field, id) = match (self.opt("id"), self.opt("instr_id")) {
+            (Some(v), _) => ("id", v),
+            (None, Some(v)) => ("instr_id", v),
+            (None, None) => return Err(self.err("id", "missing (`id` or `instr_id`)")),
+        };
+        let id = match id {
+            Value::String(s) => s.clone(),
+            Value::Number(n) if n.is_u64() || n.is_i64() => n.to_string(),
+            other => {
+                return Err(self.err(
+                    field,
+                    format!("expected a string or an integer, found {}", kind(other)),
+                ))
+            }
+        };
+        check_id(&id).map_err(|why| self.err(field, format!("{id:?}: {why}")))?;
+        Ok(id)
     }
 
     pub fn u64(&self, field: &str) -> Result<u64> {
@@ -221,18 +325,88 @@ pub fn jsonl_values(path: &Path) -> Result<impl Iterator<Item = Result<(usize, V
                 }))
             }
         };
+        let line = if i == 0 {
+            line.trim_start_matches(BOM)
+        } else {
+            &line
+        };
         if line.trim().is_empty() {
             return None;
         }
         Some(
-            serde_json::from_str(&line)
+            serde_json::from_str(line)
                 .map(|v| (i + 1, v))
                 .map_err(|e| DataError::Json {
                     path: path.to_owned(),
                     line: i + 1,
                     column: e.column(),
-                    message: e.to_string(),
+                    message: jsonl_hint(line, e.to_string()),
                 }),
         )
     }))
+}
+
+/// serde's message for a JSON-lines record that does not parse, with what the line suggests
+/// the file is instead.
+fn jsonl_hint(line: &str, message: String) -> String {
+    let t = line.trim();
+    if t == "[" || (t.starts_with('[') && message.contains("EOF")) {
+        format!("{message} (this looks like a JSON list; expected JSON lines: one object per line)")
+    } else if t == "{" || (t.starts_with('{') && message.contains("EOF")) {
+        format!("{message} (an object spanning lines? expected JSON lines: one object per line)")
+    } else {
+        message
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn file(dir: &tempfile::TempDir, name: &str, text: &str) -> std::path::PathBuf {
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    /// The shape comes from the content: JSON lines named `.json` or `.JSONL`, a list named
+    /// `.jsonl`, a pretty-printed object, a byte-order mark in front of any of them.
+    #[test]
+    fn the_shape_is_told_by_content_not_name() {
+        let d = tempfile::tempdir().unwrap();
+        let lines = "{\"id\": \"a\"}\n{\"id\": \"b\"}\n";
+        for name in ["x.json", "x.JSONL", "x", "x.txt"] {
+            let p = file(&d, name, lines);
+            assert!(matches!(json_shape(&p).unwrap(), JsonShape::Lines(v) if v["id"] == "a"));
+        }
+        let p = file(&d, "bom.json", &format!("\u{feff}\n\n{lines}"));
+        assert!(matches!(json_shape(&p).unwrap(), JsonShape::Lines(_)));
+        let p = file(&d, "list.jsonl", "  [\n{\"id\": 1}\n]\n");
+        assert!(matches!(json_shape(&p).unwrap(), JsonShape::List));
+        let p = file(&d, "pretty.json", "{\n  \"a\": 1\n}\n");
+        assert!(matches!(json_shape(&p).unwrap(), JsonShape::Document));
+        let p = file(&d, "empty.json", "\n\n");
+        assert!(matches!(json_shape(&p).unwrap(), JsonShape::Document));
+    }
+
+    #[test]
+    fn a_byte_order_mark_is_skipped_and_lists_read_as_lines_are_named() {
+        let d = tempfile::tempdir().unwrap();
+        let p = file(&d, "bom.json", "\u{feff}[1, 2]");
+        assert_eq!(read_json(&p).unwrap(), serde_json::json!([1, 2]));
+        let p = file(&d, "bom.jsonl", "\u{feff}{\"a\": 1}\n");
+        let v: Vec<_> = jsonl_values(&p).unwrap().map(|r| r.unwrap()).collect();
+        assert_eq!(v, vec![(1, serde_json::json!({"a": 1}))]);
+        let p = file(&d, "list.jsonl", "[\n{\"a\": 1}\n]\n");
+        let e = jsonl_values(&p)
+            .unwrap()
+            .next()
+            .unwrap()
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("list.jsonl") && e.contains("looks like a JSON list"),
+            "{e}"
+        );
+    }
 }

@@ -175,15 +175,22 @@ impl ObjectTable {
     }
 
     /// Reads an object source by its shape: a directory of per-viewpoint REVERIE files
-    /// ([`Self::load_reverie_dir`]), Mask2Former-style detections ending in `.jsonl`
-    /// ([`Self::load_detections_jsonl`]), else REVERIE's merged `BBoxes.json`.
+    /// ([`Self::load_reverie_dir`]), Mask2Former-style detections
+    /// ([`Self::load_detections_jsonl`]: JSON lines whose first record has `scanvp`, or any
+    /// file named `.jsonl` in any case), else REVERIE's merged `BBoxes.json`.
     pub fn load(path: &Path) -> Result<ObjectTable> {
         if path.is_dir() {
-            Self::load_reverie_dir(path)
-        } else if path.extension().is_some_and(|e| e == "jsonl") {
-            Self::load_detections_jsonl(path)
-        } else {
-            Self::load_reverie_merged(path)
+            return Self::load_reverie_dir(path);
+        }
+        let named = path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("jsonl"));
+        match json::json_shape(path)? {
+            json::JsonShape::Lines(first) if named || first.get("scanvp").is_some() => {
+                Self::load_detections_jsonl(path)
+            }
+            _ if named => Self::load_detections_jsonl(path),
+            _ => Self::load_reverie_merged(path),
         }
     }
 

@@ -181,11 +181,7 @@ pub fn load_trajectories_jsonl(path: &Path) -> Result<Vec<Trajectory>> {
     for item in json::jsonl_values(path)? {
         let (line_no, value) = item?;
         let rec = Record::new(path, format!("line {line_no}"), &value)?;
-        let id = match rec.opt("id").or_else(|| rec.opt("instr_id")) {
-            Some(Value::String(s)) => s.clone(),
-            Some(Value::Number(n)) => n.to_string(),
-            _ => return Err(rec.err("id", "missing (`id` or `instr_id`)")),
-        };
+        let id = rec.item_id()?;
         let rec = Record {
             id: format!("{id} (line {line_no})"),
             ..rec
@@ -224,7 +220,7 @@ pub fn load_trajectories_jsonl(path: &Path) -> Result<Vec<Trajectory>> {
             id,
             scan: ScanId(rec.str("scan")?.to_owned()),
             path: vps.into_iter().map(ViewpointId::from).collect(),
-            heading: rec.opt_f64("heading")?.unwrap_or(0.0),
+            heading: rec.opt_heading("heading")?.unwrap_or(0.0),
             objid,
             obj_name,
             pos_vps,
@@ -297,5 +293,33 @@ mod tests {
         std::fs::write(&p, "{\"instr_id\": \"0_3_0\", \"scan\": \"s\", \"path\": [\"a\", \"b\"], \"pos_vps\": [\"b\"], \"objid\": 3, \"instruction\": \"x\"}\n{\"instr_id\": \"0_3_0\", \"scan\": \"s\", \"path\": [\"a\"]}\n").unwrap();
         let e = load_trajectories_jsonl(&p).unwrap_err().to_string();
         assert!(e.contains("line 2") && e.contains("duplicate"), "{e}");
+        // Ids that cannot key an item, and headings that are not radians, name the field.
+        for (field, bad, says) in [
+            ("id", "\"\"", "empty"),
+            ("id", "\"..\"", "path"),
+            ("id", "\"a/b\"", "path"),
+            ("id", "\" x\"", "blanks"),
+            ("instr_id", "1.5", "integer"),
+            ("heading", "1e300", "radians"),
+            ("heading", "360", "radians"),
+        ] {
+            let id = if field == "heading" {
+                "\"t\"".to_string()
+            } else {
+                bad.to_string()
+            };
+            let key = if field == "heading" { "id" } else { field };
+            let heading = if field == "heading" { bad } else { "1.0" };
+            std::fs::write(
+                &p,
+                format!("{{\"{key}\": {id}, \"scan\": \"s\", \"path\": [\"a\", \"b\"], \"heading\": {heading}}}\n"),
+            )
+            .unwrap();
+            let e = load_trajectories_jsonl(&p).unwrap_err().to_string();
+            assert!(
+                e.contains(&format!("field `{field}`")) && e.contains(says),
+                "{bad}: {e}"
+            );
+        }
     }
 }

@@ -109,6 +109,21 @@ pub fn decode_inputs(
     Ok(decoded)
 }
 
+/// Whether a known-goal prompt can name its target: false where an `objid` (with no
+/// `obj_name` beside it) is not listed at the path's last viewpoint.
+fn names_its_target(conditioning: &Conditioning, r: &TrajectoryRef) -> bool {
+    let (Some(objects), Some(objid), None, Some(goal)) = (
+        &conditioning.objects,
+        r.objid.as_deref(),
+        &r.obj_name,
+        r.path.last(),
+    ) else {
+        return true;
+    };
+    conditioning.options.setting != Setting::KnownGoal
+        || objects.object_name(r.scan, goal, objid).is_some()
+}
+
 /// The `[prefix]` table of a model directory's `train_config.toml`.
 pub fn read_prefix_options(path: &Path) -> Result<PrefixOptions> {
     let bad = |message: String| InferError::ModelDir {
@@ -291,14 +306,29 @@ impl Model {
         items: &[Trajectory],
         context: &str,
     ) -> Result<Vec<TrajectoryInput>> {
-        items
+        let mut untargeted = Vec::new();
+        let inputs = items
             .iter()
             .map(|t| {
                 let ctx = format!("{context} trajectory {}", t.id);
                 let r = self.trajectory_ref(conditioning, t, &ctx)?;
+                if !names_its_target(conditioning, &r) {
+                    untargeted.push(t.id.as_str());
+                }
                 conditioning.input(&r, &self.tokenizer)
             })
-            .collect()
+            .collect::<Result<Vec<_>>>()?;
+        // Human annotations have a few (data_v2 train: 27 of 4,071 paths): said, not refused.
+        // A JSON-lines input with such an `objid` is refused when it is read.
+        if let Some(first) = untargeted.first() {
+            tracing::warn!(
+                "{context}: {} of {} trajectories name an `objid` the object table does not list \
+                 at their last viewpoint (first: {first}); their known-goal prompts name no target",
+                untargeted.len(),
+                items.len()
+            );
+        }
+        Ok(inputs)
     }
 
     fn decode(&self, inputs: &[TrajectoryInput], options: &DecodeOptions) -> Result<Decoded> {

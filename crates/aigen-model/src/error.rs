@@ -11,6 +11,13 @@ pub enum ModelError {
         #[source]
         source: std::io::Error,
     },
+    /// A write failed (a full disk, a missing directory): the OS's words, not a bad file.
+    #[error("{path}: cannot write: {source}")]
+    Write {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("{path}: invalid JSON: {source}")]
     Json {
         path: PathBuf,

@@ -98,3 +98,11 @@ def test_spice_and_meteor_say_what_is_missing(tmp_path):
 def test_line_breaks_are_spaces(reference):
     got = coco.PTBTokenizer().tokenize({"a": [{"caption": "Go up\r\nthe stairs."}, {"caption": "stop"}]})
     assert got == {"a": ["go up the stairs", "stop"]}
+
+
+@pytest.mark.parametrize("name", ["Bleu", "Meteor", "Rouge", "Cider"])
+def test_nothing_to_score_is_an_error(ours, name):
+    # pycocoevalcap returns nan (CIDEr) or (0.0, []) (METEOR) here.
+    kwargs = {"verbose": 0} if name == "Bleu" else {}
+    with pytest.raises(ValueError, match="nothing to score"):
+        ours[name].compute_score({}, {}, **kwargs)

@@ -166,3 +166,12 @@ def test_validate_reports_broken_records(data, tmp_path):
     ]
     with pytest.raises(FileNotFoundError):
         aigen_data.validate([tmp_path / "missing.json"], data)
+
+
+def test_json_text_for_a_path_and_no_files_are_named():
+    text = json.dumps([{"instr_id": "1_0", "trajectory": [["a", 0, 0]]}] * 50)
+    with pytest.raises(ValueError, match="JSON text") as e:
+        nav.evaluate("split.json", text, connectivity="/nonexistent")
+    assert len(str(e.value)) < 300  # the text is not echoed
+    with pytest.raises(ValueError, match="no files given"):
+        aigen_data.validate([], connectivity="/nonexistent")

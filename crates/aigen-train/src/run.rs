@@ -106,6 +106,29 @@ impl RunDir {
         Ok(dir)
     }
 
+    /// Fills `tmp` (made empty first) with `write` and publishes it with `publish`; a failure
+    /// on the way (a full disk) removes `tmp`, so no half-written directory is left behind.
+    pub fn stage<T>(
+        &self,
+        tmp: &Path,
+        write: impl FnOnce(&Path) -> Result<()>,
+        publish: impl FnOnce(&Path) -> Result<T>,
+    ) -> Result<T> {
+        if tmp.exists() {
+            std::fs::remove_dir_all(tmp).map_err(TrainError::io(tmp))?;
+        }
+        let written = std::fs::create_dir_all(tmp)
+            .map_err(TrainError::io(tmp))
+            .and_then(|()| write(tmp));
+        match written.and_then(|()| publish(tmp)) {
+            Ok(t) => Ok(t),
+            Err(e) => {
+                let _ = std::fs::remove_dir_all(tmp);
+                Err(e)
+            }
+        }
+    }
+
     /// Appends one record to `log.jsonl` (flushed, so a killed run keeps every logged line).
     pub fn log(&self, record: &aigen_data::trainlog::LogRecord) -> Result<()> {
         let record = serde_json::to_string(record).expect("log records serialise");

@@ -216,6 +216,33 @@ fn generated_instructions_are_checked() {
             },
             "tokenizes to nothing",
         ),
+        (
+            "objid.jsonl",
+            {
+                let mut v = good.clone();
+                v["objid"] = "nosuch".into();
+                v
+            },
+            "no object `nosuch` is visible",
+        ),
+        (
+            "dots.jsonl",
+            {
+                let mut v = good.clone();
+                v["id"] = "..".into();
+                v
+            },
+            "read as a path",
+        ),
+        (
+            "heading.jsonl",
+            {
+                let mut v = good.clone();
+                v["heading"] = 1e300.into();
+                v
+            },
+            "not a heading in radians",
+        ),
     ];
     for (name, line, expected) in cases {
         let file = write(name, line);
@@ -234,6 +261,19 @@ fn generated_instructions_are_checked() {
         );
     }
     let file = write("good.jsonl", good);
+    // The same file twice: its ids repeat across --augment files.
+    let cfg = demo(&format!(
+        "[data]\naugment = [\"{0}\", \"{0}\"]\naugment_ratio = 0.5\n",
+        file.display()
+    ));
+    let err = FollowerTrainer::new(cfg, &tmp.path().join("run-twice"), false)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(
+        err.contains("duplicate id across --augment files") && err.contains("given twice"),
+        "{err}"
+    );
     let cfg = demo(&format!("[data]\naugment = [\"{}\"]\naugment_ratio = 0.5\n[train]\nteacher_steps = 3\nstudent_steps = 0\n", file.display()));
     let mut t = FollowerTrainer::new(cfg, &tmp.path().join("run-good"), false).unwrap();
     assert_eq!(t.data.generated.len(), 1);

@@ -223,7 +223,27 @@ fn adversarial_init_from_a_model_directory() {
         .unwrap()
         .to_string();
     assert!(
-        e.contains("adversarial.init_from") && e.contains("prefix"),
+        e.contains("adversarial.init_from")
+            && e.contains("`prefix.max_objects` = ")
+            && e.contains("this configuration has 5"),
+        "{e}"
+    );
+    // A directory without its training configuration could be of the other setting: refused.
+    let bare = tempfile::tempdir().unwrap();
+    for entry in std::fs::read_dir(mle.path().join("best")).unwrap() {
+        let p = entry.unwrap().path();
+        if p.is_file() && p.file_name().unwrap() != "train_config.toml" {
+            std::fs::copy(&p, bare.path().join(p.file_name().unwrap())).unwrap();
+        }
+    }
+    let mut config = config.clone();
+    config.adversarial.init_from = Some(bare.path().to_owned());
+    let e = Trainer::new(config, tempfile::tempdir().unwrap().path(), false)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("adversarial.init_from") && e.contains("train_config.toml is missing"),
         "{e}"
     );
 }

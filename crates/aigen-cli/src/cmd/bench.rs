@@ -36,9 +36,9 @@ pub struct ModelArgs {
     heads: i64,
     #[arg(long, default_value_t = 50257)]
     vocab: i64,
-    /// libtorch intra-op threads (0 = libtorch's default).
+    /// libtorch intra-op threads (0 = libtorch's default); a negative count is refused.
     #[arg(long, default_value_t = 0)]
-    threads: i32,
+    threads: u16,
     /// `cpu`, `cuda` or `cuda:N`.
     #[arg(long, default_value = "cpu")]
     device: String,
@@ -55,7 +55,7 @@ impl ModelArgs {
             bail!("--device {}: libtorch sees no CUDA device (see crates/aigen-model/README.md, CUDA build)", self.device);
         }
         if self.threads > 0 {
-            tch::set_num_threads(self.threads);
+            tch::set_num_threads(self.threads.into());
         }
         tch::manual_seed(self.seed as i64);
         Ok(device)

@@ -56,9 +56,9 @@ pub struct GenerateBenchArgs {
     pub max_new_tokens: usize,
     #[arg(long, default_value_t = 3)]
     pub no_repeat_ngram: usize,
-    /// libtorch intra-op threads (0 = libtorch's default).
+    /// libtorch intra-op threads (0 = libtorch's default); a negative count is refused.
     #[arg(long, default_value_t = 0)]
-    pub threads: i32,
+    pub threads: u16,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Also write, for scripts/bench/generate_hf.py: `hf/` (the GPT-2 as a transformers
@@ -76,7 +76,7 @@ pub fn run(a: GenerateBenchArgs) -> anyhow::Result<Outcome> {
         bail!("--batch must be at least 1");
     }
     if a.threads > 0 {
-        tch::set_num_threads(a.threads);
+        tch::set_num_threads(a.threads.into());
     }
     let device = aigen_model::device::open_device(&a.device)?;
     let dtype = InferDtype::parse(&a.dtype, device)?;
@@ -207,7 +207,9 @@ pub fn run(a: GenerateBenchArgs) -> anyhow::Result<Outcome> {
         "impl": "aigen",
         "schedule": a.schedule,
         "dtype": dtype.name(),
-        "batch": a.batch,
+        // The rows that could run at once: never more than the items.
+        "batch": a.batch.min(n),
+        "batch_requested": a.batch,
         "threads": tch::get_num_threads(),
         "device": a.device,
         "weights": if random { format!("random ({})", a.random_weights.as_deref().unwrap_or("")) } else { a.model.display().to_string() },

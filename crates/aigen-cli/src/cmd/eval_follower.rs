@@ -20,6 +20,14 @@ pub struct FollowerEvalArgs {
 pub fn run(args: FollowerEvalArgs) -> anyhow::Result<Outcome> {
     let FollowerEvalArgs { eval, follower } = args;
     let data_root = eval.data_root.clone();
+    // Checked before the caption metrics run: `aigen eval` has no `--connectivity`, so the
+    // graphs can only come from the data root.
+    if follower.is_some() && data_root.is_none() {
+        anyhow::bail!(
+            "--follower walks the reference paths on the Matterport3D graphs: give --data-root \
+             <dir> (or set AIGEN_DATA), laid out like ../shared/data"
+        );
+    }
     super::eval::run_with(eval, |eval, set| match &follower {
         Some(dir) => Ok(Some(serde_json::to_value(follower_score(
             eval,

@@ -261,7 +261,11 @@ fn walk(args: RunArgs) -> anyhow::Result<Outcome> {
         Some(p) => Some(aigen_data::features::open_store(p, &Default::default())?),
         None => None,
     };
-    let generated = args.input.extension().is_some_and(|e| e == "jsonl");
+    // Generated instructions (JSON lines) or an annotation file, told apart by content.
+    let generated = matches!(
+        aigen_data::json::json_shape(&args.input)?,
+        aigen_data::json::JsonShape::Lines(_)
+    );
     let episodes = if generated {
         Vec::new()
     } else {

@@ -108,13 +108,33 @@ pub struct MergeArgs {
     pub out: PathBuf,
 }
 
-/// Trajectories of an annotation file (full paths needed) or of a JSON-lines file.
+/// Trajectories of an annotation file (full paths needed) or of a JSON-lines file, told apart
+/// by their content.
 pub(crate) fn load_trajectories(
     path: &Path,
     objects: Option<&ObjectTable>,
 ) -> anyhow::Result<Vec<Trajectory>> {
-    if path.extension().is_some_and(|e| e == "jsonl") {
-        return Ok(load_trajectories_jsonl(path)?);
+    if let aigen_data::json::JsonShape::Lines(_) = aigen_data::json::json_shape(path)? {
+        let trajectories = load_trajectories_jsonl(path)?;
+        // An `objid` the table does not list at the goal: the file and the table disagree.
+        if let Some(objects) = objects {
+            for t in &trajectories {
+                let (Some(objid), Some(goal)) = (&t.objid, t.path.last()) else {
+                    continue;
+                };
+                if objects.object_name(&t.scan, goal, objid).is_none() {
+                    bail!(
+                        "{}: record {}: field `objid`: no object `{objid}` at the path's last \
+                         viewpoint `{}` of scan `{}` in the object table",
+                        path.display(),
+                        t.id,
+                        goal.0,
+                        t.scan.0
+                    );
+                }
+            }
+        }
+        return Ok(trajectories);
     }
     let obj2vps = objects.map(|o| o.object_viewpoints());
     let mut out = Vec::new();

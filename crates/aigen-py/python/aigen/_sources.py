@@ -9,6 +9,12 @@ from pathlib import Path
 def source(value, name):
     """A file path as ``(path, None)``; any other JSON-able object as ``(name, json_text)``, so
     the Rust side parses both with the same code (dict order kept, as in a file)."""
+    if isinstance(value, str) and value.lstrip()[:1] in ("[", "{") and not os.path.exists(value):
+        # A str is a path; JSON text passed by mistake is said so, not echoed in an OSError.
+        raise ValueError(
+            f"{name}: a str is read as a file path, and this one is JSON text ({len(value)} "
+            f"characters, starting {value[:30]!r}): pass the parsed object (json.loads) instead"
+        )
     if isinstance(value, (str, os.PathLike)):
         return (os.fspath(value), None)
     try:

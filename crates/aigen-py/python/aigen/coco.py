@@ -8,7 +8,9 @@ floats, corpus and per item. Migrating is changing the imports::
 
 Input that pycocoevalcap asserts on (different ids in ``gts`` and ``res``, references that are
 not a non-empty list, a candidate list that is not one string) raises ``ValueError`` naming the
-id; a caption that is not a string names the id and the field.
+id; a caption that is not a string names the id and the field. Empty ``gts`` and ``res``, where
+pycocoevalcap returns ``nan`` (CIDEr) or ``(0.0, [])`` (METEOR), raise ``ValueError`` "nothing to
+score", as ``aigen.evaluate({}, {})`` does.
 """
 
 import json
@@ -41,6 +43,7 @@ class Bleu:
     def compute_score(self, gts, res, verbose=1):
         """``(corpus[n], per_item[n][len(gts)])``, Python floats; ``verbose`` prints the corpus
         statistics as the toolkit does."""
+        _nonempty(gts, res, "Bleu")
         corpus, per_item, (testlen, reflen, guess, correct) = _native.bleu_scores(gts, res)
         n = self._n
         if verbose > 0:
@@ -72,6 +75,7 @@ class Meteor:
     def compute_score(self, gts, res):
         """``(corpus, per_item)``: the jar's corpus score (from summed statistics, not the mean)
         and a list of per-item scores."""
+        _nonempty(gts, res, "Meteor")
         return self._scorer.score(gts, res)
 
     def method(self):
@@ -86,6 +90,7 @@ class Rouge:
 
     def compute_score(self, gts, res):
         """``(numpy.float64 mean, numpy array of per-item scores)``."""
+        _nonempty(gts, res, "Rouge")
         return _mean_and_array(_native.rouge_l_scores(gts, res))
 
     def method(self):
@@ -104,6 +109,7 @@ class Cider:
 
     def compute_score(self, gts, res):
         """``(numpy.float64 mean, numpy array of per-item scores)``."""
+        _nonempty(gts, res, "Cider")
         return _mean_and_array(_native.cider_d_scores(gts, res))
 
     def method(self):
@@ -127,6 +133,7 @@ class Spice:
     def compute_score(self, gts, res):
         """``(numpy.float64 mean of All.f, [per-id dict of category -> {pr, re, f, ...}])``,
         ids in sorted order, as the toolkit returns them."""
+        _nonempty(gts, res, "Spice")
         sets = _native.spice_scores(self._jar, gts, res)
         by_id = {k: json.loads(s) for k, s in zip(gts, sets)}
         ids = sorted(gts.keys())
@@ -139,6 +146,12 @@ class Spice:
 
     def method(self):
         return "SPICE"
+
+
+def _nonempty(gts, res, scorer):
+    # Both empty: a mean over nothing. Other shapes are the native side's to name.
+    if isinstance(gts, dict) and isinstance(res, dict) and not gts and not res:
+        raise ValueError(f"{scorer}.compute_score: nothing to score: gts and res are empty")
 
 
 def _mean_and_array(per_item):

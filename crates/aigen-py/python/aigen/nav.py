@@ -21,10 +21,11 @@ def evaluate(split_file, predictions, data_root=None, *, connectivity=None, bbox
     (default ``<data_root>/REVERIE/BBoxes.json``); ``data_root`` defaults to ``AIGEN_DATA``.
     Every instruction of the split needs exactly one trajectory; a teleport, an unknown or a
     missing id is a ``ValueError`` naming the item."""
+    predictions = _sources.source(predictions, "<predictions>")
     connectivity, bboxes = _sources.data_dirs(data_root, connectivity, bboxes)
     report = _native.nav_evaluate(
         os.fspath(split_file),
-        _sources.source(predictions, "<predictions>"),
+        predictions,
         connectivity,
         bboxes,
         bool(per_item),

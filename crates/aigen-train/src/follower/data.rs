@@ -164,11 +164,7 @@ pub fn items_from_generated(
         }
         let (line_no, value) = item?;
         let rec = Record::new(path, format!("line {line_no}"), &value)?;
-        let id = match rec.opt("id").or_else(|| rec.opt("instr_id")) {
-            Some(Value::String(s)) => s.clone(),
-            Some(Value::Number(n)) => n.to_string(),
-            _ => return Err(rec.err("id", "missing (`id` or `instr_id`)").into()),
-        };
+        let id = rec.item_id()?;
         let record = format!("{id} (line {line_no})");
         let rec = Record {
             id: record.clone(),
@@ -203,12 +199,29 @@ pub fn items_from_generated(
                     .into())
             }
         };
+        // A target the follower cannot see at the goal would silently lose the item's
+        // grounding term: the file and the object table disagree.
+        if let (Some(t), Some(g), true) = (&target, goal, env.with_objects) {
+            let s = env.scan(&scan, &context)?;
+            if !s.viewpoints[g].objects.iter().any(|o| &o.obj_id == t) {
+                return Err(rec
+                    .err(
+                        "objid",
+                        format!(
+                            "no object `{t}` is visible at the path's last viewpoint `{}` of scan \
+                             `{scan}` in the object table",
+                            vps[vps.len() - 1].0
+                        ),
+                    )
+                    .into());
+            }
+        }
         let text = rec.str("instruction")?;
         out.push(FollowItem {
             instr_id: id,
             scan,
             start,
-            heading: rec.opt_f64("heading")?.unwrap_or(0.0),
+            heading: rec.opt_heading("heading")?.unwrap_or(0.0),
             goal,
             target,
             tokens: tokenize(tokenizer, text, max_tokens, path, &record, "instruction")?,

@@ -64,6 +64,8 @@ pub struct NavEnv {
     pub features: Option<Box<dyn FeatureStore>>,
     /// The words of every object name, for matching instructions against what is seen.
     pub words: Words,
+    /// Whether an object table was given (else every viewpoint lists no objects).
+    pub with_objects: bool,
 }
 
 /// Object-name words by id. Words are lower-cased alphanumeric runs with a plural `s`
@@ -238,6 +240,7 @@ impl NavEnv {
             scans,
             features,
             words,
+            with_objects: objects.is_some(),
         })
     }
 

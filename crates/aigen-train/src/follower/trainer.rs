@@ -287,15 +287,29 @@ pub fn load_data(
             true,
         )?);
     }
-    let mut generated = Vec::new();
+    let mut generated: Vec<FollowItem> = Vec::new();
+    // Ids are unique within a file (checked there) and across files: the same file given
+    // twice, or two files of one job, would weight their items twice.
+    let mut first_file: std::collections::HashMap<String, &std::path::Path> = Default::default();
     for a in &config.data.augment {
-        generated.extend(items_from_generated(
-            a,
-            config.data.augment_limit,
-            &env,
-            &tokenizer,
-            max_tokens,
-        )?);
+        let items =
+            items_from_generated(a, config.data.augment_limit, &env, &tokenizer, max_tokens)?;
+        for it in &items {
+            if let Some(other) = first_file.insert(it.instr_id.clone(), a) {
+                return Err(TrainError::Dataset(format!(
+                    "{}: record {}: field `id`: duplicate id across --augment files (also in {}{})",
+                    a.display(),
+                    it.instr_id,
+                    other.display(),
+                    if other == a.as_path() {
+                        ", given twice"
+                    } else {
+                        ""
+                    }
+                )));
+            }
+        }
+        generated.extend(items);
     }
     if human.is_empty() && config.data.augment_ratio < 1.0 {
         return Err(TrainError::Dataset("no human training instructions".into()));
@@ -700,36 +714,40 @@ impl FollowerTrainer {
     /// Writes `<run>/<name>/`: a model directory for `aigen follower run` and `aigen eval`.
     pub fn save_model(&self, name: &str) -> Result<PathBuf> {
         let tmp = self.run.root.join(format!("{name}.tmp"));
-        if tmp.exists() {
-            std::fs::remove_dir_all(&tmp).map_err(TrainError::io(&tmp))?;
-        }
-        FollowerModelDir::save(
+        self.run.stage(
             &tmp,
-            &self.follower,
-            &self.data.tokenizer,
-            &self.data.task,
-            &self.state.config_toml,
-            self.state.step,
-        )?;
-        self.run.publish_model(&tmp, name)
+            |tmp| {
+                FollowerModelDir::save(
+                    tmp,
+                    &self.follower,
+                    &self.data.tokenizer,
+                    &self.data.task,
+                    &self.state.config_toml,
+                    self.state.step,
+                )
+            },
+            |tmp| self.run.publish_model(tmp, name),
+        )
     }
 
     pub fn save_checkpoint(&mut self) -> Result<()> {
         self.state.adam_step = self.opt.step;
         let name = format!("follower-{:08}", self.state.step);
         let tmp = self.run.checkpoints().join(format!("{name}.tmp"));
-        if tmp.exists() {
-            std::fs::remove_dir_all(&tmp).map_err(TrainError::io(&tmp))?;
-        }
-        std::fs::create_dir_all(&tmp).map_err(TrainError::io(&tmp))?;
-        weights::save(
-            &tmp.join("follower.safetensors"),
-            &weights::named_vars(&self.follower.vs),
+        self.run.stage(
+            &tmp,
+            |tmp| {
+                weights::save(
+                    &tmp.join("follower.safetensors"),
+                    &weights::named_vars(&self.follower.vs),
+                )?;
+                weights::save(&tmp.join("adam.safetensors"), &self.opt.state())?;
+                let state = serde_json::to_string_pretty(&self.state).expect("state serialises");
+                aigen_data::json::write_atomic(&tmp.join("state.json"), state.as_bytes())?;
+                Ok(())
+            },
+            |tmp| self.run.publish_checkpoint(tmp, &name, 2),
         )?;
-        weights::save(&tmp.join("adam.safetensors"), &self.opt.state())?;
-        let state = serde_json::to_string_pretty(&self.state).expect("state serialises");
-        aigen_data::json::write_atomic(&tmp.join("state.json"), state.as_bytes())?;
-        self.run.publish_checkpoint(&tmp, &name, 2)?;
         Ok(())
     }
 

@@ -116,23 +116,27 @@ impl InitModel {
                 )));
             }
         }
+        // The prompt is rebuilt from this configuration, so the model's own must be known: a
+        // directory without it could hold a model of the other setting (benchmark vs known goal).
         let trained = dir.join("train_config.toml");
-        if trained.is_file() {
-            let theirs = TrainConfig::from_toml_file(&trained)?;
-            // Sizes are compared with the generator's own config in `start_from`.
-            let checks = [
-                ("data.dataset", theirs.data.dataset == config.data.dataset),
-                ("prefix", theirs.prefix == config.prefix),
-                ("tokenizer", theirs.tokenizer == config.tokenizer),
-            ];
-            for (key, same) in checks {
-                if !same {
-                    return Err(bad(format!(
-                        "the model was trained with another `{key}` than this configuration's (see {})",
-                        trained.display()
-                    )));
-                }
-            }
+        if !trained.is_file() {
+            return Err(bad(format!(
+                "{} is missing: it records the dataset, prompt and tokenizer settings the weights                  were trained with, which this run must share (aigen generate refuses such a                  directory too)",
+                trained.display()
+            )));
+        }
+        let theirs = TrainConfig::from_toml_file(&trained)?;
+        // Sizes are compared with the generator's own config in `start_from`.
+        let differences = [
+            section_difference("data.dataset", &theirs.data.dataset, &config.data.dataset),
+            section_difference("prefix", &theirs.prefix, &config.prefix),
+            section_difference("tokenizer", &theirs.tokenizer, &config.tokenizer),
+        ];
+        if let Some((key, was, now)) = differences.into_iter().flatten().next() {
+            return Err(bad(format!(
+                "the model was trained with `{key}` = {was} ({}), this configuration has {now}",
+                trained.display()
+            )));
         }
         Ok(Some(InitModel { dir: dir.clone() }))
     }
@@ -144,29 +148,68 @@ impl InitModel {
     }
 }
 
+/// The first key under `name` whose value differs between two settings, with both values as
+/// TOML (`(absent)` where one has no such key).
+fn section_difference<T: serde::Serialize>(
+    name: &str,
+    theirs: &T,
+    ours: &T,
+) -> Option<(String, String, String)> {
+    let wrap = |v: &T| -> String {
+        let mut table = toml::Table::new();
+        let mut at = &mut table;
+        let parts: Vec<&str> = name.split('.').collect();
+        for p in &parts[..parts.len() - 1] {
+            at = at
+                .entry(p.to_string())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+                .as_table_mut()
+                .expect("a table was just inserted");
+        }
+        let value = toml::Value::try_from(v).expect("settings serialise to TOML");
+        at.insert(parts[parts.len() - 1].to_string(), value);
+        toml::to_string(&table).expect("a TOML table serialises")
+    };
+    crate::config::first_difference(&wrap(theirs), &wrap(ours))
+}
+
 impl Trainer {
     /// A fresh run with `adversarial.init_from`: the model's generator weights, the stage set
     /// to adversarial with fresh optimisers.
     pub(super) fn start_from(&mut self, init: &InitModel) -> Result<()> {
         let loaded = model_dir::load_generator(&init.dir, self.device)?;
         let (ours, theirs) = (&self.generator.config, &loaded.config);
-        for (field, same) in [
-            ("vocab_size", ours.gpt2.vocab_size == theirs.gpt2.vocab_size),
-            ("n_layer", ours.gpt2.n_layer == theirs.gpt2.n_layer),
-            ("n_embd", ours.gpt2.n_embd == theirs.gpt2.n_embd),
-            ("n_head", ours.gpt2.n_head == theirs.gpt2.n_head),
+        // (field, same, the model's value, this configuration's), Debug text for the message.
+        fn field<T: PartialEq + std::fmt::Debug>(
+            name: &'static str,
+            theirs: &T,
+            ours: &T,
+        ) -> (&'static str, bool, String, String) {
             (
+                name,
+                theirs == ours,
+                format!("{theirs:?}"),
+                format!("{ours:?}"),
+            )
+        }
+        for (field, same, was, now) in [
+            field("vocab_size", &theirs.gpt2.vocab_size, &ours.gpt2.vocab_size),
+            field("n_layer", &theirs.gpt2.n_layer, &ours.gpt2.n_layer),
+            field("n_embd", &theirs.gpt2.n_embd, &ours.gpt2.n_embd),
+            field("n_head", &theirs.gpt2.n_head, &ours.gpt2.n_head),
+            field(
                 "n_positions",
-                ours.gpt2.n_positions == theirs.gpt2.n_positions,
+                &theirs.gpt2.n_positions,
+                &ours.gpt2.n_positions,
             ),
-            ("prefix", ours.prefix == theirs.prefix),
-            ("eos_token_id", ours.eos_token_id == theirs.eos_token_id),
+            field("prefix", &theirs.prefix, &ours.prefix),
+            field("eos_token_id", &theirs.eos_token_id, &ours.eos_token_id),
         ] {
             if !same {
                 return Err(TrainError::Config {
                     path: init.dir.join(model_dir::GENERATOR_CONFIG),
                     key: "adversarial.init_from".into(),
-                    message: format!("the model's `{field}` differs from this configuration's"),
+                    message: format!("the model's `{field}` is {was}, this configuration's {now}"),
                 });
             }
         }
@@ -220,19 +263,25 @@ impl Trainer {
     /// Writes `<run>/<name>/`: the generator (with tokenizer and config) and `discriminator/`.
     pub fn save_model(&self, name: &str) -> Result<PathBuf> {
         let tmp = self.run.root.join(format!("{name}.tmp"));
-        if tmp.exists() {
-            std::fs::remove_dir_all(&tmp).map_err(TrainError::io(&tmp))?;
-        }
-        model_dir::save_generator(&self.generator, &tmp)?;
-        model_dir::save_discriminator(&self.discriminator, &tmp.join("discriminator"))?;
-        self.data.tokenizer.save(&tmp.join(model_dir::TOKENIZER))?;
-        aigen_data::json::write_atomic(
-            &tmp.join("train_config.toml"),
-            self.state.config_toml.as_bytes(),
-        )?;
-        let meta = json!({ "global_step": self.state.global_step, "stage": self.state.stage, "best_cider": self.state.best_cider });
-        aigen_data::json::write_atomic(&tmp.join("aigen_run.json"), meta.to_string().as_bytes())?;
-        self.run.publish_model(&tmp, name)
+        self.run.stage(
+            &tmp,
+            |tmp| {
+                model_dir::save_generator(&self.generator, tmp)?;
+                model_dir::save_discriminator(&self.discriminator, &tmp.join("discriminator"))?;
+                self.data.tokenizer.save(&tmp.join(model_dir::TOKENIZER))?;
+                aigen_data::json::write_atomic(
+                    &tmp.join("train_config.toml"),
+                    self.state.config_toml.as_bytes(),
+                )?;
+                let meta = json!({ "global_step": self.state.global_step, "stage": self.state.stage, "best_cider": self.state.best_cider });
+                aigen_data::json::write_atomic(
+                    &tmp.join("aigen_run.json"),
+                    meta.to_string().as_bytes(),
+                )?;
+                Ok(())
+            },
+            |tmp| self.run.publish_model(tmp, name),
+        )
     }
 
     /// Writes a complete checkpoint (weights, Adam moments, counters, config).
@@ -241,33 +290,35 @@ impl Trainer {
         self.state.adam_d_step = self.opt_d.step;
         let name = format!("{}-{:08}", self.state.stage.name(), self.state.step);
         let tmp = self.run.checkpoints().join(format!("{name}.tmp"));
-        if tmp.exists() {
-            std::fs::remove_dir_all(&tmp).map_err(TrainError::io(&tmp))?;
-        }
-        std::fs::create_dir_all(&tmp).map_err(TrainError::io(&tmp))?;
-        weights::save(
-            &tmp.join("generator.safetensors"),
-            &weights::named_vars(&self.generator.vs),
+        self.run.stage(
+            &tmp,
+            |tmp| {
+                weights::save(
+                    &tmp.join("generator.safetensors"),
+                    &weights::named_vars(&self.generator.vs),
+                )?;
+                weights::save(
+                    &tmp.join("discriminator.safetensors"),
+                    &weights::named_vars(&self.discriminator.vs),
+                )?;
+                weights::save(&tmp.join("adam_generator.safetensors"), &self.opt_g.state())?;
+                weights::save(
+                    &tmp.join("adam_discriminator.safetensors"),
+                    &self.opt_d.state(),
+                )?;
+                let state = serde_json::to_string_pretty(&self.state).expect("state serialises");
+                aigen_data::json::write_atomic(&tmp.join("state.json"), state.as_bytes())?;
+                let mut files = std::collections::BTreeMap::new();
+                for file in CHECKPOINT_FILES {
+                    files.insert(file.to_string(), sha256_file(&tmp.join(file))?);
+                }
+                let manifest = serde_json::to_string_pretty(&Manifest { sha256: files })
+                    .expect("manifests serialise");
+                aigen_data::json::write_atomic(&tmp.join(MANIFEST), manifest.as_bytes())?;
+                Ok(())
+            },
+            |tmp| self.run.publish_checkpoint(tmp, &name, 2),
         )?;
-        weights::save(
-            &tmp.join("discriminator.safetensors"),
-            &weights::named_vars(&self.discriminator.vs),
-        )?;
-        weights::save(&tmp.join("adam_generator.safetensors"), &self.opt_g.state())?;
-        weights::save(
-            &tmp.join("adam_discriminator.safetensors"),
-            &self.opt_d.state(),
-        )?;
-        let state = serde_json::to_string_pretty(&self.state).expect("state serialises");
-        aigen_data::json::write_atomic(&tmp.join("state.json"), state.as_bytes())?;
-        let mut files = std::collections::BTreeMap::new();
-        for file in CHECKPOINT_FILES {
-            files.insert(file.to_string(), sha256_file(&tmp.join(file))?);
-        }
-        let manifest =
-            serde_json::to_string_pretty(&Manifest { sha256: files }).expect("manifests serialise");
-        aigen_data::json::write_atomic(&tmp.join(MANIFEST), manifest.as_bytes())?;
-        self.run.publish_checkpoint(&tmp, &name, 2)?;
         Ok(())
     }
 
