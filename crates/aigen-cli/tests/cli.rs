@@ -1447,6 +1447,11 @@ fn follower_trains_walks_and_scores_instructions_on_the_demo_world() {
             )
         })
         .collect();
+    // One generated instruction far longer than the follower's positions: that walk goes on
+    // with its first tokens (said on stderr), the others are not stopped by it.
+    let mut gen = gen;
+    let first = gen.keys().next().unwrap().clone();
+    gen.insert(first, "walk ahead and turn left ".repeat(400).into());
     let gen_file = dir.path().join("gen.json");
     std::fs::write(&gen_file, serde_json::Value::Object(gen).to_string()).unwrap();
     let report = dir.path().join("eval.json");
@@ -1466,6 +1471,11 @@ fn follower_trains_walks_and_scores_instructions_on_the_demo_world() {
         report.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("were cut"),
+        "{}",
+        text(&out.stderr)
+    );
     assert!(
         text(&out.stdout).contains("navigation-grounded score"),
         "{}",
@@ -1935,4 +1945,45 @@ fn a_failed_write_is_named_once_and_leaves_no_temporary() {
             }
         }
     }
+}
+
+/// Flags complete a `--config` file before it is validated, and an error about a flag's value
+/// is not blamed on the file alone.
+#[cfg(feature = "model")]
+#[test]
+fn follower_flags_complete_the_config_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("f.toml");
+    std::fs::write(&cfg, "preset = \"demo\"\n[data]\naugment_ratio = 0.5\n").unwrap();
+    let gen = dir.path().join("missing-gen.jsonl");
+    let run = dir.path().join("run");
+    let train = |extra: &[&str]| {
+        let mut a = vec![
+            "follower",
+            "train",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            run.to_str().unwrap(),
+        ];
+        a.extend(extra);
+        aigen(&a)
+    };
+    // The ratio in the file and the files from the flag: past validation, to the file itself.
+    let o = train(&["--augment", gen.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = text(&o.stderr);
+    assert!(
+        e.contains("missing-gen.jsonl") && !e.contains("never be drawn"),
+        "{e}"
+    );
+    assert!(!run.exists(), "a refused start left the run directory");
+    // A bad value from a flag names the flags as its origin.
+    let o = train(&["--augment", gen.to_str().unwrap(), "--augment-ratio", "2"]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = text(&o.stderr);
+    assert!(
+        e.contains("with the command-line flags") && e.contains("augment_ratio"),
+        "{e}"
+    );
 }

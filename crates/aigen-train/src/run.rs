@@ -12,21 +12,71 @@
 //! the new version.
 
 use crate::error::{Result, TrainError};
+use aigen_data::digest::{sha256_file, short};
 use aigen_data::json::write_atomic;
 use serde_json::Value;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+
+const MANIFEST: &str = "manifest.json";
+
+/// `manifest.json`: the SHA-256 of every checkpoint file, written last, checked on `--resume`.
+#[derive(serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Manifest {
+    sha256: std::collections::BTreeMap<String, String>,
+}
+
+/// Writes `<dir>/manifest.json` over `files` (each already complete in `dir`).
+pub fn write_manifest(dir: &Path, files: &[&str]) -> Result<()> {
+    let mut sha256 = std::collections::BTreeMap::new();
+    for file in files {
+        sha256.insert(file.to_string(), sha256_file(&dir.join(file))?);
+    }
+    let text = serde_json::to_string_pretty(&Manifest { sha256 }).expect("manifests serialise");
+    Ok(write_atomic(&dir.join(MANIFEST), text.as_bytes())?)
+}
+
+/// Checks a checkpoint's `files` against its manifest, naming the damaged file; a checkpoint
+/// written before manifests existed is loaded with a warning (it has nothing to check against).
+pub fn verify_manifest(dir: &Path, files: &[&str]) -> Result<()> {
+    let path = dir.join(MANIFEST);
+    if !path.exists() {
+        tracing::warn!(
+            "{}: no {MANIFEST} (written by an older aigen): its files cannot be checked",
+            dir.display()
+        );
+        return Ok(());
+    }
+    let bad = |message: String| TrainError::Checkpoint {
+        path: dir.to_owned(),
+        message,
+    };
+    let manifest: Manifest = serde_json::from_value(aigen_data::json::read_json(&path)?)
+        .map_err(|e| bad(format!("{MANIFEST}: {e}")))?;
+    for file in files {
+        let recorded = manifest
+            .sha256
+            .get(*file)
+            .ok_or_else(|| bad(format!("{MANIFEST} has no entry for {file}")))?;
+        let now = sha256_file(&dir.join(file))?;
+        if &now != recorded {
+            return Err(bad(format!(
+                "{file} is damaged (SHA-256 {} recorded, {} now): resume from another \
+                 checkpoint (point checkpoints/latest.json at it) or start over",
+                short(recorded),
+                short(&now)
+            )));
+        }
+    }
+    Ok(())
+}
 
 pub struct RunDir {
     pub root: PathBuf,
 }
 
 impl RunDir {
-    /// Creates the directory (and `checkpoints/`).
-    pub fn new(root: &Path) -> Result<RunDir> {
-        RunDir::at(root).create()
-    }
-
     /// The run directory at `root`, without creating anything (to look for checkpoints first).
     pub fn at(root: &Path) -> RunDir {
         RunDir {
@@ -34,6 +84,7 @@ impl RunDir {
         }
     }
 
+    /// Creates the directory (and `checkpoints/`), once everything that can be refused has been.
     pub fn create(self) -> Result<RunDir> {
         std::fs::create_dir_all(self.checkpoints()).map_err(TrainError::io(&self.root))?;
         Ok(self)
@@ -140,6 +191,16 @@ impl RunDir {
             .map_err(TrainError::io(&path))?;
         writeln!(f, "{record}").map_err(TrainError::io(&path))?;
         Ok(())
+    }
+
+    /// Starts `log.jsonl` anew for a run with no checkpoint: lines a killed start left behind
+    /// (before its first checkpoint) would otherwise be logged twice by the rerun.
+    pub fn start_log(&self) -> Result<()> {
+        let path = self.root.join("log.jsonl");
+        match std::fs::remove_file(&path) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(TrainError::io(&path)(e)),
+            _ => Ok(()),
+        }
     }
 
     /// Drops log lines past `stage`/`step` (written after the checkpoint a resumed run starts

@@ -132,6 +132,73 @@ fn follower_resume_is_bit_exact() {
         FollowerTrainer::new(demo(cfg), b.path(), false),
         Err(TrainError::Checkpoint { .. })
     ));
+
+    // A damaged checkpoint is refused naming the file: one flipped byte of the weights or the
+    // moments, or a hand-edited step in state.json (which would move the best SPL).
+    let c = tempfile::tempdir().unwrap();
+    FollowerTrainer::new(demo(cfg), c.path(), false)
+        .unwrap()
+        .run(&mut SilentFollower, Some(17))
+        .unwrap();
+    let latest: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(c.path().join("checkpoints/latest.json")).unwrap(),
+    )
+    .unwrap();
+    let ckpt = c
+        .path()
+        .join("checkpoints")
+        .join(latest["dir"].as_str().unwrap());
+    for file in ["follower.safetensors", "adam.safetensors", "state.json"] {
+        let p = ckpt.join(file);
+        let good = std::fs::read(&p).unwrap();
+        let mut bad = good.clone();
+        if file == "state.json" {
+            let mut state: serde_json::Value = serde_json::from_slice(&good).unwrap();
+            state["step"] = (state["step"].as_u64().unwrap() - 1).into();
+            bad = serde_json::to_vec_pretty(&state).unwrap();
+        } else {
+            let i = bad.len() - 3;
+            bad[i] ^= 0x10;
+        }
+        std::fs::write(&p, &bad).unwrap();
+        let err = FollowerTrainer::new(demo(cfg), c.path(), true)
+            .err()
+            .expect("a damaged checkpoint is refused")
+            .to_string();
+        assert!(
+            err.contains(file) && err.contains("damaged"),
+            "{file}: {err}"
+        );
+        std::fs::write(&p, &good).unwrap();
+    }
+    FollowerTrainer::new(demo(cfg), c.path(), true).unwrap();
+
+    // A start killed before its first checkpoint leaves log lines; the rerun starts the log
+    // anew instead of logging those steps twice.
+    let e = tempfile::tempdir().unwrap();
+    std::fs::write(
+        e.path().join("log.jsonl"),
+        "{\"order\": 10, \"stage\": \"teacher\"}\n",
+    )
+    .unwrap();
+    FollowerTrainer::new(demo(cfg), e.path(), false)
+        .unwrap()
+        .run(&mut SilentFollower, None)
+        .unwrap();
+    assert_eq!(
+        strip(e.path()),
+        la,
+        "the rerun's log is an uninterrupted run's"
+    );
+
+    // A refused start leaves nothing on disk.
+    let d = tempfile::tempdir().unwrap();
+    let fresh = d.path().join("run");
+    let bad = demo(&format!(
+        "{cfg}[data]\naugment = [\"/nonexistent/gen.jsonl\"]\naugment_ratio = 0.5\n"
+    ));
+    assert!(FollowerTrainer::new(bad, &fresh, false).is_err());
+    assert!(!fresh.exists(), "a refused start left {}", fresh.display());
 }
 
 #[test]

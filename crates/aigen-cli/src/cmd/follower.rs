@@ -62,7 +62,9 @@ pub struct TrainArgs {
 impl TrainArgs {
     fn resolve(&self) -> anyhow::Result<FollowerTrainConfig> {
         let mut c = match (&self.config, &self.preset) {
-            (Some(path), _) => FollowerTrainConfig::from_toml_file(path)?,
+            // Validated once the flags have completed it: `--augment` may supply what the
+            // file's `augment_ratio` needs.
+            (Some(path), _) => FollowerTrainConfig::from_toml_file_unvalidated(path)?,
             (None, Some(name)) => FollowerTrainConfig::preset(name).with_context(|| {
                 format!(
                     "unknown preset `{name}` (one of {})",
@@ -97,10 +99,20 @@ impl TrainArgs {
         if let Some(t) = self.threads {
             c.threads = t;
         }
-        let origin = self
-            .config
-            .clone()
-            .unwrap_or_else(|| PathBuf::from("<command line>"));
+        let flags = self.dataset.is_some()
+            || self.seed.is_some()
+            || !self.augment.is_empty()
+            || self.augment_ratio.is_some()
+            || self.augment_limit.is_some()
+            || self.threads.is_some();
+        // An error is blamed on what set the key: the file, the flags, or both together.
+        let origin = match (&self.config, flags) {
+            (Some(file), false) => file.clone(),
+            (Some(file), true) => {
+                PathBuf::from(format!("{} with the command-line flags", file.display()))
+            }
+            (None, _) => PathBuf::from("<command line>"),
+        };
         c.validate(&origin)?;
         Ok(c)
     }
@@ -239,8 +251,9 @@ pub struct RunArgs {
     /// Image features, for a follower trained with them.
     #[arg(long)]
     features: Option<PathBuf>,
-    #[arg(long, default_value_t = 128)]
-    batch_size: usize,
+    /// Instructions walked at once (at least 1).
+    #[arg(long, default_value_t = 128, value_parser = clap::value_parser!(u64).range(1..))]
+    batch_size: u64,
     /// `cpu` or `cuda:N`.
     #[arg(long, default_value = "cpu")]
     device: String,
@@ -277,23 +290,18 @@ fn walk(args: RunArgs) -> anyhow::Result<Outcome> {
         episodes.iter().map(|e| e.scan.0.clone()).collect()
     };
     let env = model.env(&connectivity, &scans, objects.as_ref(), features)?;
+    // Walking, an over-long instruction is cut (and counted), not a stop for the whole file.
+    let limit = aigen_train::follower::data::TokenLimit::Cut(model.max_tokens());
     let items = if generated {
-        items_from_generated(&args.input, 0, &env, &model.tokenizer, model.max_tokens())?
+        items_from_generated(&args.input, 0, &env, &model.tokenizer, limit)?
     } else {
-        items_from_episodes(
-            &args.input,
-            &episodes,
-            &env,
-            &model.tokenizer,
-            model.max_tokens(),
-            false,
-        )?
+        items_from_episodes(&args.input, &episodes, &env, &model.tokenizer, limit, false)?
     };
     let paths = predict(
         &model.follower,
         &env,
         &items,
-        args.batch_size,
+        args.batch_size as usize,
         model.task.grounding,
     )?;
     let text = serde_json::to_string(&predictions_json(&paths, model.task.grounding))?;

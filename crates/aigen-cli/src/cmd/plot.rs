@@ -148,8 +148,14 @@ const GROUPS: &[Group] = &[
         &[
             (
                 "follower losses",
-                &[("nav_loss", "navigation"), ("ground_loss", "grounding")],
+                &[
+                    ("loss", "total"),
+                    ("nav_loss", "navigation"),
+                    ("ground_loss", "grounding"),
+                ],
             ),
+            ("follower learning rate", &[("lr", "lr")]),
+            ("follower gradient norm", &[("grad_norm", "grad norm")]),
             (
                 "decisions equal to the teacher's",
                 &[("accuracy", "accuracy")],
@@ -262,6 +268,9 @@ fn figures(log: &RunLog) -> Vec<(&'static str, Vec<Panel>)> {
                     continue;
                 };
                 for (stage, pts) in &series.lines {
+                    if !belongs(stem, stage) {
+                        continue;
+                    }
                     let label = if series.lines.len() > 1 {
                         format!("{legend} ({stage})")
                     } else {
@@ -293,6 +302,17 @@ fn figures(log: &RunLog) -> Vec<(&'static str, Vec<Panel>)> {
         }
     }
     figures
+}
+
+/// Whether a line of `stage` is drawn in figure `stem`: both trainers log `loss`, `lr` and
+/// `grad_norm`, the speaker in stage `mle`, the follower in `teacher`/`student`, so each goes
+/// to its own figure (the follower's losses are not MLE losses).
+fn belongs(stem: &str, stage: &str) -> bool {
+    let follower_step = matches!(stage, "teacher" | "student");
+    match stem {
+        "follower" => !matches!(stage, "mle" | "adversarial"),
+        _ => !follower_step,
+    }
 }
 
 /// Keeps each bucket's extremes (in log order) so spikes survive on long adversarial runs.
@@ -431,6 +451,24 @@ mod tests {
         assert!(t.len() <= MAX_POINTS, "{}", t.len());
         assert!(t.contains(&(54_321.0, 50.0)));
         assert!(t.windows(2).all(|w| w[0].0 < w[1].0));
+    }
+
+    /// Both trainers log `loss`: the follower's goes to the follower figure, never under
+    /// "MLE loss", and a speaker's never to the follower figure.
+    #[test]
+    fn each_trainers_loss_is_drawn_in_its_own_figure() {
+        let follower = "{\"order\":10,\"stage\":\"teacher\",\"step\":10,\"loss\":2,\"nav_loss\":1.5,\"lr\":0.001}\n";
+        let log = parse_run_log(Path::new("log.jsonl"), follower).unwrap();
+        let figs = figures(&log);
+        assert_eq!(figs.iter().map(|f| f.0).collect::<Vec<_>>(), ["follower"]);
+        let captions: Vec<_> = figs[0].1.iter().map(|p| p.caption).collect();
+        assert_eq!(captions, ["follower losses", "follower learning rate"]);
+        let speaker = "{\"order\":10,\"stage\":\"mle\",\"step\":10,\"loss\":3,\"lr\":0.1}\n";
+        let log = parse_run_log(Path::new("log.jsonl"), speaker).unwrap();
+        assert_eq!(
+            figures(&log).iter().map(|f| f.0).collect::<Vec<_>>(),
+            ["mle"]
+        );
     }
 
     #[test]

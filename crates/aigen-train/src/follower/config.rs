@@ -271,13 +271,27 @@ impl FollowerTrainConfig {
     }
 
     pub fn from_toml_file(path: &Path) -> Result<FollowerTrainConfig> {
+        let config = Self::from_toml_file_unvalidated(path)?;
+        config.validate(path)?;
+        Ok(config)
+    }
+
+    /// Parses a file without the range checks, for a caller that completes it (command-line
+    /// flags) and then calls [`Self::validate`].
+    pub fn from_toml_file_unvalidated(path: &Path) -> Result<FollowerTrainConfig> {
         let text = std::fs::read_to_string(path).map_err(TrainError::io(path))?;
-        Self::from_toml_str(path, &text)
+        Self::parse(path, &text)
     }
 
     /// Parses `text` over its preset; unknown keys, wrong types and bad values are errors
     /// naming the key (a TOML syntax error gives its line).
     pub fn from_toml_str(path: &Path, text: &str) -> Result<FollowerTrainConfig> {
+        let config = Self::parse(path, text)?;
+        config.validate(path)?;
+        Ok(config)
+    }
+
+    fn parse(path: &Path, text: &str) -> Result<FollowerTrainConfig> {
         let cfg_err = |key: String, message: String| TrainError::Config {
             path: path.to_owned(),
             key,
@@ -307,7 +321,6 @@ impl FollowerTrainConfig {
         let config: FollowerTrainConfig =
             serde_path_to_error::deserialize(toml::Value::Table(merged))
                 .map_err(|e| cfg_err(e.path().to_string(), e.into_inner().to_string()))?;
-        config.validate(path)?;
         Ok(config)
     }
 
@@ -387,10 +400,15 @@ impl FollowerTrainConfig {
                 );
             }
         }
-        if self.model.hidden <= 0
-            || self.model.heads <= 0
-            || self.model.hidden % self.model.heads != 0
-        {
+        for (key, v) in [
+            ("model.hidden", self.model.hidden),
+            ("model.heads", self.model.heads),
+        ] {
+            if v <= 0 {
+                return bad(key, format!("{v} must be positive"));
+            }
+        }
+        if self.model.hidden % self.model.heads != 0 {
             return bad(
                 "model.hidden",
                 format!(
@@ -522,6 +540,11 @@ mod tests {
         assert_eq!(
             key("preset = \"cpu\"\n[model.encoder]\nheads = 3\n"),
             "model.encoder.hidden"
+        );
+        assert_eq!(key("preset = \"cpu\"\n[model]\nheads = 0\n"), "model.heads");
+        assert_eq!(
+            key("preset = \"cpu\"\n[model]\nhidden = -4\n"),
+            "model.hidden"
         );
         assert_eq!(key("preset = \"nope\""), "preset");
         let msg = parse("preset = \"cpu\"\n[train\n").unwrap_err().to_string();

@@ -40,30 +40,55 @@ pub fn follower_text(text: &str) -> String {
 pub fn tokenize(
     tokenizer: &TextTokenizer,
     text: &str,
-    max_tokens: usize,
+    limit: TokenLimit,
     file: &Path,
     record: &str,
     field: &str,
-) -> Result<Vec<i64>> {
-    let ids = tokenizer.encode(&follower_text(text))?;
+) -> Result<(Vec<i64>, bool)> {
+    let mut ids = tokenizer.encode(&follower_text(text))?;
     if ids.is_empty() {
         return Err(
             DataError::field(file, record, field, "the instruction tokenizes to nothing").into(),
         );
     }
-    if ids.len() > max_tokens {
-        return Err(DataError::field(
+    match limit {
+        TokenLimit::Refuse(max) if ids.len() > max => Err(DataError::field(
             file,
             record,
             field,
             format!(
-                "{} tokens exceed the encoder's {max_tokens} positions (raise model.encoder.positions)",
+                "{} tokens exceed the encoder's {max} positions (raise model.encoder.positions)",
                 ids.len()
             ),
         )
-        .into());
+        .into()),
+        TokenLimit::Cut(max) if ids.len() > max => {
+            ids.truncate(max);
+            Ok((ids, true))
+        }
+        _ => Ok((ids, false)),
     }
-    Ok(ids)
+}
+
+/// What an instruction longer than the encoder's positions does: refused when training (a
+/// model would learn from a cut text), cut to the first positions when walking (as DUET cuts
+/// its encodings to `max_instr_len`), counted and said once.
+#[derive(Clone, Copy, Debug)]
+pub enum TokenLimit {
+    Refuse(usize),
+    Cut(usize),
+}
+
+/// Says how many instructions of `file` were cut (a walk goes on with the rest of each).
+fn warn_cut(file: &Path, cut: &[String], total: usize, limit: TokenLimit) {
+    if let (Some(first), TokenLimit::Cut(max)) = (cut.first(), limit) {
+        tracing::warn!(
+            "{}: {} of {total} instructions are longer than the follower's {max} positions and \
+             were cut to their first {max} tokens (first: {first})",
+            file.display(),
+            cut.len()
+        );
+    }
 }
 
 /// Start, goal and path of a trajectory, checked against the graph (every viewpoint known,
@@ -88,10 +113,11 @@ pub fn items_from_episodes(
     episodes: &[Episode],
     env: &NavEnv,
     tokenizer: &TextTokenizer,
-    max_tokens: usize,
+    limit: TokenLimit,
     need_goal: bool,
 ) -> Result<Vec<FollowItem>> {
     let mut out = Vec::new();
+    let mut cut = Vec::new();
     for ep in episodes {
         let context = format!("{} record {}", file.display(), ep.item_id);
         if need_goal && ep.is_start_only() {
@@ -110,6 +136,17 @@ pub fn items_from_episodes(
             );
         }
         for (k, text) in ep.instructions.iter().enumerate() {
+            let (tokens, was_cut) = tokenize(
+                tokenizer,
+                text,
+                limit,
+                file,
+                &ep.item_id,
+                &format!("instructions[{k}]"),
+            )?;
+            if was_cut {
+                cut.push(ep.instr_ids[k].0.clone());
+            }
             out.push(FollowItem {
                 instr_id: ep.instr_ids[k].0.clone(),
                 scan: ep.scan.0.clone(),
@@ -117,19 +154,13 @@ pub fn items_from_episodes(
                 heading: ep.heading_rad,
                 goal,
                 target: ep.obj_id.map(|o| o.to_string()),
-                tokens: tokenize(
-                    tokenizer,
-                    text,
-                    max_tokens,
-                    file,
-                    &ep.item_id,
-                    &format!("instructions[{k}]"),
-                )?,
+                tokens,
                 words: env.words.lookup(&follower_text(text)),
                 generated: false,
             });
         }
     }
+    warn_cut(file, &cut, out.len(), limit);
     Ok(out)
 }
 
@@ -148,16 +179,18 @@ pub fn generated_scans(path: &Path, limit: usize) -> Result<BTreeSet<String>> {
 }
 
 /// Items from `aigen generate` JSON lines (`id`, `scan`, `path`, `heading`, `objid`,
-/// `instruction`); the first `limit` records when `limit > 0`.
+/// `instruction`); the first `limit` records when `limit > 0`; `tokens` says what an
+/// over-long instruction does.
 pub fn items_from_generated(
     path: &Path,
     limit: usize,
     env: &NavEnv,
     tokenizer: &TextTokenizer,
-    max_tokens: usize,
+    tokens: TokenLimit,
 ) -> Result<Vec<FollowItem>> {
     let mut out = Vec::new();
     let mut ids = BTreeSet::new();
+    let mut cut = Vec::new();
     for (n, item) in json::jsonl_values(path)?.enumerate() {
         if limit > 0 && n >= limit {
             break;
@@ -217,6 +250,11 @@ pub fn items_from_generated(
             }
         }
         let text = rec.str("instruction")?;
+        let (ids_of_text, was_cut) =
+            tokenize(tokenizer, text, tokens, path, &record, "instruction")?;
+        if was_cut {
+            cut.push(id.clone());
+        }
         out.push(FollowItem {
             instr_id: id,
             scan,
@@ -224,7 +262,7 @@ pub fn items_from_generated(
             heading: rec.opt_heading("heading")?.unwrap_or(0.0),
             goal,
             target,
-            tokens: tokenize(tokenizer, text, max_tokens, path, &record, "instruction")?,
+            tokens: ids_of_text,
             words: env.words.lookup(&follower_text(text)),
             generated: true,
         });
@@ -235,5 +273,6 @@ pub fn items_from_generated(
             path.display()
         )));
     }
+    warn_cut(path, &cut, out.len(), tokens);
     Ok(out)
 }

@@ -7,7 +7,7 @@
 //! `train_config.toml` it was trained with.
 
 use super::config::FollowerDataset;
-use super::data::{items_from_episodes, FollowItem};
+use super::data::{items_from_episodes, FollowItem, TokenLimit};
 use super::env::NavEnv;
 use super::rollout::{rollout, Policy, RolloutOptions};
 use crate::error::{Result, TrainError};
@@ -260,7 +260,7 @@ pub fn grounded_score(
             eps,
             env,
             &model.tokenizer,
-            model.max_tokens(),
+            TokenLimit::Cut(model.max_tokens()),
             true,
         )?;
         let paths = predict(

@@ -11,6 +11,7 @@
 use super::config::{FollowerDataset, FollowerEncoder, FollowerTokenizer, FollowerTrainConfig};
 use super::data::{
     follower_text, generated_scans, items_from_episodes, items_from_generated, FollowItem,
+    TokenLimit,
 };
 use super::env::NavEnv;
 use super::infer::{predict, to_predictions, FollowerModelDir, FollowerTask};
@@ -283,7 +284,7 @@ pub fn load_data(
             &s.episodes,
             &env,
             &tokenizer,
-            max_tokens,
+            TokenLimit::Refuse(max_tokens),
             true,
         )?);
     }
@@ -292,8 +293,13 @@ pub fn load_data(
     // twice, or two files of one job, would weight their items twice.
     let mut first_file: std::collections::HashMap<String, &std::path::Path> = Default::default();
     for a in &config.data.augment {
-        let items =
-            items_from_generated(a, config.data.augment_limit, &env, &tokenizer, max_tokens)?;
+        let items = items_from_generated(
+            a,
+            config.data.augment_limit,
+            &env,
+            &tokenizer,
+            TokenLimit::Refuse(max_tokens),
+        )?;
         for it in &items {
             if let Some(other) = first_file.insert(it.instr_id.clone(), a) {
                 return Err(TrainError::Dataset(format!(
@@ -319,7 +325,14 @@ pub fn load_data(
         if config.eval.limit > 0 {
             s.episodes.truncate(config.eval.limit);
         }
-        let items = items_from_episodes(&s.path, &s.episodes, &env, &tokenizer, max_tokens, true)?;
+        let items = items_from_episodes(
+            &s.path,
+            &s.episodes,
+            &env,
+            &tokenizer,
+            TokenLimit::Refuse(max_tokens),
+            true,
+        )?;
         vals.push(ValSplit {
             name: s.name,
             path: s.path,
@@ -393,6 +406,9 @@ pub struct FollowerTrainer {
     window: (Instant, u64),
 }
 
+/// The files of a follower checkpoint, each hashed in its manifest.
+const CHECKPOINT_FILES: [&str; 3] = ["follower.safetensors", "adam.safetensors", "state.json"];
+
 impl FollowerTrainer {
     /// Prepares a run in `run_dir`; with `resume`, continues from its newest checkpoint,
     /// whose configuration must equal `config` (a difference is refused naming the key).
@@ -404,7 +420,9 @@ impl FollowerTrainer {
         if config.threads > 0 {
             tch::set_num_threads(config.threads as i32);
         }
-        let run = RunDir::new(run_dir)?;
+        // Everything that can be refused is checked before the run directory is made (as the
+        // speaker's trainer does), so a refused start leaves nothing behind.
+        let run = RunDir::at(run_dir);
         let checkpoint = run.latest_checkpoint()?;
         if checkpoint.is_some() && !resume {
             return Err(TrainError::Checkpoint {
@@ -454,6 +472,7 @@ impl FollowerTrainer {
             }
             f
         };
+        let run = run.create()?;
         let opt = Adam::new(&follower.vs, 0.9, 0.999, 1e-8, config.train.weight_decay);
         let mut t = FollowerTrainer {
             state: FollowerState {
@@ -476,6 +495,7 @@ impl FollowerTrainer {
         match checkpoint {
             Some(dir) => t.load_checkpoint(&dir)?,
             None => {
+                t.run.start_log()?;
                 t.data.tokenizer.save(&tokenizer_path)?;
                 aigen_data::json::write_atomic(
                     &t.run.root.join("config.toml"),
@@ -744,7 +764,7 @@ impl FollowerTrainer {
                 weights::save(&tmp.join("adam.safetensors"), &self.opt.state())?;
                 let state = serde_json::to_string_pretty(&self.state).expect("state serialises");
                 aigen_data::json::write_atomic(&tmp.join("state.json"), state.as_bytes())?;
-                Ok(())
+                crate::run::write_manifest(tmp, &CHECKPOINT_FILES)
             },
             |tmp| self.run.publish_checkpoint(tmp, &name, 2),
         )?;
@@ -752,6 +772,7 @@ impl FollowerTrainer {
     }
 
     fn load_checkpoint(&mut self, dir: &Path) -> Result<()> {
+        crate::run::verify_manifest(dir, &CHECKPOINT_FILES)?;
         let state_path = dir.join("state.json");
         let state: FollowerState =
             serde_json::from_value(aigen_data::json::read_json(&state_path)?).map_err(|e| {

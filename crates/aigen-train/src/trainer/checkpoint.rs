@@ -6,13 +6,11 @@ use super::{Stage, Trainer};
 use crate::config::TrainConfig;
 use crate::error::{Result, TrainError};
 use crate::optim::Adam;
-use aigen_data::digest::{sha256_file, short};
 use aigen_model::discriminator::Discriminator;
 use aigen_model::generator::Generator;
 use aigen_model::model_dir;
 use aigen_model::tokenize::TextTokenizer;
 use aigen_model::weights;
-use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 
@@ -24,48 +22,10 @@ const CHECKPOINT_FILES: [&str; 5] = [
     "adam_discriminator.safetensors",
     "state.json",
 ];
-const MANIFEST: &str = "manifest.json";
 
-/// `manifest.json`: the SHA-256 of every checkpoint file, written last, checked on `--resume`.
-#[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct Manifest {
-    sha256: std::collections::BTreeMap<String, String>,
-}
-
-/// Checks a checkpoint's files against its manifest; a checkpoint written before manifests
-/// existed is loaded with a warning (it has nothing to check against).
+/// Checks a checkpoint's files against its manifest ([`crate::run::verify_manifest`]).
 pub fn verify_checkpoint(dir: &Path) -> Result<()> {
-    let path = dir.join(MANIFEST);
-    if !path.exists() {
-        tracing::warn!(
-            "{}: no {MANIFEST} (written by an older aigen): its files cannot be checked",
-            dir.display()
-        );
-        return Ok(());
-    }
-    let bad = |message: String| TrainError::Checkpoint {
-        path: dir.to_owned(),
-        message,
-    };
-    let manifest: Manifest = serde_json::from_value(aigen_data::json::read_json(&path)?)
-        .map_err(|e| bad(format!("{MANIFEST}: {e}")))?;
-    for file in CHECKPOINT_FILES {
-        let recorded = manifest
-            .sha256
-            .get(file)
-            .ok_or_else(|| bad(format!("{MANIFEST} has no entry for {file}")))?;
-        let now = sha256_file(&dir.join(file))?;
-        if &now != recorded {
-            return Err(bad(format!(
-                "{file} is damaged (SHA-256 {} recorded, {} now): resume from another \
-                 checkpoint (point checkpoints/latest.json at it) or start over",
-                short(recorded),
-                short(&now)
-            )));
-        }
-    }
-    Ok(())
+    crate::run::verify_manifest(dir, &CHECKPOINT_FILES)
 }
 
 /// Both optimisers with the betas of `stage` (the adversarial stage may set its own beta1).
@@ -308,14 +268,7 @@ impl Trainer {
                 )?;
                 let state = serde_json::to_string_pretty(&self.state).expect("state serialises");
                 aigen_data::json::write_atomic(&tmp.join("state.json"), state.as_bytes())?;
-                let mut files = std::collections::BTreeMap::new();
-                for file in CHECKPOINT_FILES {
-                    files.insert(file.to_string(), sha256_file(&tmp.join(file))?);
-                }
-                let manifest = serde_json::to_string_pretty(&Manifest { sha256: files })
-                    .expect("manifests serialise");
-                aigen_data::json::write_atomic(&tmp.join(MANIFEST), manifest.as_bytes())?;
-                Ok(())
+                crate::run::write_manifest(tmp, &CHECKPOINT_FILES)
             },
             |tmp| self.run.publish_checkpoint(tmp, &name, 2),
         )?;

@@ -330,6 +330,7 @@ impl Trainer {
         match checkpoint {
             Some(dir) => t.load_checkpoint(&dir)?,
             None => {
+                t.run.start_log()?;
                 t.data.tokenizer.save(&tokenizer_path)?;
                 aigen_data::json::write_atomic(
                     &t.run.root.join("config.toml"),
