@@ -277,16 +277,20 @@ pub fn load_data(
     let env = NavEnv::build(graphs, objects.as_ref(), &tokenizer, features)?;
     let max_tokens =
         encoder_config(config, tokenizer.vocab_size())?.max_position_embeddings as usize;
-    let mut human = Vec::new();
-    for s in &train {
-        human.extend(items_from_episodes(
+    // Human items for training and validation: an over-long one is refused, not cut.
+    let human_items = |s: &Split| {
+        items_from_episodes(
             &s.path,
             &s.episodes,
             &env,
             &tokenizer,
             TokenLimit::Refuse(max_tokens),
             true,
-        )?);
+        )
+    };
+    let mut human = Vec::new();
+    for s in &train {
+        human.extend(human_items(s)?);
     }
     let mut generated: Vec<FollowItem> = Vec::new();
     // Ids are unique within a file (checked there) and across files: the same file given
@@ -325,14 +329,7 @@ pub fn load_data(
         if config.eval.limit > 0 {
             s.episodes.truncate(config.eval.limit);
         }
-        let items = items_from_episodes(
-            &s.path,
-            &s.episodes,
-            &env,
-            &tokenizer,
-            TokenLimit::Refuse(max_tokens),
-            true,
-        )?;
+        let items = human_items(&s)?;
         vals.push(ValSplit {
             name: s.name,
             path: s.path,
