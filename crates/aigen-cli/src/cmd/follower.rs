@@ -37,8 +37,9 @@ pub struct TrainArgs {
     /// Override the dataset: demo, r2r, reverie.
     #[arg(long)]
     dataset: Option<String>,
-    /// Data root laid out like `../shared/data` (default `AIGEN_DATA`).
-    #[arg(long, env = "AIGEN_DATA")]
+    /// Data root laid out like `../shared/data`: over the file's `data.root`, which is over
+    /// `AIGEN_DATA` (as for `aigen train`).
+    #[arg(long)]
     data_root: Option<PathBuf>,
     #[arg(long)]
     seed: Option<u64>,
@@ -60,7 +61,7 @@ pub struct TrainArgs {
 }
 
 impl TrainArgs {
-    fn resolve(&self) -> anyhow::Result<FollowerTrainConfig> {
+    pub(crate) fn resolve(&self) -> anyhow::Result<FollowerTrainConfig> {
         let mut c = match (&self.config, &self.preset) {
             // Validated once the flags have completed it: `--augment` may supply what the
             // file's `augment_ratio` needs.
@@ -81,7 +82,7 @@ impl TrainArgs {
                 other => bail!("unknown dataset `{other}` (demo, r2r, reverie)"),
             };
         }
-        if c.data.root.is_none() {
+        if self.data_root.is_some() {
             c.data.root = self.data_root.clone();
         }
         if let Some(s) = self.seed {
@@ -100,6 +101,7 @@ impl TrainArgs {
             c.threads = t;
         }
         let flags = self.dataset.is_some()
+            || self.data_root.is_some()
             || self.seed.is_some()
             || !self.augment.is_empty()
             || self.augment_ratio.is_some()

@@ -26,7 +26,8 @@ pub struct Args {
     /// Override the dataset: demo, r2r, reverie.
     #[arg(long)]
     pub dataset: Option<String>,
-    /// Data root laid out like `../shared/data` (default `AIGEN_DATA`).
+    /// Data root laid out like `../shared/data`: over the file's `data.root`, which is over
+    /// `AIGEN_DATA` (as for `aigen follower train`).
     #[arg(long)]
     pub data_root: Option<PathBuf>,
     #[arg(long)]
@@ -231,4 +232,57 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         eprintln!("{models}");
     }
     Ok(Outcome::Ok)
+}
+
+#[cfg(test)]
+mod tests {
+    /// `--data-root` is over the file's `data.root` for both trainers (flags over file over
+    /// `AIGEN_DATA`, which applies only where neither sets it).
+    #[test]
+    fn the_data_root_flag_is_over_the_file_for_both_trainers() {
+        #[derive(clap::Parser)]
+        struct Speaker {
+            #[command(flatten)]
+            a: super::Args,
+        }
+        #[derive(clap::Parser)]
+        struct Follower {
+            #[command(flatten)]
+            a: crate::cmd::follower::TrainArgs,
+        }
+        use clap::Parser;
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("c.toml");
+        std::fs::write(&file, "preset = \"demo\"\n[data]\nroot = \"/from/file\"\n").unwrap();
+        let f = file.to_str().unwrap();
+        let flag = ["--data-root", "/from/flag"];
+        let speaker = |extra: &[&str]| {
+            let mut a = vec!["x", "--config", f, "--out", "run"];
+            a.extend(extra);
+            Speaker::try_parse_from(a)
+                .unwrap()
+                .a
+                .resolve()
+                .unwrap()
+                .data
+                .root
+        };
+        let follower = |extra: &[&str]| {
+            let mut a = vec!["x", "--config", f, "--out", "run"];
+            a.extend(extra);
+            Follower::try_parse_from(a)
+                .unwrap()
+                .a
+                .resolve()
+                .unwrap()
+                .data
+                .root
+        };
+        for root in [speaker(&flag), follower(&flag)] {
+            assert_eq!(root.as_deref(), Some(std::path::Path::new("/from/flag")));
+        }
+        for root in [speaker(&[]), follower(&[])] {
+            assert_eq!(root.as_deref(), Some(std::path::Path::new("/from/file")));
+        }
+    }
 }
