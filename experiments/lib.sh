@@ -47,11 +47,9 @@ run_experiment() {
     fi
     t1=$(now)
     if [ ! -f "$run/trained" ]; then
-        # Wall-clock time of this invocation (a resumed run adds its earlier invocations).
-        local before=0
-        [ -f "$run/train_seconds.partial" ] && before=$(cat "$run/train_seconds.partial")
-        python3 -c "import sys; print(round(float(sys.argv[1]) + float(sys.argv[2]), 1))" \
-            "$before" "$(elapsed "$t0" "$t1")" > "$run/train_seconds"
+        # Wall-clock time of the invocation that finished training: a resumed run's earlier
+        # invocations are not in it (their times are in $run.train.log).
+        elapsed "$t0" "$t1" > "$run/train_seconds"
         touch "$run/trained"
     fi
     local splits=()

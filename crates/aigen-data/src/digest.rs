@@ -12,6 +12,22 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
         .collect()
 }
 
+/// 64-bit FNV-1a's offset basis: where [`fnv1a64_from`] starts unless a seed is mixed in.
+pub const FNV1A64_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+
+/// 64-bit FNV-1a over `bytes` from state `h`: a fixed, platform-independent hash (std's
+/// hasher is not stable across builds) for seeds and plan fingerprints, not for integrity.
+pub fn fnv1a64_from(h: u64, bytes: &[u8]) -> u64 {
+    bytes.iter().fold(h, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+/// 64-bit FNV-1a of `bytes`.
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    fnv1a64_from(FNV1A64_OFFSET, bytes)
+}
+
 /// The first 12 characters of a digest, for messages; safe on any recorded string (a
 /// damaged record may hold anything, multi-byte characters included).
 pub fn short(digest: &str) -> String {

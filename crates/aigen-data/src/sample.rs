@@ -92,12 +92,10 @@ impl Default for SampleConfig {
 
 fn scan_seed(seed: u64, scan: &ScanId) -> u64 {
     // FNV-1a over the scan id, mixed with the run's seed: stable across platforms and runs.
-    let mut h: u64 = 0xcbf29ce484222325 ^ seed.wrapping_mul(0x9E3779B97F4A7C15);
-    for b in scan.0.bytes() {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x100000001b3);
-    }
-    h
+    crate::digest::fnv1a64_from(
+        crate::digest::FNV1A64_OFFSET ^ seed.wrapping_mul(0x9E3779B97F4A7C15),
+        scan.0.as_bytes(),
+    )
 }
 
 /// Samples trajectories in one scan. Returns at most `config.per_scan` distinct paths.

@@ -803,12 +803,8 @@ mod tests {
         }
     }
 
-    /// 64-bit FNV-1a, as `jpeg_fixtures.py` hashes PIL's decoded bytes.
-    fn fnv1a64(bytes: &[u8]) -> u64 {
-        bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
-            (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
-        })
-    }
+    // 64-bit FNV-1a, as `jpeg_fixtures.py` hashes PIL's decoded bytes.
+    use aigen_data::digest::fnv1a64;
 
     fn rewrite(
         dir: &Path,

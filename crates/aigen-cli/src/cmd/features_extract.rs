@@ -143,15 +143,6 @@ fn file_name(p: &Path) -> anyhow::Result<String> {
         .with_context(|| format!("{}: file name is not UTF-8", p.display()))
 }
 
-/// FNV-1a, stable across builds (the std hasher is not), for the plan fingerprint.
-fn fnv1a(bytes: &[u8], mut h: u64) -> u64 {
-    for b in bytes {
-        h ^= *b as u64;
-        h = h.wrapping_mul(0x100_0000_01b3);
-    }
-    h
-}
-
 /// Everything about a run except the images' work list and the output format.
 pub(crate) struct Job {
     pub encoder: ImageEncoder,
@@ -178,13 +169,14 @@ pub(crate) fn extract(
     let mut parts = out.as_os_str().to_owned();
     parts.push(".parts");
     let parts = PathBuf::from(parts);
-    let mut h = fnv1a(job.weights_id.as_bytes(), 0xcbf2_9ce4_8422_2325);
-    h = fnv1a(format!("{:?}", job.encoder.net.config).as_bytes(), h);
-    h = fnv1a(format!("{:?}", job.encoder.preprocess).as_bytes(), h);
-    h = fnv1a(format!("vfov={}", job.vfov).as_bytes(), h);
+    use aigen_data::digest::{fnv1a64_from as fnv1a, FNV1A64_OFFSET};
+    let mut h = fnv1a(FNV1A64_OFFSET, job.weights_id.as_bytes());
+    h = fnv1a(h, format!("{:?}", job.encoder.net.config).as_bytes());
+    h = fnv1a(h, format!("{:?}", job.encoder.preprocess).as_bytes());
+    h = fnv1a(h, format!("vfov={}", job.vfov).as_bytes());
     for v in viewpoints {
-        h = fnv1a(v.key.to_string().as_bytes(), h);
-        h = fnv1a(b"\n", h);
+        h = fnv1a(h, v.key.to_string().as_bytes());
+        h = fnv1a(h, b"\n");
     }
     let plan = ShardPlan {
         fingerprint: format!("{h:016x}"),

@@ -46,7 +46,7 @@ type Group = (
     &'static [(&'static str, &'static [(&'static str, &'static str)])],
 );
 
-/// What `aigen train` logs (crates/aigen-train/src/trainer.rs), grouped by scale.
+/// What both trainers log (the records of `aigen_data::trainlog`), grouped by scale.
 const GROUPS: &[Group] = &[
     (
         "mle",

@@ -1,7 +1,7 @@
-//! `aigen quickstart`: the main job on the embedded demo world. It builds the synthetic world,
-//! writes it in the real file formats, validates it the way `aigen data validate` validates real
-//! annotations and summarises it. Each pipeline stage (training, generation, evaluation) is
-//! added here as it lands.
+//! `aigen quickstart`: the main job on the embedded demo world, in four steps: build the
+//! synthetic world and write it in the real file formats, validate and summarise it as `aigen
+//! data validate` and `data stats` do, train a tiny speaker, and generate and score
+//! instructions for the demo buildings it did not train on.
 
 use crate::cmd::demo::WorldArgs;
 use crate::Outcome;

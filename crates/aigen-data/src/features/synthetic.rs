@@ -6,6 +6,7 @@ use super::{
     feature_error, missing_key, FeatureFormat, FeatureKey, FeatureStore, StoreInfo, StoredDtype,
     ViewFeatures, VIEWS_PER_PANORAMA,
 };
+use crate::digest::fnv1a64;
 use crate::error::{DataError, Result};
 use crate::ids::{ScanId, ViewpointId};
 use rand::{Rng, SeedableRng};
@@ -47,18 +48,11 @@ impl SyntheticStore {
     }
 
     fn values(&self, key: &FeatureKey) -> Vec<f32> {
-        let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ fnv1a(key.to_string().as_bytes()));
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ fnv1a64(key.to_string().as_bytes()));
         (0..VIEWS_PER_PANORAMA * self.dim)
             .map(|_| rng.gen::<f32>() * 2.0 - 1.0)
             .collect()
     }
-}
-
-/// FNV-1a, 64 bit: a fixed, platform-independent hash of the key (std's hasher is not stable).
-fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
-    })
 }
 
 impl FeatureStore for SyntheticStore {
@@ -126,7 +120,7 @@ mod tests {
         assert!(a.as_slice().iter().all(|v| (-1.0..1.0).contains(v)));
         // Pinned so that a change of generator (which would silently change every demo run)
         // fails here.
-        assert_eq!(fnv1a(b"S_a"), 0x9822_9e19_fa7e_24d2);
+        assert_eq!(fnv1a64(b"S_a"), 0x9822_9e19_fa7e_24d2);
     }
 
     #[test]
