@@ -5,7 +5,8 @@
 #   AIGEN_DATA=../shared/data bash experiments/grounded/run.sh SETTING VARIANT
 # SETTING: known_goal | benchmark. VARIANT: base | subst (mle.object_substitution = 0.5) |
 # drop (mle.object_dropout = 0.3) | smooth (mle.label_smoothing = 0.1) | all (the three) |
-# copy (generator.copy = true, issue #25 item 4), or several joined by `+` (`copy+drop`).
+# copy (generator.copy = true, issue #25 item 4) | wd (mle.weight_decay = 0.01) | dropout
+# (generator.dropout = 0.3, default 0.1), or several joined by `+` (`copy+drop`).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 : "${AIGEN_DATA:?set AIGEN_DATA}"
@@ -29,13 +30,17 @@ trap 'rm -f "$cfg"' EXIT
       drop) echo "object_dropout = 0.3" ;;
       smooth) echo "label_smoothing = 0.1" ;;
       all) printf 'object_substitution = 0.5\nobject_dropout = 0.3\nlabel_smoothing = 0.1\n' ;;
-      copy) ;;
+      copy | dropout) ;;
+      wd) echo "weight_decay = 0.01" ;;
       *) echo "unknown variant part $part" >&2; exit 2 ;;
     esac
   done
   echo
   sed -n '/^\[adversarial\]/,$p' experiments/grounded/base.toml
-  case "+$variant+" in *+copy+*) printf '\n[generator]\ncopy = true\n' ;; esac
+  generator=""
+  case "+$variant+" in *+copy+*) generator+=$'copy = true\n' ;; esac
+  case "+$variant+" in *+dropout+*) generator+=$'dropout = 0.3\n' ;; esac
+  if [ -n "$generator" ]; then printf '\n[generator]\n%s' "$generator"; fi
 } > "$cfg"
 cp "$cfg" "$out/config.toml"
 (while sleep 30; do echo "$(date +%s) $(cat /proc/loadavg)"; done) >> "$out/loadavg.txt" &

@@ -17,7 +17,9 @@ pub struct Provenance {
     pub setting: String,
     pub input: String,
     pub input_sha256: String,
-    pub decoding: String,
+    /// The decoding options as typed settings (`aigen_model::decode::DecodeOptions`
+    /// serialised; files written before held their Debug text, a string).
+    pub decoding: serde_json::Value,
     pub seed: u64,
     pub score: bool,
     pub candidates: usize,
@@ -76,18 +78,30 @@ impl Provenance {
 
     /// `(field, value)` pairs by field name, absent fields left out: for display.
     pub fn fields(&self) -> Vec<(String, String)> {
-        let value = serde_json::to_value(self).expect("provenance serialises");
-        let mut out = Vec::new();
-        if let serde_json::Value::Object(map) = value {
-            for (k, v) in map {
-                let text = match v {
-                    serde_json::Value::Null => continue,
-                    serde_json::Value::String(s) => s,
-                    other => other.to_string(),
-                };
-                out.push((k, text));
+        /// Nested settings (the decoding options) become `decoding.max_new_tokens`-style keys.
+        fn flatten(prefix: &str, v: serde_json::Value, out: &mut Vec<(String, String)>) {
+            match v {
+                serde_json::Value::Null => {}
+                serde_json::Value::Object(map) if !prefix.is_empty() && !map.is_empty() => {
+                    for (k, v) in map {
+                        flatten(&format!("{prefix}.{k}"), v, out);
+                    }
+                }
+                serde_json::Value::Object(map) => {
+                    for (k, v) in map {
+                        flatten(&k, v, out);
+                    }
+                }
+                serde_json::Value::String(s) => out.push((prefix.to_owned(), s)),
+                other => out.push((prefix.to_owned(), other.to_string())),
             }
         }
+        let mut out = Vec::new();
+        flatten(
+            "",
+            serde_json::to_value(self).expect("provenance serialises"),
+            &mut out,
+        );
         out
     }
 }

@@ -116,15 +116,14 @@ fn refuse_other_settings(dir: &Path, now: &Provenance) -> Result<()> {
     let new: std::collections::BTreeMap<String, String> = now.fields().into_iter().collect();
     let keys: std::collections::BTreeSet<&String> = old.keys().chain(new.keys()).collect();
     let none = "(absent)".to_string();
+    // Typed settings flattened to keys (`decoding.max_new_tokens`), so each part that
+    // differs is named by itself.
     let differ: Vec<String> = keys
         .into_iter()
         .filter(|k| old.get(*k) != new.get(*k))
-        .flat_map(|k| {
+        .map(|k| {
             let (a, b) = (old.get(k).unwrap_or(&none), new.get(k).unwrap_or(&none));
-            differing_parts(a, b)
-                .unwrap_or_else(|| vec![(String::new(), a.clone(), b.clone())])
-                .into_iter()
-                .map(move |(part, a, b)| format!("{k}{part} was {a}, now {b}"))
+            format!("{k} was {a}, now {b}")
         })
         .collect();
     Err(DataError::invalid(
@@ -136,36 +135,6 @@ fn refuse_other_settings(dir: &Path, now: &Provenance) -> Result<()> {
         ),
     )
     .into())
-}
-
-/// The `name: value` parts that differ between two values written as `Name { a: x, .. }`
-/// (the decoding options), as `(".a", x, y)`; `None` when they are not of one shape.
-fn differing_parts(a: &str, b: &str) -> Option<Vec<(String, String, String)>> {
-    let parts = |s: &str| -> Vec<String> {
-        s.replace(['{', '}'], ",")
-            .split(',')
-            .map(str::trim)
-            .filter(|p| !p.is_empty())
-            .map(str::to_owned)
-            .collect()
-    };
-    let (pa, pb) = (parts(a), parts(b));
-    if pa.len() != pb.len() || pa.len() < 2 {
-        return None;
-    }
-    let mut out = Vec::new();
-    for (x, y) in pa.iter().zip(&pb) {
-        if x == y {
-            continue;
-        }
-        let (kx, vx) = x.split_once(": ")?;
-        let (ky, vy) = y.split_once(": ")?;
-        if kx != ky {
-            return None;
-        }
-        out.push((format!(".{kx}"), vx.to_owned(), vy.to_owned()));
-    }
-    (!out.is_empty()).then_some(out)
 }
 
 /// The shard directory of an output file: `<out>.shards`.
@@ -219,7 +188,7 @@ impl<'m> Job<'m> {
             setting: model.prefix.setting.name().into(),
             input: input.display().to_string(),
             input_sha256: sha256_file(input)?,
-            decoding: format!("{:?}", g.decode),
+            decoding: serde_json::to_value(&g.decode).expect("decoding options serialise"),
             seed: g.decode.seed,
             score: g.score,
             candidates: g.candidates,
@@ -408,7 +377,7 @@ mod tests {
             setting: "known_goal".into(),
             input: "i".into(),
             input_sha256: "1".repeat(64),
-            decoding: "greedy".into(),
+            decoding: serde_json::to_value(aigen_model::decode::DecodeOptions::greedy(60)).unwrap(),
             seed: 0,
             score: true,
             candidates: 1,
@@ -451,14 +420,13 @@ mod tests {
         let d = tempfile::tempdir().unwrap();
         let dir = d.path().join("out.jsonl.shards");
         std::fs::create_dir_all(&dir).unwrap();
+        let options = |n: usize, strategy| aigen_model::decode::DecodeOptions {
+            no_repeat_ngram: 3,
+            strategy,
+            ..aigen_model::decode::DecodeOptions::greedy(n)
+        };
         let decoding = |n: usize| {
-            format!(
-                "{:?}",
-                aigen_model::decode::DecodeOptions {
-                    no_repeat_ngram: 3,
-                    ..aigen_model::decode::DecodeOptions::greedy(n)
-                }
-            )
+            serde_json::to_value(options(n, aigen_model::decode::Strategy::Greedy)).unwrap()
         };
         let before = Provenance {
             decoding: decoding(60),
@@ -482,15 +450,21 @@ mod tests {
             assert!(e.contains(says), "{says}: {e}");
         }
         assert!(!e.contains("no_repeat_ngram"), "{e}");
+        let beam = aigen_model::decode::Strategy::Beam {
+            width: 4,
+            length_penalty: 1.0,
+        };
         let beam = Provenance {
-            decoding: "DecodeOptions { strategy: Beam { width: 4, length_penalty: 1.0 } }".into(),
+            decoding: serde_json::to_value(options(60, beam)).unwrap(),
             ..before
         };
         let e = refuse_other_settings(&dir, &beam).unwrap_err().to_string();
-        assert!(
-            e.contains("decoding was DecodeOptions { strategy: Greedy"),
-            "{e}"
-        );
+        for says in [
+            "decoding.strategy.kind was greedy, now beam",
+            "decoding.strategy.width was (absent), now 4",
+        ] {
+            assert!(e.contains(says), "{says}: {e}");
+        }
     }
 
     #[test]

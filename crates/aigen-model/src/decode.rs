@@ -10,7 +10,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tch::{Kind, Tensor};
 
-#[derive(Debug, Clone, PartialEq)]
+/// Serialised internally tagged (`{"kind": "beam", "width": 4, ...}`), as job provenance
+/// records it: settings compared key by key, not as Debug text.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Strategy {
     Greedy,
     /// Beam search; hypotheses are ranked by `sum log p / length^length_penalty` (length counts
@@ -29,7 +32,7 @@ pub enum Strategy {
     },
 }
 
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DecodeOptions {
     pub strategy: Strategy,
     pub max_new_tokens: usize,

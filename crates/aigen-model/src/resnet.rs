@@ -58,7 +58,7 @@ impl std::str::FromStr for Arch {
 
 /// Widths and depths of a bottleneck ResNet. Block `i` of stage `s` has inner width
 /// `planes[s]` and output width `4 * planes[s]`; stages 2..4 halve the resolution.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct ResNetConfig {
     pub stem_width: i64,
     pub planes: [i64; 4],
@@ -347,7 +347,7 @@ impl ImageEncoder {
 // Preprocessing.
 
 /// Pillow's resampling filters as torchvision passes them (`InterpolationMode`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 pub enum Interpolation {
     Bilinear,
     Bicubic,
@@ -387,7 +387,7 @@ impl Interpolation {
 }
 
 /// How a view becomes the network's input size.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 pub enum Geometry {
     /// torchvision `Resize(shorter)` (the other side `int(shorter * long / short)`) then
     /// `CenterCrop(crop)`.
@@ -397,7 +397,7 @@ pub enum Geometry {
 }
 
 /// The transform from decoded RGB pixels to a normalised `(3, H, W)` float tensor.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct Preprocess {
     pub geometry: Geometry,
     pub interpolation: Interpolation,

@@ -171,8 +171,10 @@ pub(crate) fn extract(
     let parts = PathBuf::from(parts);
     use aigen_data::digest::{fnv1a64_from as fnv1a, FNV1A64_OFFSET};
     let mut h = fnv1a(FNV1A64_OFFSET, job.weights_id.as_bytes());
-    h = fnv1a(h, format!("{:?}", job.encoder.net.config).as_bytes());
-    h = fnv1a(h, format!("{:?}", job.encoder.preprocess).as_bytes());
+    // Typed settings serialised, not Debug text (which may change with any refactor).
+    let typed =
+        serde_json::json!({"net": job.encoder.net.config, "preprocess": job.encoder.preprocess});
+    h = fnv1a(h, typed.to_string().as_bytes());
     h = fnv1a(h, format!("vfov={}", job.vfov).as_bytes());
     for v in viewpoints {
         h = fnv1a(h, v.key.to_string().as_bytes());
