@@ -7,7 +7,9 @@
 # shipped speaker did not change. aug50k is left out: at this step budget it did not beat 10K.
 #
 # Environment: AIGEN_DATA, AIGEN (binary), WORK (default experiments/runs/follower25), JOBS, SEEDS.
-# Resumable like run.sh. Writes experiments/follower/speakers25/{summary.json,table.md}.
+# Resumable like run.sh. Writes experiments/follower/speakers25/{summary.json,table.md} and the
+# new speaker's seed-0 predictions; the grounded score of its val_unseen outputs
+# (grounded-known-goal-new-greedy.*) is `aigen eval --follower` with the seed-0 baseline.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 : "${AIGEN_DATA:?set AIGEN_DATA to the data root (laid out like ../shared/data)}"
@@ -21,3 +23,6 @@ fi
 mkdir -p "$SUMMARY"
 SPEAKER=$old/models/reverie-speaker-known-goal TAG=-old bash experiments/follower/run.sh
 SPEAKER=models/reverie-speaker-known-goal TAG=-new bash experiments/follower/run.sh
+# The baseline's and the old speaker's seed-0 predictions are those #16 committed under
+# experiments/follower/reverie/ (bit for bit for greedy): only the new speaker's are kept here.
+rm -rf "$SUMMARY"/reverie/baseline "$SUMMARY"/reverie/aug10k-old "$SUMMARY"/reverie/aug10k-sampled-old
