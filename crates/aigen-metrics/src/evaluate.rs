@@ -105,6 +105,66 @@ pub struct Options {
     pub train: Option<Vec<String>>,
 }
 
+/// One score of a [`Report`], by the toolkit's key: what callers read instead of strings.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Score {
+    Bleu1,
+    Bleu2,
+    Bleu3,
+    Bleu4,
+    Meteor,
+    RougeL,
+    /// CIDEr-D (the toolkit's `CIDEr`).
+    Cider,
+    Spice,
+}
+
+impl Score {
+    /// Every score, in the order papers print them.
+    pub const ALL: [Score; 8] = [
+        Score::Bleu1,
+        Score::Bleu2,
+        Score::Bleu3,
+        Score::Bleu4,
+        Score::Meteor,
+        Score::RougeL,
+        Score::Cider,
+        Score::Spice,
+    ];
+
+    /// pycocoevalcap's key (`Bleu_4`, `METEOR`, `ROUGE_L`, `CIDEr`, `SPICE`).
+    pub fn key(self) -> &'static str {
+        match self {
+            Score::Bleu1 => "Bleu_1",
+            Score::Bleu2 => "Bleu_2",
+            Score::Bleu3 => "Bleu_3",
+            Score::Bleu4 => "Bleu_4",
+            Score::Meteor => "METEOR",
+            Score::RougeL => "ROUGE_L",
+            Score::Cider => "CIDEr",
+            Score::Spice => "SPICE",
+        }
+    }
+
+    /// The name papers print (`BLEU-4`, `ROUGE-L`, `CIDEr-D`).
+    pub fn label(self) -> &'static str {
+        match self {
+            Score::Bleu1 => "BLEU-1",
+            Score::Bleu2 => "BLEU-2",
+            Score::Bleu3 => "BLEU-3",
+            Score::Bleu4 => "BLEU-4",
+            Score::Meteor => "METEOR",
+            Score::RougeL => "ROUGE-L",
+            Score::Cider => "CIDEr-D",
+            Score::Spice => "SPICE",
+        }
+    }
+
+    pub fn from_key(key: &str) -> Option<Score> {
+        Score::ALL.into_iter().find(|s| s.key() == key)
+    }
+}
+
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Report {
     pub keys: Vec<String>,
@@ -152,6 +212,24 @@ fn meteor_outcome(
             engine: engine.to_string(),
         },
         Err(reason) => Outcome::Unavailable { reason },
+    }
+}
+
+impl Report {
+    /// The corpus value of `score`, when it was computed.
+    pub fn corpus(&self, score: Score) -> Option<f64> {
+        match self.metrics.get(score.key()) {
+            Some(Outcome::Available { corpus, .. }) => Some(*corpus),
+            _ => None,
+        }
+    }
+
+    /// The per-item values of `score`, when it was computed.
+    pub fn per_item(&self, score: Score) -> Option<&[f64]> {
+        match self.metrics.get(score.key()) {
+            Some(Outcome::Available { per_item, .. }) => Some(per_item),
+            _ => None,
+        }
     }
 }
 
@@ -238,4 +316,43 @@ pub fn evaluate_grounded(
         diversity,
         grounding,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every key a report holds is a [`Score`], and `Report::corpus` reads what the map holds.
+    #[test]
+    fn scores_name_every_key_of_a_report() {
+        let set = MatchedSet {
+            keys: vec!["a".into(), "b".into()],
+            candidates: vec!["walk past the sofa".into(), "turn left at the door".into()],
+            references: vec![
+                vec!["walk past the couch".into(), "go past the sofa".into()],
+                vec!["turn right at the door".into()],
+            ],
+        };
+        let options = Options {
+            metrics: vec![Metric::Bleu, Metric::RougeL, Metric::CiderD],
+            meteor_jar: None,
+            spice_jar: None,
+            train: None,
+        };
+        let report = evaluate(&set, &options);
+        for (key, outcome) in &report.metrics {
+            let score = Score::from_key(key).unwrap_or_else(|| panic!("no Score for {key}"));
+            assert_eq!(score.key(), key);
+            if let Outcome::Available {
+                corpus, per_item, ..
+            } = outcome
+            {
+                assert_eq!(report.corpus(score), Some(*corpus));
+                assert_eq!(report.per_item(score), Some(per_item.as_slice()));
+            }
+        }
+        assert!(report.corpus(Score::Cider).is_some());
+        assert_eq!(report.corpus(Score::Spice), None);
+        assert_eq!(Score::Cider.label(), "CIDEr-D");
+    }
 }

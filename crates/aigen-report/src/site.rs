@@ -19,7 +19,7 @@ use aigen_data::objects::{ObjectSource, ObjectTable};
 use aigen_data::prompt::{load_prompts_jsonl, PromptExplanation};
 use aigen_data::trajectory::{trajectory_views, TrajectoryViews};
 use aigen_data::{GraphSet, NavGraph};
-use aigen_metrics::evaluate::{evaluate, Options, Outcome, Report};
+use aigen_metrics::evaluate::{evaluate, Options, Outcome, Report, Score};
 use aigen_metrics::protocol::{load_candidates, load_references, match_sets};
 use serde_json::Value;
 use std::collections::{BTreeMap, HashMap, HashSet};
@@ -77,20 +77,21 @@ pub struct Summary {
 
 /// Margin of the close-up map drawn when a path covers a small part of its level.
 const CLOSE_UP_MARGIN_M: f64 = 2.0;
-/// Per-item metric columns of the index, in this order when available (toolkit names).
-const INDEX_METRICS: &[&str] = &["CIDEr", "Bleu_4", "METEOR", "ROUGE_L", "SPICE"];
-/// Every metric in display order.
-const ALL_METRICS: &[&str] = &[
-    "Bleu_1", "Bleu_2", "Bleu_3", "Bleu_4", "METEOR", "ROUGE_L", "CIDEr", "SPICE",
+/// Per-item metric columns of the index, in this order when available.
+const INDEX_METRICS: [Score; 5] = [
+    Score::Cider,
+    Score::Bleu4,
+    Score::Meteor,
+    Score::RougeL,
+    Score::Spice,
 ];
 
-/// Display names: the toolkit's keys as papers print them; CIDEr is CIDEr-D.
+/// Display names: the toolkit's keys as papers print them ([`Score::label`]); a key the
+/// metrics crate does not know is shown as it is.
 pub fn metric_label(key: &str) -> String {
-    match key {
-        "CIDEr" => "CIDEr-D".to_string(),
-        "ROUGE_L" => "ROUGE-L".to_string(),
-        k if k.starts_with("Bleu_") => format!("BLEU-{}", &k[5..]),
-        k => k.to_string(),
+    match Score::from_key(key) {
+        Some(s) => s.label().to_string(),
+        None => key.to_string(),
     }
 }
 
@@ -101,7 +102,7 @@ struct Metrics<'a> {
 
 impl<'a> Metrics<'a> {
     fn new(report: &'a Report) -> Metrics<'a> {
-        let mut keys: Vec<&str> = ALL_METRICS.to_vec();
+        let mut keys: Vec<&str> = Score::ALL.iter().map(|s| s.key()).collect();
         for k in report.metrics.keys() {
             if !keys.contains(&k.as_str()) {
                 keys.push(k);
@@ -189,7 +190,7 @@ pub fn write_report(config: &ReportConfig, out: &Path) -> Result<Summary> {
         .collect();
 
     // CIDEr-D rank of each item (1 = best), for the item pages.
-    let cider = metrics.get("CIDEr");
+    let cider = metrics.get(Score::Cider.key());
     let ranks: Option<Vec<usize>> = cider.map(|c| {
         let mut order: Vec<usize> = (0..c.len()).collect();
         order.sort_by(|&a, &b| c[b].total_cmp(&c[a]).then(a.cmp(&b)));
@@ -621,7 +622,7 @@ impl Site {
              <table id=\"corpus\">\n<caption>Scores over all items (fractions; CIDEr-D on the toolkit's 0-10 scale)</caption>\n\
              <thead><tr><th scope=\"col\">metric</th><th scope=\"col\" class=\"n\">corpus</th><th scope=\"col\">computed by</th></tr></thead>\n<tbody>\n",
         );
-        let mut keys: Vec<&str> = ALL_METRICS.to_vec();
+        let mut keys: Vec<&str> = Score::ALL.iter().map(|s| s.key()).collect();
         for k in page.report.metrics.keys() {
             if !keys.contains(&k.as_str()) {
                 keys.push(k);
@@ -680,7 +681,7 @@ impl Site {
         // The items table.
         let per_item: Vec<(&str, &[f64])> = INDEX_METRICS
             .iter()
-            .filter_map(|k| page.metrics.get(k).map(|v| (*k, v)))
+            .filter_map(|s| page.metrics.get(s.key()).map(|v| (s.key(), v)))
             .collect();
         let _ = write!(
             out,

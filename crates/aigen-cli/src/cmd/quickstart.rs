@@ -87,7 +87,7 @@ fn train_generate_score(args: &Args, data: &std::path::Path) -> anyhow::Result<(
     use aigen_data::sample::Trajectory;
     use aigen_infer::conditioning::Conditioning;
     use aigen_infer::{GenerateOptions, Model};
-    use aigen_metrics::evaluate::{evaluate, Metric, Options, Outcome as MetricOutcome};
+    use aigen_metrics::evaluate::{evaluate, Metric, Options, Score};
     use aigen_metrics::protocol::MatchedSet;
     use aigen_model::decode::DecodeOptions;
     use aigen_train::{Limits, TrainConfig, Trainer};
@@ -144,9 +144,9 @@ fn train_generate_score(args: &Args, data: &std::path::Path) -> anyhow::Result<(
             ..Default::default()
         },
     );
-    let score = |name: &str| match report.metrics.get(name) {
-        Some(MetricOutcome::Available { corpus, .. }) => format!("{corpus:.3}"),
-        _ => "-".into(),
+    let score = |s: Score| match report.corpus(s) {
+        Some(corpus) => format!("{corpus:.3}"),
+        None => "-".into(),
     };
     eprintln!(
         "[4/4] generated {} instructions for unseen demo buildings",
@@ -155,10 +155,10 @@ fn train_generate_score(args: &Args, data: &std::path::Path) -> anyhow::Result<(
     println!();
     println!(
         "held-out (val_unseen) scores: BLEU-1 {}  BLEU-4 {}  ROUGE-L {}  CIDEr-D {}  Div-2 {:.3}",
-        score("Bleu_1"),
-        score("Bleu_4"),
-        score("ROUGE_L"),
-        score("CIDEr"),
+        score(Score::Bleu1),
+        score(Score::Bleu4),
+        score(Score::RougeL),
+        score(Score::Cider),
         report.diversity.div2
     );
     for (g, e) in generated.iter().zip(&episodes).take(3) {

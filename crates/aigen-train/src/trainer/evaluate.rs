@@ -6,7 +6,7 @@ use super::{Observer, Trainer};
 use crate::dataset::EvalItem;
 use crate::error::Result;
 use aigen_data::trainlog::{EvalRecord, LogRecord};
-use aigen_metrics::evaluate::{evaluate, Metric, Options, Outcome, Report};
+use aigen_metrics::evaluate::{evaluate, Metric, Options, Score};
 use aigen_metrics::protocol::MatchedSet;
 use aigen_model::batch::TrajectoryInput;
 use aigen_model::decode::DecodeOptions;
@@ -63,13 +63,13 @@ impl Trainer {
             stage: self.state.stage.name().into(),
             step: self.state.step,
             eval_seconds: started.elapsed().as_secs_f64(),
-            bleu_1: corpus(&report, "Bleu_1"),
-            bleu_2: corpus(&report, "Bleu_2"),
-            bleu_3: corpus(&report, "Bleu_3"),
-            bleu_4: corpus(&report, "Bleu_4"),
-            meteor: corpus(&report, "METEOR"),
-            rouge_l: corpus(&report, "ROUGE_L"),
-            cider: corpus(&report, "CIDEr"),
+            bleu_1: report.corpus(Score::Bleu1),
+            bleu_2: report.corpus(Score::Bleu2),
+            bleu_3: report.corpus(Score::Bleu3),
+            bleu_4: report.corpus(Score::Bleu4),
+            meteor: report.corpus(Score::Meteor),
+            rouge_l: report.corpus(Score::RougeL),
+            cider: report.corpus(Score::Cider),
             val_div1: d.div1,
             val_div2: d.div2,
             val_novel: d.novel,
@@ -81,13 +81,5 @@ impl Trainer {
         let cider = record.cider.unwrap_or(0.0);
         self.record(observer, LogRecord::Eval(Box::new(record)), true)?;
         Ok(cider)
-    }
-}
-
-/// A metric's corpus score under the metrics crate's report key, when it was computed.
-fn corpus(report: &Report, key: &str) -> Option<f64> {
-    match report.metrics.get(key) {
-        Some(Outcome::Available { corpus, .. }) => Some(*corpus),
-        _ => None,
     }
 }
