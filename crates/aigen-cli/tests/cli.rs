@@ -528,7 +528,13 @@ fn duet_export_matches_hugging_face_bert_ids() {
             }
         }
     }
-    let lines = export(&texts);
+    // Exported under plain ids (an id may not hold the tab that joins file and id here).
+    let plain: Vec<(String, String)> = texts
+        .iter()
+        .enumerate()
+        .map(|(i, (_, t))| (format!("x{i}"), t.clone()))
+        .collect();
+    let lines = export(&plain);
     assert_eq!(lines.len() as u64, fixture["all_count"].as_u64().unwrap());
     use sha2::Digest;
     let mut digest = sha2::Sha256::new();
@@ -1637,6 +1643,8 @@ fn generate_output_is_independent_of_batch_size_and_bench_generate_agrees() {
     ] {
         let mut bad = first.clone();
         bad[field] = value;
+        // The id names the target only where no `obj_name` does.
+        bad.as_object_mut().unwrap().remove("obj_name");
         let p = dir.path().join(format!("{name}.jsonl"));
         std::fs::write(&p, format!("{bad}\n")).unwrap();
         let a = generate_args(

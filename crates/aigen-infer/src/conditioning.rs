@@ -25,8 +25,9 @@ pub enum ObjectMode {
 }
 
 /// The two tasks a REVERIE speaker can be trained for; every REVERIE number names one.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
+#[value(rename_all = "kebab-case")]
 pub enum Setting {
     /// The paper's task: the target is not given. The prompt lists what a detector would: the
     /// final panorama's objects, nearest the final heading first (ties: larger box, then name),

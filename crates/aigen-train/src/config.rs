@@ -37,10 +37,12 @@ pub struct TrainConfig {
     pub eval: EvalConfig,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+/// What a trainer trains on (both trainers; `--dataset` parses it).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum DatasetKind {
-    /// The embedded synthetic demo world (generated from `demo_seed`, nothing to read).
+    /// The embedded synthetic demo world (generated from `demo_seed`, nothing to read; for the
+    /// follower REVERIE-like).
     Demo,
     R2r,
     Reverie,

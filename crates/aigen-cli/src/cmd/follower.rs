@@ -34,9 +34,9 @@ pub struct TrainArgs {
     /// Continue from the run directory's newest checkpoint (same configuration required).
     #[arg(long)]
     resume: bool,
-    /// Override the dataset: demo, r2r, reverie.
-    #[arg(long)]
-    dataset: Option<String>,
+    /// Override the dataset.
+    #[arg(long, value_enum)]
+    dataset: Option<FollowerDataset>,
     /// Data root laid out like `../shared/data`: over the file's `data.root`, which is over
     /// `AIGEN_DATA` (as for `aigen train`).
     #[arg(long)]
@@ -74,13 +74,8 @@ impl TrainArgs {
             })?,
             (None, None) => bail!("give --config <file.toml> or --preset <cpu|demo>"),
         };
-        if let Some(d) = &self.dataset {
-            c.data.dataset = match d.as_str() {
-                "demo" => FollowerDataset::Demo,
-                "r2r" => FollowerDataset::R2r,
-                "reverie" => FollowerDataset::Reverie,
-                other => bail!("unknown dataset `{other}` (demo, r2r, reverie)"),
-            };
+        if let Some(d) = self.dataset {
+            c.data.dataset = d;
         }
         if self.data_root.is_some() {
             c.data.root = self.data_root.clone();

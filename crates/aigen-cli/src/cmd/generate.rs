@@ -38,8 +38,8 @@ pub struct Args {
     /// Panorama features, when the model reads visual features.
     #[arg(long)]
     pub features: Option<PathBuf>,
-    #[arg(long, default_value = "greedy", value_parser = ["greedy", "beam", "sample"])]
-    pub strategy: String,
+    #[arg(long, value_enum, default_value_t = StrategyKind::Greedy)]
+    pub strategy: StrategyKind,
     #[arg(long, default_value_t = 4)]
     pub beam_width: usize,
     #[arg(long, default_value_t = 1.0)]
@@ -108,6 +108,14 @@ pub struct MergeArgs {
     pub out: PathBuf,
 }
 
+/// `--strategy`: which decoder; its numbers come from their own flags.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum StrategyKind {
+    Greedy,
+    Beam,
+    Sample,
+}
+
 /// Trajectories of an annotation file (full paths needed) or of a JSON-lines file, told apart
 /// by their content.
 pub(crate) fn load_trajectories(
@@ -116,10 +124,12 @@ pub(crate) fn load_trajectories(
 ) -> anyhow::Result<Vec<Trajectory>> {
     if let aigen_data::json::JsonShape::Lines(_) = aigen_data::json::json_shape(path)? {
         let trajectories = load_trajectories_jsonl(path)?;
-        // An `objid` the table does not list at the goal: the file and the table disagree.
+        // An `objid` that names the target (no `obj_name` beside it) but that the table does
+        // not list at the goal: the file and the table disagree. With an `obj_name` the name
+        // is what the prompt uses; the follower checks the id where it grounds on it.
         if let Some(objects) = objects {
             for t in &trajectories {
-                let (Some(objid), Some(goal)) = (&t.objid, t.path.last()) else {
+                let (Some(objid), Some(goal), None) = (&t.objid, t.path.last(), &t.obj_name) else {
                     continue;
                 };
                 if objects.object_name(&t.scan, goal, objid).is_none() {
@@ -210,17 +220,17 @@ fn with_redo_hint<T>(result: aigen_infer::Result<T>, shard_dir: &Path) -> anyhow
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     check_numbers(&args)?;
-    let strategy = match args.strategy.as_str() {
-        "beam" => Strategy::Beam {
+    let strategy = match args.strategy {
+        StrategyKind::Beam => Strategy::Beam {
             width: args.beam_width,
             length_penalty: args.length_penalty,
         },
-        "sample" => Strategy::Sample {
+        StrategyKind::Sample => Strategy::Sample {
             temperature: args.temperature,
             top_k: args.top_k,
             top_p: args.top_p,
         },
-        _ => Strategy::Greedy,
+        StrategyKind::Greedy => Strategy::Greedy,
     };
     let settings = JobSettings {
         generate: GenerateOptions {

@@ -23,9 +23,9 @@ pub struct Args {
     /// Continue from the run directory's newest checkpoint (same configuration required).
     #[arg(long)]
     pub resume: bool,
-    /// Override the dataset: demo, r2r, reverie.
-    #[arg(long)]
-    pub dataset: Option<String>,
+    /// Override the dataset.
+    #[arg(long, value_enum)]
+    pub dataset: Option<DatasetKind>,
     /// Data root laid out like `../shared/data`: over the file's `data.root`, which is over
     /// `AIGEN_DATA` (as for `aigen follower train`).
     #[arg(long)]
@@ -41,8 +41,8 @@ pub struct Args {
     pub adversarial_steps: Option<u64>,
     /// What the generator is told about a REVERIE goal: `benchmark` (the paper's task: the
     /// target is one of the listed objects) or `known-goal` (augmentation: its name goes first).
-    #[arg(long, value_parser = ["benchmark", "known-goal"])]
-    pub setting: Option<String>,
+    #[arg(long, value_enum)]
+    pub setting: Option<Setting>,
     /// Ablation: no object names in the prompt.
     #[arg(long)]
     pub no_objects: bool,
@@ -72,13 +72,8 @@ impl Args {
             })?,
             (None, None) => bail!("give --config <file.toml> or --preset <paper|cpu|demo>"),
         };
-        if let Some(d) = &self.dataset {
-            c.data.dataset = match d.as_str() {
-                "demo" => DatasetKind::Demo,
-                "r2r" => DatasetKind::R2r,
-                "reverie" => DatasetKind::Reverie,
-                other => bail!("unknown dataset `{other}` (demo, r2r, reverie)"),
-            };
+        if let Some(d) = self.dataset {
+            c.data.dataset = d;
         }
         if self.data_root.is_some() {
             c.data.root = self.data_root.clone();
@@ -95,12 +90,8 @@ impl Args {
         if let Some(s) = self.adversarial_steps {
             c.adversarial.steps = s;
         }
-        if let Some(s) = &self.setting {
-            c.prefix.setting = if s == "benchmark" {
-                Setting::Benchmark
-            } else {
-                Setting::KnownGoal
-            };
+        if let Some(s) = self.setting {
+            c.prefix.setting = s;
         }
         c.prefix.use_objects &= !self.no_objects;
         c.prefix.use_visual &= !self.no_visual;

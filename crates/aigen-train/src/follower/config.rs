@@ -25,14 +25,8 @@ pub struct FollowerTrainConfig {
     pub eval: FollowerEvalConfig,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum FollowerDataset {
-    /// The embedded synthetic demo world (REVERIE-like; nothing to read).
-    Demo,
-    R2r,
-    Reverie,
-}
+/// The follower trains on the speaker's datasets: one enum for both trainers.
+pub use crate::config::DatasetKind as FollowerDataset;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
