@@ -132,7 +132,7 @@ pub fn load_episodes(path: &Path) -> Result<Vec<Episode>> {
     if !matches!(value, Ok(Value::Array(_))) {
         // Said before serde's "trailing characters": a JSON-lines file given where an
         // annotation file is expected.
-        if let json::JsonShape::Lines(_) = json::json_shape(path)? {
+        if let json::JsonShape::Lines { .. } = json::json_shape(path)? {
             return Err(DataError::field(
                 path,
                 "<file>",

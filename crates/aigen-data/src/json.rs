@@ -33,8 +33,9 @@ const BOM: char = '\u{feff}';
 pub enum JsonShape {
     /// Starts with `[`: one JSON list (annotation files).
     List,
-    /// The first non-blank line is a whole JSON object (given here): JSON lines.
-    Lines(Value),
+    /// The first non-blank line is a whole JSON object (its top-level keys given here, its
+    /// values skipped unparsed: a one-line document may be megabytes): JSON lines.
+    Lines { first_keys: Vec<String> },
     /// Anything else: one JSON document (a pretty-printed object, or text whose error the
     /// document reader reports with line and column).
     Document,
@@ -63,9 +64,12 @@ pub fn json_shape(path: &Path) -> Result<JsonShape> {
         return Ok(if line.starts_with('[') {
             JsonShape::List
         } else {
-            match serde_json::from_str::<Value>(line) {
-                Ok(v @ Value::Object(_)) => JsonShape::Lines(v),
-                _ => JsonShape::Document,
+            type Keys = std::collections::BTreeMap<String, serde::de::IgnoredAny>;
+            match serde_json::from_str::<Keys>(line) {
+                Ok(keys) => JsonShape::Lines {
+                    first_keys: keys.into_keys().collect(),
+                },
+                Err(_) => JsonShape::Document,
             }
         });
     }
@@ -291,11 +295,16 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(format!(".{}.tmp", std::process::id()));
     let tmp = std::path::PathBuf::from(tmp);
-    let mut f = std::fs::File::create(&tmp).map_err(err)?;
-    f.write_all(bytes).map_err(err)?;
-    f.sync_all().map_err(err)?;
-    drop(f);
-    std::fs::rename(&tmp, path).map_err(err)
+    let written = std::fs::File::create(&tmp).and_then(|mut f| {
+        f.write_all(bytes)?;
+        f.sync_all()
+    });
+    // A failed write (a full disk) leaves no temporary behind.
+    if let Err(source) = written.and_then(|()| std::fs::rename(&tmp, path)) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(err(source));
+    }
+    Ok(())
 }
 
 /// The records of a JSON-lines file as `(line number, value)`, blank lines skipped; bad UTF-8
@@ -377,10 +386,12 @@ mod tests {
         let lines = "{\"id\": \"a\"}\n{\"id\": \"b\"}\n";
         for name in ["x.json", "x.JSONL", "x", "x.txt"] {
             let p = file(&d, name, lines);
-            assert!(matches!(json_shape(&p).unwrap(), JsonShape::Lines(v) if v["id"] == "a"));
+            assert!(
+                matches!(json_shape(&p).unwrap(), JsonShape::Lines { first_keys } if first_keys == ["id"])
+            );
         }
         let p = file(&d, "bom.json", &format!("\u{feff}\n\n{lines}"));
-        assert!(matches!(json_shape(&p).unwrap(), JsonShape::Lines(_)));
+        assert!(matches!(json_shape(&p).unwrap(), JsonShape::Lines { .. }));
         let p = file(&d, "list.jsonl", "  [\n{\"id\": 1}\n]\n");
         assert!(matches!(json_shape(&p).unwrap(), JsonShape::List));
         let p = file(&d, "pretty.json", "{\n  \"a\": 1\n}\n");

@@ -186,7 +186,9 @@ impl ObjectTable {
             .extension()
             .is_some_and(|e| e.eq_ignore_ascii_case("jsonl"));
         match json::json_shape(path)? {
-            json::JsonShape::Lines(first) if named || first.get("scanvp").is_some() => {
+            json::JsonShape::Lines { first_keys }
+                if named || first_keys.iter().any(|k| k == "scanvp") =>
+            {
                 Self::load_detections_jsonl(path)
             }
             _ if named => Self::load_detections_jsonl(path),

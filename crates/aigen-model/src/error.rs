@@ -11,13 +11,10 @@ pub enum ModelError {
         #[source]
         source: std::io::Error,
     },
-    /// A write failed (a full disk, a missing directory): the OS's words, not a bad file.
-    #[error("{path}: cannot write: {source}")]
-    Write {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
+    /// Reading or writing through `aigen_data` (a failed write names the file and the OS's
+    /// words, not "a bad file").
+    #[error(transparent)]
+    Data(#[from] aigen_data::DataError),
     #[error("{path}: invalid JSON: {source}")]
     Json {
         path: PathBuf,

@@ -188,28 +188,15 @@ pub fn save(path: &Path, tensors: &[(String, Tensor)]) -> Result<()> {
         owned.push((name.clone(), Owned { dtype, shape, data }));
     }
     let meta: HashMap<String, String> = [("format".to_string(), "pt".to_string())].into();
-    // Serialised in memory and written here, so a failed write is reported as one (with the
-    // OS's message), not as an "invalid safetensors file", and leaves no temporary behind.
+    // Serialised in memory and written by `write_atomic`, so a failed write is reported as
+    // one (with the OS's message), not as an "invalid safetensors file", and leaves no
+    // temporary behind.
     let bytes = safetensors::serialize(owned.iter().map(|(n, o)| (n.as_str(), o)), &Some(meta))
         .map_err(|e| ModelError::Safetensors {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
-    let tmp = path.with_extension("safetensors.tmp");
-    let write = || -> std::io::Result<()> {
-        use std::io::Write;
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(&bytes)?;
-        f.sync_all()
-    };
-    if let Err(source) = write() {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(ModelError::Write { path: tmp, source });
-    }
-    std::fs::rename(&tmp, path).map_err(|source| ModelError::Write {
-        path: path.to_path_buf(),
-        source,
-    })
+    Ok(aigen_data::json::write_atomic(path, &bytes)?)
 }
 
 /// Every variable of `vs` under its own name, sorted.

@@ -274,7 +274,7 @@ fn walk(args: RunArgs) -> anyhow::Result<Outcome> {
     // Generated instructions (JSON lines) or an annotation file, told apart by content.
     let generated = matches!(
         aigen_data::json::json_shape(&args.input)?,
-        aigen_data::json::JsonShape::Lines(_)
+        aigen_data::json::JsonShape::Lines { .. }
     );
     let episodes = if generated {
         Vec::new()

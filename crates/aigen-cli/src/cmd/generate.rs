@@ -122,7 +122,7 @@ pub(crate) fn load_trajectories(
     path: &Path,
     objects: Option<&ObjectTable>,
 ) -> anyhow::Result<Vec<Trajectory>> {
-    if let aigen_data::json::JsonShape::Lines(_) = aigen_data::json::json_shape(path)? {
+    if let aigen_data::json::JsonShape::Lines { .. } = aigen_data::json::json_shape(path)? {
         let trajectories = load_trajectories_jsonl(path)?;
         // An `objid` that names the target (no `obj_name` beside it) but that the table does
         // not list at the goal: the file and the table disagree. With an `obj_name` the name

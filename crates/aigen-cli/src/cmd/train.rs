@@ -247,10 +247,13 @@ mod tests {
         std::fs::write(&file, "preset = \"demo\"\n[data]\nroot = \"/from/file\"\n").unwrap();
         let f = file.to_str().unwrap();
         let flag = ["--data-root", "/from/flag"];
-        let speaker = |extra: &[&str]| {
+        let argv = |extra: &[&'static str]| {
             let mut a = vec!["x", "--config", f, "--out", "run"];
             a.extend(extra);
-            Speaker::try_parse_from(a)
+            a
+        };
+        let speaker = |extra| {
+            Speaker::try_parse_from(argv(extra))
                 .unwrap()
                 .a
                 .resolve()
@@ -258,10 +261,8 @@ mod tests {
                 .data
                 .root
         };
-        let follower = |extra: &[&str]| {
-            let mut a = vec!["x", "--config", f, "--out", "run"];
-            a.extend(extra);
-            Follower::try_parse_from(a)
+        let follower = |extra| {
+            Follower::try_parse_from(argv(extra))
                 .unwrap()
                 .a
                 .resolve()
