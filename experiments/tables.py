@@ -22,7 +22,7 @@ PAPER_NO_DET = {
     "val_seen": {"Bleu_1": 0.409, "METEOR": 0.188, "ROUGE_L": 0.416, "CIDEr": 0.358, "SPICE": 0.196},
     "val_unseen": {"Bleu_1": 0.357, "METEOR": 0.141, "ROUGE_L": 0.347, "CIDEr": 0.132, "SPICE": 0.123},
 }
-# Human leave-one-out ceiling, ../shared/docs/metrics-protocol.md.
+# Human leave-one-out ceiling, docs/metrics-protocol.md.
 HUMAN = {
     ("reverie", "val_seen"): {"Bleu_1": 0.643, "Bleu_4": 0.310, "METEOR": 0.293, "ROUGE_L": 0.599, "CIDEr": 1.398},
     ("reverie", "val_unseen"): {"Bleu_1": 0.582, "Bleu_4": 0.267, "METEOR": 0.256, "ROUGE_L": 0.518, "CIDEr": 1.057},

@@ -193,6 +193,8 @@ case "$cmd" in
     # one once failed CI on a case no earlier run had drawn). Explore with other seeds:
     # PROPTEST_RNG_SEED=$RANDOM scripts/dev.sh test.
     export PROPTEST_RNG_SEED=${PROPTEST_RNG_SEED:-20261215}
+    # No incremental caches: a one-shot build does not reuse them and they cost GBs of disk.
+    export CARGO_INCREMENTAL=${CARGO_INCREMENTAL:-0}
     cargo test --workspace --locked --no-fail-fast "$@" || status=$?
     python_tests || status=$?  # after cargo, so target/debug/aigen is there to compare with live
     exit "$status"

@@ -8,7 +8,7 @@ PAPER = {  # AIGeN, Rawal et al. 2024, Table 1 (images + detections), REVERIE
     "val_seen": (0.484, 0.228, 0.465, 0.890, 0.329),
     "val_unseen": (0.421, 0.179, 0.393, 0.486, 0.228),
 }
-HUMAN = {  # leave-one-out, ../shared/docs/metrics-protocol.md (one reference fewer)
+HUMAN = {  # leave-one-out, docs/metrics-protocol.md (one reference fewer)
     ("reverie", "val_seen"): (0.643, 0.310, 0.293, 0.599, 1.398),
     ("reverie", "val_unseen"): (0.582, 0.267, 0.256, 0.518, 1.057),
     ("r2r", "val_seen"): (0.551, 0.145, 0.206, 0.385, 0.333),

@@ -71,6 +71,9 @@ enum Command {
     Eval(cmd::eval::Args),
     /// Score agent trajectories on an R2R or REVERIE split (SR, SPL, nDTW, RGS, ...).
     NavEval(cmd::nav_eval::Args),
+    /// Detections of your own environments: check a file, import a detector's output.
+    #[command(subcommand)]
+    Objects(cmd::objects::ObjectsCommand),
     /// Sample HM3D-AutoVLN-style trajectories (target object, end where visible, shortest path).
     SamplePaths(cmd::sample_paths::Args),
     /// A self-contained static HTML site: metrics, items on the map, instructions, curves.
@@ -108,6 +111,7 @@ fn main() -> ExitCode {
         #[cfg(not(feature = "model"))]
         Command::Eval(args) => cmd::eval::run(args),
         Command::NavEval(args) => cmd::nav_eval::run(args),
+        Command::Objects(c) => cmd::objects::run(c),
         Command::SamplePaths(args) => cmd::sample_paths::run(args),
         Command::Report(args) => cmd::report::run(args),
         #[cfg(feature = "model")]

@@ -1,20 +1,11 @@
 //! The `aigen` binary end to end: exit codes (0 ok, 1 findings, 2 unusable input), messages that
 //! name file and record, and the quickstart on the demo world.
 
+mod common;
+
+use common::{aigen, text};
 use std::path::Path;
 use std::process::{Command, Output};
-
-fn aigen(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_aigen"))
-        .args(args)
-        .env_remove("AIGEN_DATA")
-        .output()
-        .expect("the aigen binary runs")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
 
 fn demo(dir: &Path) {
     let out = aigen(&[

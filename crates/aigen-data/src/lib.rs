@@ -5,6 +5,7 @@
 
 pub mod annotations;
 pub mod demo;
+pub mod detections;
 pub mod digest;
 pub mod error;
 pub mod export;

@@ -1,11 +1,12 @@
 //! Objects seen from viewpoints: REVERIE's boxes (the merged `BBoxes.json` that DUET reads, or
-//! the original one-file-per-viewpoint layout) and Mask2Former-style detection files, all behind
-//! one [`ObjectSource`] trait.
+//! the original one-file-per-viewpoint layout) and detector output ([`crate::detections`]), all
+//! behind one [`ObjectSource`] trait.
 //!
 //! A view index follows the 36-view convention (`ix = 12*e + k`, formats.md). REVERIE lists the
 //! objects within 3 m of each viewpoint; an object with no visible view is kept (it is "near")
 //! but never reported as visible.
 
+use crate::detections::{self, DetectionOptions, DetectionReport};
 use crate::error::{DataError, Result};
 use crate::ids::{scan_viewpoint_key, ScanId, ViewpointId};
 use crate::json::{self, Record};
@@ -174,25 +175,42 @@ impl ObjectTable {
             .map(|o| o.name.as_str())
     }
 
-    /// Reads an object source by its shape: a directory of per-viewpoint REVERIE files
-    /// ([`Self::load_reverie_dir`]), Mask2Former-style detections
-    /// ([`Self::load_detections_jsonl`]: JSON lines whose first record has `scanvp`, or any
-    /// file named `.jsonl` in any case), else REVERIE's merged `BBoxes.json`.
+    /// Reads an object source by its shape, detections with the default
+    /// [`DetectionOptions`] (see [`Self::load_with`]).
     pub fn load(path: &Path) -> Result<ObjectTable> {
+        Ok(Self::load_with(path, &DetectionOptions::default())?.0)
+    }
+
+    /// Reads an object source by its shape: detections ([`crate::detections`]: a directory
+    /// of `*.jsonl` or of HM3D-AutoVLN per-scan folders, JSON lines whose first record has
+    /// `scanvp`, or any file named `.jsonl` in any case), a directory of per-viewpoint REVERIE
+    /// files ([`Self::load_reverie_dir`]), else REVERIE's merged `BBoxes.json`. Detections come
+    /// with the report of what their filters dropped.
+    pub fn load_with(
+        path: &Path,
+        options: &DetectionOptions,
+    ) -> Result<(ObjectTable, Option<DetectionReport>)> {
         if path.is_dir() {
-            return Self::load_reverie_dir(path);
+            if detections::detection_files(path)?.is_empty() {
+                return Ok((Self::load_reverie_dir(path)?, None));
+            }
+            let (t, r) = detections::load_detections(path, options)?;
+            return Ok((t, Some(r)));
         }
         let named = path
             .extension()
             .is_some_and(|e| e.eq_ignore_ascii_case("jsonl"));
-        match json::json_shape(path)? {
-            json::JsonShape::Lines { first_keys }
-                if named || first_keys.iter().any(|k| k == "scanvp") =>
-            {
-                Self::load_detections_jsonl(path)
+        let detections = match json::json_shape(path)? {
+            json::JsonShape::Lines { first_keys } => {
+                named || first_keys.iter().any(|k| k == "scanvp")
             }
-            _ if named => Self::load_detections_jsonl(path),
-            _ => Self::load_reverie_merged(path),
+            _ => named,
+        };
+        if detections {
+            let (t, r) = detections::load_detections(path, options)?;
+            Ok((t, Some(r)))
+        } else {
+            Ok((Self::load_reverie_merged(path)?, None))
         }
     }
 
@@ -272,97 +290,9 @@ impl ObjectTable {
         Ok(table)
     }
 
-    /// Reads a Mask2Former-style detection file: one JSON line per viewpoint,
-    /// `{"scanvp": "<scan>_<vp>", "bboxes": ...}` where `bboxes` is either a list of 36 per-view
-    /// lists of `{class|name, xyxy?, id?}` or a flat list whose boxes carry `view_id`. Each box
-    /// becomes one object (id = its `id`, else `<view>_<k>`); names come from `name`, else `class`.
+    /// Reads a detections file with the default [`DetectionOptions`] ([`crate::detections`]).
     pub fn load_detections_jsonl(path: &Path) -> Result<ObjectTable> {
-        let mut table = ObjectTable::default();
-        for item in json::jsonl_values(path)? {
-            let (line_no, value) = item?;
-            let rec = Record::new(path, format!("line {line_no}"), &value)?;
-            let key = rec.str("scanvp")?.to_owned();
-            if split_key(&key).is_none() {
-                return Err(rec.err("scanvp", "expected `<scan>_<viewpoint>`"));
-            }
-            let rec = Record {
-                id: format!("{key} (line {line_no})"),
-                ..rec
-            };
-            let boxes = rec.array("bboxes")?;
-            let nested = boxes.len() == VIEWS && boxes.iter().all(Value::is_array);
-            let mut objects = Vec::new();
-            let mut push = |b: &Value, view: usize, k: usize, field: String| -> Result<()> {
-                let o = Record::new(path, rec.id.clone(), b)
-                    .map_err(|_| rec.err(&field, "expected a box object"))?;
-                let name = match o.opt("name").and_then(Value::as_str) {
-                    Some(n) => n,
-                    None => o.str("class").map_err(|_| {
-                        rec.err(&format!("{field}.class"), "missing `class` (or `name`)")
-                    })?,
-                };
-                let id = match o.opt("id") {
-                    Some(Value::String(s)) => s.clone(),
-                    Some(Value::Number(n)) => n.to_string(),
-                    _ => format!("{view}_{k}"),
-                };
-                let bbox = match o.opt("xyxy") {
-                    Some(_) => {
-                        let v = o
-                            .f64_array("xyxy")
-                            .map_err(|_| rec.err(&format!("{field}.xyxy"), "expected 4 numbers"))?;
-                        if v.len() != 4 {
-                            return Err(rec.err(&format!("{field}.xyxy"), "expected 4 numbers"));
-                        }
-                        Some([v[0], v[1], v[2] - v[0], v[3] - v[1]])
-                    }
-                    None => None,
-                };
-                objects.push(ViewpointObject {
-                    obj_id: id,
-                    name: name.to_owned(),
-                    views: vec![(view, bbox)],
-                });
-                Ok(())
-            };
-            if nested {
-                for (view, list) in boxes.iter().enumerate() {
-                    for (k, b) in list.as_array().into_iter().flatten().enumerate() {
-                        push(b, view, k, format!("bboxes[{view}][{k}]"))?;
-                    }
-                }
-            } else {
-                for (k, b) in boxes.iter().enumerate() {
-                    let view = b
-                        .get("view_id")
-                        .and_then(Value::as_u64)
-                        .filter(|&v| (v as usize) < VIEWS)
-                        .ok_or_else(|| {
-                            rec.err(
-                                &format!("bboxes[{k}].view_id"),
-                                "missing or not a view index 0..35",
-                            )
-                        })?;
-                    push(b, view as usize, k, format!("bboxes[{k}]"))?;
-                }
-            }
-            // One object seen in several views (same id) becomes one entry.
-            let mut merged: BTreeMap<String, ViewpointObject> = BTreeMap::new();
-            for o in objects {
-                match merged.get_mut(&o.obj_id) {
-                    Some(m) => m.views.extend(o.views),
-                    None => {
-                        merged.insert(o.obj_id.clone(), o);
-                    }
-                }
-            }
-            table.insert(
-                key,
-                merged.into_values().collect(),
-                &format!("{} line {line_no}", path.display()),
-            )?;
-        }
-        Ok(table)
+        Ok(detections::load_detections(path, &DetectionOptions::default())?.0)
     }
 
     /// Serialises in the merged REVERIE layout (used by the demo world).

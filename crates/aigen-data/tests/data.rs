@@ -355,3 +355,29 @@ fn selection_scans_follow_their_rule_on_the_real_training_scans() {
         );
     }
 }
+
+/// What scripts/detect/detect_mask2former.py writes (a tiny random-weight Mask2Former over
+/// synthetic views, tests/fixtures/detect) reads back: one object per segment, ids
+/// `1000*view + segment`, depths filtered at the default 3 m and counted.
+#[test]
+fn mask2former_script_output_reads_back() {
+    use aigen_data::detections::{load_detections, DetectionOptions};
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/detect/mask2former_tiny.jsonl");
+    let (table, r) = load_detections(&p, &DetectionOptions::default()).unwrap();
+    assert_eq!((r.viewpoints, r.boxes), (2, 131));
+    assert_eq!((r.kept, r.too_far, r.objects), (77, 54, 77));
+    for (_, objects) in table.iter() {
+        for o in objects {
+            let id: usize = o.obj_id.parse().unwrap();
+            assert_eq!(o.views.len(), 1);
+            assert_eq!(id / 1000, o.views[0].0, "{}", o.obj_id);
+            assert!(!o.name.is_empty());
+        }
+    }
+    let all = DetectionOptions {
+        max_depth_m: None,
+        ..DetectionOptions::default()
+    };
+    assert_eq!(load_detections(&p, &all).unwrap().1.kept, 131);
+}

@@ -22,7 +22,7 @@ pub enum BenchCommand {
     /// The real bulk job: trajectories/s of `aigen generate`'s decoding on prompts built from an
     /// annotation file (continuous or static batches, f32 or bf16), beside
     /// scripts/bench/generate_hf.py.
-    Generate(super::bench_generate::GenerateBenchArgs),
+    Generate(Box<super::bench_generate::GenerateBenchArgs>),
 }
 
 /// What both benchmarks share: the GPT-2's size and where and how it runs.
@@ -104,7 +104,7 @@ pub fn run(c: BenchCommand) -> anyhow::Result<Outcome> {
     match c {
         BenchCommand::Decode(a) => decode(a),
         BenchCommand::Train(a) => train(a),
-        BenchCommand::Generate(a) => super::bench_generate::run(a),
+        BenchCommand::Generate(a) => super::bench_generate::run(*a),
     }
 }
 

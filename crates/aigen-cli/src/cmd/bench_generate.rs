@@ -104,7 +104,7 @@ pub fn run(a: GenerateBenchArgs) -> anyhow::Result<Outcome> {
 
     // Trajectories and their human instructions' lengths, as `aigen generate` reads them.
     let objects = match a.data.bboxes_path() {
-        Some(p) => Some(super::load_objects(&p)?),
+        Some(p) => Some(super::load_objects(&p, &a.data.detections)?),
         None if model.prefix.use_objects => {
             bail!("this model reads object names: give --bboxes <file> (or --data-root)")
         }

@@ -51,7 +51,7 @@ fn fit(a: FitArgs) -> anyhow::Result<Outcome> {
         .data
         .bboxes_path()
         .context("the chooser needs the object boxes: give --bboxes or --data-root")?;
-    let objects = super::load_objects(&boxes)?;
+    let objects = super::load_objects(&boxes, &a.data.detections)?;
     let episodes = load_episodes(&a.train)?;
     let mut conditioning = Conditioning {
         graphs: aigen_data::GraphSet::new(a.data.connectivity_dir()?),

@@ -43,10 +43,7 @@ impl Sources {
     }
 
     fn objects(&self) -> anyhow::Result<Option<ObjectTable>> {
-        self.data
-            .bboxes_path()
-            .map(|p| super::load_objects(&p))
-            .transpose()
+        self.data.objects()
     }
 }
 

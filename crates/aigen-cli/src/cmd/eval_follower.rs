@@ -61,7 +61,7 @@ fn follower_score(
     let model = FollowerModelDir::load(dir, tch::Device::Cpu)?;
     let connectivity = super::connectivity_dir(None, data_root)?;
     let objects = match super::bboxes_path(args.bboxes.as_deref(), data_root) {
-        Some(p) => Some(super::load_objects(&p)?),
+        Some(p) => Some(super::load_objects(&p, &Default::default())?),
         None => None,
     };
     if first.dataset == aigen_data::Dataset::Reverie && objects.is_none() {

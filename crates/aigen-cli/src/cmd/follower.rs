@@ -261,7 +261,7 @@ fn walk(args: RunArgs) -> anyhow::Result<Outcome> {
     let model = FollowerModelDir::load(&args.model, device)?;
     let connectivity = args.data.connectivity_dir()?;
     let objects = match args.data.bboxes_path() {
-        Some(p) => Some(crate::cmd::load_objects(&p)?),
+        Some(p) => Some(crate::cmd::load_objects(&p, &args.data.detections)?),
         None if model.task.grounding => {
             bail!("this follower points at REVERIE objects: give --bboxes or --data-root")
         }

@@ -255,7 +255,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let prefix = model.prefix.clone();
     let connectivity = args.data.connectivity_dir()?;
     let objects = match args.data.bboxes_path() {
-        Some(p) => Some(super::load_objects(&p)?),
+        Some(p) => Some(super::load_objects(&p, &args.data.detections)?),
         None if prefix.use_objects => {
             bail!("this model reads object names: give --bboxes <file> (or --data-root)")
         }

@@ -21,6 +21,7 @@ pub mod follower;
 #[cfg(feature = "model")]
 pub mod generate;
 pub mod nav_eval;
+pub mod objects;
 pub mod plot;
 pub mod quickstart;
 pub mod report;
@@ -69,10 +70,13 @@ pub struct DataArgs {
     /// Connectivity directory [default: <data-root>/Matterport3D/connectivity].
     #[arg(long)]
     pub connectivity: Option<PathBuf>,
-    /// REVERIE object boxes (merged `BBoxes.json`, or a directory of per-viewpoint files)
+    /// Objects: REVERIE boxes (merged `BBoxes.json`, or a directory of per-viewpoint files)
+    /// or detections (`.jsonl`, a directory of them, or HM3D-AutoVLN per-scan folders)
     /// [default: <data-root>/REVERIE/BBoxes.json when it exists].
     #[arg(long)]
     pub bboxes: Option<PathBuf>,
+    #[command(flatten)]
+    pub detections: objects::ObjectArgs,
 }
 
 impl DataArgs {
@@ -82,6 +86,13 @@ impl DataArgs {
 
     pub fn bboxes_path(&self) -> Option<PathBuf> {
         bboxes_path(self.bboxes.as_deref(), self.data_root.as_deref())
+    }
+
+    /// The object table of [`Self::bboxes_path`], if there is one.
+    pub fn objects(&self) -> anyhow::Result<Option<ObjectTable>> {
+        self.bboxes_path()
+            .map(|p| load_objects(&p, &self.detections))
+            .transpose()
     }
 }
 
@@ -126,7 +137,4 @@ pub fn bboxes_path(explicit: Option<&Path>, data_root: Option<&Path>) -> Option<
     })
 }
 
-/// Reads an object source by its shape ([`ObjectTable::load`]).
-pub fn load_objects(path: &Path) -> anyhow::Result<ObjectTable> {
-    ObjectTable::load(path).with_context(|| format!("reading objects {}", path.display()))
-}
+pub use objects::load_objects;

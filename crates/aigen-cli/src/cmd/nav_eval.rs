@@ -41,7 +41,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
                 args.split.display()
             );
         };
-        Some(super::load_objects(&path)?.object_viewpoints())
+        Some(super::load_objects(&path, &args.data.detections)?.object_viewpoints())
     } else {
         None
     };

@@ -64,7 +64,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let started = Instant::now();
     let connectivity = args.data.connectivity_dir()?;
     let objects = match args.data.bboxes_path() {
-        Some(p) => Some(super::load_objects(&p)?),
+        Some(p) => Some(super::load_objects(&p, &args.data.detections)?),
         None => None,
     };
     if let Some(dir) = &args.images {

@@ -13,9 +13,12 @@ pub struct Args {
     #[arg(long)]
     pub connectivity: PathBuf,
     /// Object source: REVERIE `BBoxes.json` (merged), a directory of per-viewpoint box files,
-    /// or Mask2Former-style detections (`.jsonl`).
+    /// or detections (docs/formats.md, "Detections": a `.jsonl`, a directory of them, or
+    /// HM3D-AutoVLN's per-scan `obj2d_ade20k/<scan>/` folders).
     #[arg(long)]
     pub objects: PathBuf,
+    #[command(flatten)]
+    pub detections: super::objects::ObjectArgs,
     /// Output JSON-lines file (one trajectory a line).
     #[arg(long)]
     pub out: PathBuf,
@@ -61,7 +64,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
                 .map(ScanId::from),
         );
     }
-    let objects = super::load_objects(&args.objects)?;
+    let objects = super::load_objects(&args.objects, &args.detections)?;
     let mut graphs = GraphSet::new(&args.connectivity);
     let scans: Vec<ScanId> = if args.scans.is_empty() {
         graphs.available_scans()?
