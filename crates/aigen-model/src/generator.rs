@@ -110,6 +110,51 @@ impl Generator {
         })
     }
 
+    /// Loads the language model of a Hugging Face GPT-2 directory (`config.json` +
+    /// `GPT2LMHeadModel` `model.safetensors`) into `transformer.*`, strictly: every LM tensor
+    /// must be there with its shape, nothing else may be; the prefix (and copy head) keep their
+    /// fresh values. The architecture must be this generator's, field by field.
+    pub fn load_hf_language_model(
+        &mut self,
+        dir: &std::path::Path,
+    ) -> Result<crate::weights::LoadReport> {
+        let theirs: Gpt2Config = crate::config::read_json(&dir.join("config.json"))?;
+        let ours = &self.config.gpt2;
+        let fields = |c: &Gpt2Config| {
+            [
+                ("vocab_size", c.vocab_size.to_string()),
+                ("n_positions", c.n_positions.to_string()),
+                ("n_embd", c.n_embd.to_string()),
+                ("n_layer", c.n_layer.to_string()),
+                ("n_head", c.n_head.to_string()),
+                ("n_inner", format!("{:?}", c.n_inner)),
+                ("activation_function", c.activation_function.clone()),
+                ("layer_norm_epsilon", c.layer_norm_epsilon.to_string()),
+                (
+                    "scale_attn_by_inverse_layer_idx",
+                    c.scale_attn_by_inverse_layer_idx.to_string(),
+                ),
+            ]
+        };
+        for ((field, a), (_, b)) in fields(ours).into_iter().zip(fields(&theirs)) {
+            if a != b {
+                return Err(ModelError::config(
+                    field,
+                    format!(
+                        "{}: the checkpoint has {b}, the generator {a}",
+                        dir.display()
+                    ),
+                ));
+            }
+        }
+        crate::weights::load(
+            &self.vs,
+            &dir.join("model.safetensors"),
+            |k| crate::gpt2::hf_key_use(k, ""),
+            |name| !name.starts_with("transformer."),
+        )
+    }
+
     pub fn device(&self) -> Device {
         self.vs.device()
     }

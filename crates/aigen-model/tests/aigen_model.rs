@@ -1262,3 +1262,84 @@ mod fuzz {
         }
     }
 }
+
+/// `generator.init_from`: a Hugging Face GPT-2 directory (a tiny random one written by
+/// `scripts/fixtures/gpt2_start_fixture.py`, with its own BPE `tokenizer.json`) loads into the
+/// generator's language model, whose logits on that tokenizer's ids are transformers'; the
+/// prefix stays fresh, and a wrong architecture or a missing tensor is refused by name.
+#[test]
+fn generator_starts_from_a_hugging_face_gpt2() {
+    use aigen_model::generator::{Generator, GeneratorConfig};
+    use aigen_model::tokenize::TextTokenizer;
+    let dir = fixture("gpt2_start");
+    let exp = expected("gpt2_start");
+    let tok = TextTokenizer::from_json(&dir.join("tokenizer.json")).unwrap();
+    let ids = tok
+        .encode("Walk past the sofa and stop at the lamp.")
+        .unwrap();
+    let t = exp["input_ids"].size()[1] as usize;
+    assert_eq!(
+        Vec::<i64>::try_from(exp["input_ids"].get(0)).unwrap(),
+        ids[..t],
+        "aigen's tokenizer gives the ids transformers' tokenizer gave"
+    );
+    let hf: aigen_model::config::Gpt2Config =
+        aigen_model::config::read_json(&dir.join("config.json")).unwrap();
+    let mut config = GeneratorConfig::paper();
+    config.gpt2 = hf.clone();
+    config.bos_token_id = tok.token_id("<|endoftext|>").unwrap();
+    config.eos_token_id = config.bos_token_id;
+    let mut g = Generator::new(&config, Device::Cpu).unwrap();
+    let prefix = |g: &Generator| -> BTreeMap<String, Tensor> {
+        g.vs.variables()
+            .into_iter()
+            .filter(|(n, _)| n.starts_with("prefix."))
+            .map(|(n, v)| (n, v.copy()))
+            .collect()
+    };
+    let prefix_before = prefix(&g);
+    let report = g.load_hf_language_model(&dir).unwrap();
+    assert_eq!(report.loaded, 28);
+    let ids = &exp["input_ids"];
+    let (b, t) = ids.size2().unwrap();
+    let embeds = g.lm.embed_ids(ids);
+    let pos = arange_positions(b, t, 0, Device::Cpu);
+    let input = Gpt2Input {
+        embeds: &embeds,
+        position_ids: &pos,
+        attention_mask: None,
+    };
+    let logits = tch::no_grad(|| g.lm.logits(&g.lm.forward(&input, None, false).unwrap()));
+    assert_close("logits", &logits, &exp["logits"], 1e-5);
+    let prefix_after = prefix(&g);
+    assert!(!prefix_after.is_empty());
+    for (name, a) in &prefix_before {
+        assert!(a.equal(&prefix_after[name]), "{name} keeps its fresh value");
+    }
+
+    // Another width is refused naming the field and both values.
+    let mut wide = config.clone();
+    wide.gpt2.n_embd = 64;
+    let e = Generator::new(&wide, Device::Cpu)
+        .unwrap()
+        .load_hf_language_model(&dir)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("n_embd") && e.contains("32") && e.contains("64"),
+        "{e}"
+    );
+    // A checkpoint without one tensor is refused naming it.
+    let broken = tempfile::tempdir().unwrap();
+    std::fs::copy(dir.join("config.json"), broken.path().join("config.json")).unwrap();
+    let mut tensors = read_all(&dir.join("model.safetensors"), Device::Cpu).unwrap();
+    tensors.remove("transformer.h.1.ln_2.bias");
+    let named: Vec<(String, Tensor)> = tensors.into_iter().collect();
+    aigen_model::weights::save(&broken.path().join("model.safetensors"), &named).unwrap();
+    let e = Generator::new(&config, Device::Cpu)
+        .unwrap()
+        .load_hf_language_model(broken.path())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("transformer.h.1.ln_2.bias"), "{e}");
+}

@@ -114,6 +114,12 @@ pub struct GeneratorSize {
     /// (`aigen_model::copy`); recorded in the model directory.
     #[serde(default)]
     pub copy: bool,
+    /// Start the language model from a Hugging Face GPT-2 directory (`config.json`,
+    /// `GPT2LMHeadModel` `model.safetensors`, `tokenizer.json`; the paper fine-tunes `gpt2`):
+    /// its sizes replace `layers`/`hidden`/`heads`/`positions` and its tokenizer replaces
+    /// `[tokenizer]`; the prefix module starts fresh. Only a fresh run reads it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init_from: Option<PathBuf>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -330,6 +336,7 @@ impl TrainConfig {
                 positions: 1024,
                 dropout: 0.1,
                 copy: false,
+                init_from: None,
             },
             discriminator: DiscriminatorSize {
                 layers: 12,
@@ -409,6 +416,8 @@ impl TrainConfig {
             },
         };
         match name {
+            // The paper fine-tunes GPT-2: `generator.init_from = "<HF gpt2 dir>"` on this preset
+            // (weights cannot ship here, so the preset itself starts from random weights).
             "paper" => Some(base),
             "cpu" => Some(TrainConfig {
                 tokenizer: TokenizerConfig::Bpe {
@@ -422,6 +431,7 @@ impl TrainConfig {
                     positions: 256,
                     dropout: 0.1,
                     copy: false,
+                    init_from: None,
                 },
                 discriminator: DiscriminatorSize {
                     layers: 2,
@@ -473,6 +483,7 @@ impl TrainConfig {
                     positions: 128,
                     dropout: 0.0,
                     copy: false,
+                    init_from: None,
                 },
                 discriminator: DiscriminatorSize {
                     layers: 1,
@@ -686,6 +697,12 @@ impl TrainConfig {
         }
         if self.discriminator.minibatch_features < 0 {
             return bad("discriminator.minibatch_features", "must be >= 0");
+        }
+        if self.generator.init_from.is_some() && a.init_from.is_some() {
+            return bad(
+                "generator.init_from",
+                "conflicts with adversarial.init_from, whose model brings its own generator",
+            );
         }
         if a.init_from.is_some() && self.mle.steps > 0 {
             return bad(

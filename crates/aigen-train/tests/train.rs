@@ -401,3 +401,57 @@ mod fuzz {
         }
     }
 }
+
+/// `generator.init_from`: a fresh run's language model is the Hugging Face GPT-2's (a tiny
+/// random one, `scripts/fixtures/gpt2_start_fixture.py`) with its tokenizer, the prefix fresh;
+/// the run resumes bit for bit; a directory without a tokenizer is refused before anything
+/// exists, and the key conflicts with `adversarial.init_from`.
+#[test]
+fn generator_init_from_a_hugging_face_gpt2() {
+    let start =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../aigen-model/tests/fixtures/gpt2_start");
+    let mut config = tiny(12, 8);
+    config.generator.init_from = Some(start.clone());
+    let dir = tempfile::tempdir().unwrap();
+    let t = Trainer::new(config.clone(), dir.path(), false).unwrap();
+    assert_eq!(t.data.tokenizer.vocab_size(), 320);
+    assert_eq!(t.generator.config.gpt2.n_embd, 32);
+    let theirs =
+        aigen_model::weights::read_all(&start.join("model.safetensors"), tch::Device::Cpu).unwrap();
+    let vars = t.generator.vs.variables();
+    for name in [
+        "transformer.wte.weight",
+        "transformer.h.1.attn.c_attn.bias",
+        "transformer.ln_f.weight",
+    ] {
+        assert!(vars[name].equal(&theirs[name]), "{name} was not loaded");
+    }
+    let mut t = t;
+    t.run(&mut Silent, Limits::default()).unwrap();
+    let recorded = std::fs::read_to_string(dir.path().join("best/train_config.toml")).unwrap();
+    assert!(recorded.contains("init_from"), "{recorded}");
+    resume_is_bit_exact_with(config.clone());
+
+    let partial = tempfile::tempdir().unwrap();
+    for f in ["config.json", "model.safetensors"] {
+        std::fs::copy(start.join(f), partial.path().join(f)).unwrap();
+    }
+    let mut bad = config.clone();
+    bad.generator.init_from = Some(partial.path().to_owned());
+    let out = tempfile::tempdir().unwrap();
+    let run = out.path().join("run");
+    let e = Trainer::new(bad, &run, false).err().unwrap().to_string();
+    assert!(
+        e.contains("generator.init_from") && e.contains("tokenizer.json"),
+        "{e}"
+    );
+    assert!(!run.exists(), "a refused start left {}", run.display());
+    let mut both = config;
+    both.adversarial.init_from = Some(start);
+    both.mle.steps = 0;
+    let e = both.validate(Path::new("c.toml")).unwrap_err().to_string();
+    assert!(
+        e.contains("generator.init_from") && e.contains("adversarial.init_from"),
+        "{e}"
+    );
+}

@@ -108,6 +108,61 @@ impl InitModel {
     }
 }
 
+/// A Hugging Face GPT-2 directory the language model starts from (`generator.init_from`).
+pub(super) struct HfStart {
+    pub dir: PathBuf,
+    pub gpt2: aigen_model::config::Gpt2Config,
+}
+
+impl HfStart {
+    /// Checks the directory before anything is created: the three files, a readable config,
+    /// and a tokenizer whose vocabulary is the model's and holds `<|endoftext|>`.
+    pub(super) fn open(config: &TrainConfig) -> Result<Option<(HfStart, TextTokenizer)>> {
+        let Some(dir) = &config.generator.init_from else {
+            return Ok(None);
+        };
+        let bad = |message: String| TrainError::Config {
+            path: dir.clone(),
+            key: "generator.init_from".into(),
+            message,
+        };
+        for file in ["config.json", "model.safetensors", "tokenizer.json"] {
+            if !dir.join(file).is_file() {
+                return Err(bad(format!(
+                    "not a Hugging Face GPT-2 directory: {file} is missing from {} (it needs config.json, model.safetensors of a GPT2LMHeadModel and tokenizer.json)",
+                    dir.display()
+                )));
+            }
+        }
+        let gpt2: aigen_model::config::Gpt2Config =
+            aigen_model::config::read_json(&dir.join("config.json"))?;
+        let tokenizer = TextTokenizer::from_json(&dir.join("tokenizer.json"))?;
+        let vocab = tokenizer.vocab_size() as i64;
+        if vocab != gpt2.vocab_size {
+            return Err(bad(format!(
+                "tokenizer.json has {vocab} tokens, config.json's vocab_size is {}",
+                gpt2.vocab_size
+            )));
+        }
+        if tokenizer
+            .token_id(aigen_model::tokenize::GPT2_END_OF_TEXT)
+            .is_none()
+        {
+            return Err(bad(format!(
+                "tokenizer.json has no {} token (the BOS and EOS of the generator)",
+                aigen_model::tokenize::GPT2_END_OF_TEXT
+            )));
+        }
+        Ok(Some((
+            HfStart {
+                dir: dir.clone(),
+                gpt2,
+            },
+            tokenizer,
+        )))
+    }
+}
+
 /// The first key under `name` whose value differs between two settings, with both values as
 /// TOML (`(absent)` where one has no such key).
 fn section_difference<T: serde::Serialize>(

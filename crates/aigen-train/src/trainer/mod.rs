@@ -138,9 +138,20 @@ pub struct Trainer {
     augmenter: crate::augment::Augmenter,
 }
 
-fn generator_config(c: &TrainConfig, vocab: i64, visual_width: i64, eos: i64) -> GeneratorConfig {
+/// The generator's configuration: sizes from `[generator]`, or the architecture of the
+/// Hugging Face GPT-2 it starts from (`start`); the dropouts are always this run's.
+fn generator_config(
+    c: &TrainConfig,
+    vocab: i64,
+    visual_width: i64,
+    eos: i64,
+    start: Option<&Gpt2Config>,
+) -> GeneratorConfig {
     let g = &c.generator;
-    let mut gpt2 = Gpt2Config::sized(vocab, g.positions, g.hidden, g.layers, g.heads);
+    let mut gpt2 = match start {
+        Some(hf) => hf.clone(),
+        None => Gpt2Config::sized(vocab, g.positions, g.hidden, g.layers, g.heads),
+    };
     gpt2.resid_pdrop = g.dropout;
     gpt2.embd_pdrop = g.dropout;
     gpt2.attn_pdrop = g.dropout;
@@ -199,8 +210,8 @@ fn check_positions(
     data: &TrainingData,
     prefix: &PrefixConfig,
     vocab: i64,
+    positions: usize,
 ) -> Result<()> {
-    let positions = config.generator.positions as usize;
     let mut prompt_len: HashMap<(usize, usize, usize), usize> = HashMap::new();
     let mut len = |x: &TrajectoryInput| -> Result<usize> {
         let key = (x.geometry.len(), x.object_tokens.len(), x.visual.len());
@@ -213,7 +224,10 @@ fn check_positions(
     };
     let too_long = |what: String| TrainError::Config {
         path: "<config>".into(),
-        key: "generator.positions".into(),
+        key: match config.generator.init_from {
+            Some(_) => "generator.init_from (its n_positions)".into(),
+            None => "generator.positions".into(),
+        },
         message: format!("{positions} positions are too few: {what}"),
     };
     for e in &data.train {
@@ -251,6 +265,7 @@ impl Trainer {
         // refused start leaves nothing behind that looks like a run.
         let device = config.tch_device()?;
         let init = checkpoint::InitModel::open(&config)?;
+        let (hf_start, hf_tokenizer) = checkpoint::HfStart::open(&config)?.unzip();
         let run = RunDir::at(run_dir);
         let checkpoint = run.latest_checkpoint()?;
         if checkpoint.is_some() && !resume {
@@ -264,7 +279,7 @@ impl Trainer {
         let tokenizer = match (&checkpoint, tokenizer_path.exists(), &init) {
             (Some(_), true, _) => Some(TextTokenizer::from_json(&tokenizer_path)?),
             (_, _, Some(init)) => Some(init.tokenizer()?),
-            _ => None,
+            _ => hf_tokenizer,
         };
         let data = dataset::load(&config, tokenizer)?;
         if data.train.is_empty() {
@@ -283,14 +298,27 @@ impl Trainer {
         let vw = data.conditioning.visual_width() as i64;
         let rng_guard = aigen_model::torch_rng_lock();
         tch::manual_seed(mix(config.seed, &[0xA11CE]) as i64);
-        let generator = Generator::new(&generator_config(&config, vocab, vw, eos), device)?;
+        let gen_config =
+            generator_config(&config, vocab, vw, eos, hf_start.as_ref().map(|h| &h.gpt2));
+        let mut generator = Generator::new(&gen_config, device)?;
+        // A fresh run takes the language model's weights; a resumed one has them in its checkpoint.
+        if let (Some(start), None) = (&hf_start, &checkpoint) {
+            let report = generator.load_hf_language_model(&start.dir)?;
+            tracing::info!(
+                "generator.init_from {}: {} tensors loaded ({} known-unused skipped); the prefix starts fresh",
+                start.dir.display(),
+                report.loaded,
+                report.unused.len()
+            );
+        }
         let mut discriminator =
             Discriminator::new(&discriminator_config(&config, vocab, vw, eos)?, device)?;
         if let Some(dir) = &config.discriminator.init_from {
             discriminator.init_from_bert(dir)?;
         }
         drop(rng_guard);
-        check_positions(&config, &data, &generator.config.prefix, vocab)?;
+        let positions = generator.config.gpt2.n_positions as usize;
+        check_positions(&config, &data, &generator.config.prefix, vocab, positions)?;
         let run = run.create()?;
         let (opt_g, opt_d) =
             checkpoint::optimisers(&config, Stage::Mle, &generator, &discriminator);
