@@ -204,3 +204,75 @@ fn autovln_files_to_duet_lines_without_hand_edits() {
     let r: serde_json::Value = serde_json::from_str(text(&o.stdout).trim()).unwrap();
     assert_eq!(r["lines"].as_u64(), Some(lines.len() as u64));
 }
+
+/// DUET's view features for a new environment: `features extract --model clip-vit-b16` (here
+/// the tiny random tower of `scripts/fixtures/clip_fixtures.py`, whose parity with
+/// transformers the model crate tests) writes DUET's HDF5 layout, `<scan>_<viewpoint>` -> 36 x D.
+#[cfg(feature = "model")]
+#[test]
+fn clip_features_of_new_views_in_duets_hdf5_layout() {
+    use aigen_data::features::{open_store, OpenOptions};
+    let dir = tempfile::tempdir().unwrap();
+    let images = dir.path().join("views");
+    for vp in ["a1", "b2"] {
+        let d = images.join("00900-synthetic00").join(format!("{vp}_rgb"));
+        std::fs::create_dir_all(&d).unwrap();
+        for i in 0..36u32 {
+            image::RgbImage::from_fn(320, 240, |x, y| {
+                image::Rgb([
+                    (x + 7 * i) as u8,
+                    (y * 2) as u8,
+                    (vp.len() as u32 * 40 + i) as u8,
+                ])
+            })
+            .save(d.join(format!("{i}.png")))
+            .unwrap();
+        }
+    }
+    let clip =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../aigen-model/tests/fixtures/clip_tiny");
+    let out = dir.path().join("clip.hdf5");
+    let o = aigen(&[
+        "features",
+        "extract",
+        "--model",
+        "clip-vit-b16",
+        "--weights",
+        s(&clip),
+        "--images",
+        s(&images),
+        "--ext",
+        "png",
+        "--out",
+        s(&out),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let store = open_store(
+        &out,
+        &OpenOptions {
+            expected_dim: Some(16),
+            ..OpenOptions::default()
+        },
+    )
+    .unwrap();
+    let keys: Vec<String> = store.keys().iter().map(|k| k.to_string()).collect();
+    assert_eq!(keys, ["00900-synthetic00_a1", "00900-synthetic00_b2"]);
+    let o = aigen(&[
+        "features",
+        "extract",
+        "--model",
+        "clip-vit-b16",
+        "--weights",
+        s(&clip),
+        "--images",
+        s(&images),
+        "--ext",
+        "png",
+        "--preprocess",
+        "full",
+        "--out",
+        s(&dir.path().join("x.hdf5")),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(text(&o.stderr).contains("224 x 224"), "{}", text(&o.stderr));
+}

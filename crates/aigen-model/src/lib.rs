@@ -4,6 +4,7 @@
 
 pub mod batch;
 pub mod bert;
+pub mod clip;
 pub mod config;
 pub mod continuous;
 pub mod copy;

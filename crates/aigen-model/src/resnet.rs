@@ -30,6 +30,9 @@ pub use image::{Rgb, RgbImage};
 
 const BN_EPS: f64 = 1e-5;
 const EXPANSION: i64 = 4;
+/// CLIP's normalisation (OpenAI's training statistics).
+pub const CLIP_MEAN: [f32; 3] = [0.481_454_66, 0.457_827_5, 0.408_210_73];
+pub const CLIP_STD: [f32; 3] = [0.268_629_54, 0.261_302_6, 0.275_777_1];
 /// ImageNet channel statistics used by torchvision and timm.
 pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
 pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
@@ -278,17 +281,50 @@ fn skipped_key(key: &str) -> bool {
     key == "fc.weight" || key == "fc.bias" || key.ends_with(".num_batches_tracked")
 }
 
-/// A ResNet with its own variables, on one device, plus the preprocessing it expects.
+/// The network of an [`ImageEncoder`].
+pub enum Backbone {
+    ResNet(ResNet),
+    Clip(Box<crate::clip::ClipVision>),
+}
+
+impl Backbone {
+    /// `(B, 3, H, W)` normalised pixels to `(B, D)` features.
+    pub fn features(&self, x: &Tensor) -> Result<Tensor> {
+        match self {
+            Backbone::ResNet(n) => n.features(x),
+            Backbone::Clip(c) => c.features(x),
+        }
+    }
+
+    pub fn feature_dim(&self) -> i64 {
+        match self {
+            Backbone::ResNet(n) => n.config.feature_dim(),
+            Backbone::Clip(c) => c.feature_dim(),
+        }
+    }
+
+    /// The typed settings that decide the features (for fingerprints): a ResNet's config as
+    /// before CLIP existed, so earlier partial outputs stay resumable.
+    pub fn settings(&self) -> serde_json::Value {
+        match self {
+            Backbone::ResNet(n) => serde_json::to_value(&n.config).expect("a config serialises"),
+            Backbone::Clip(c) => serde_json::json!({"clip": c.config, "output": c.output}),
+        }
+    }
+}
+
+/// A view encoder (ResNet or CLIP's vision tower) on one device, plus the preprocessing it
+/// expects.
 pub struct ImageEncoder {
     pub vs: VarStore,
-    pub net: ResNet,
+    pub net: Backbone,
     pub preprocess: Preprocess,
 }
 
 impl std::fmt::Debug for ImageEncoder {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("ImageEncoder")
-            .field("config", &self.net.config)
+            .field("net", &self.net.settings())
             .field("device", &self.vs.device())
             .field("preprocess", &self.preprocess)
             .finish()
@@ -301,7 +337,7 @@ impl ImageEncoder {
         let _rng = crate::torch_rng_lock();
         tch::manual_seed(seed);
         let vs = VarStore::new(device);
-        let net = ResNet::new(&vs.root(), config)?;
+        let net = Backbone::ResNet(ResNet::new(&vs.root(), config)?);
         Ok(ImageEncoder {
             vs,
             net,
@@ -327,12 +363,26 @@ impl ImageEncoder {
         Ok((enc, report))
     }
 
+    /// CLIP's vision tower with CLIP's preprocessing ([`Preprocess::clip`]).
+    pub fn clip(clip: crate::clip::ClipVision) -> Self {
+        let preprocess = Preprocess::clip(clip.config.image_size as u32);
+        // The tower owns its variables; the encoder's store is an empty one on its device.
+        ImageEncoder {
+            vs: VarStore::new(clip.device()),
+            net: Backbone::Clip(Box::new(clip)),
+            preprocess,
+        }
+    }
+
     pub fn feature_dim(&self) -> i64 {
-        self.net.config.feature_dim()
+        self.net.feature_dim()
     }
 
     pub fn device(&self) -> Device {
-        self.vs.device()
+        match &self.net {
+            Backbone::Clip(c) => c.device(),
+            Backbone::ResNet(_) => self.vs.device(),
+        }
     }
 
     /// Preprocesses decoded images and returns their features as a `(B, D)` CPU tensor.
@@ -417,6 +467,20 @@ impl Preprocess {
             interpolation: Interpolation::Bilinear,
             mean: IMAGENET_MEAN,
             std: IMAGENET_STD,
+        }
+    }
+
+    /// CLIP's (`CLIPImageProcessor`): the shorter side to `size` bicubic, a centre crop of
+    /// `size`, CLIP's mean and std.
+    pub fn clip(size: u32) -> Self {
+        Preprocess {
+            geometry: Geometry::ShorterSideCrop {
+                shorter: size,
+                crop: size,
+            },
+            interpolation: Interpolation::Bicubic,
+            mean: CLIP_MEAN,
+            std: CLIP_STD,
         }
     }
 

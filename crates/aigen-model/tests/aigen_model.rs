@@ -1343,3 +1343,68 @@ fn generator_starts_from_a_hugging_face_gpt2() {
         .to_string();
     assert!(e.contains("transformer.h.1.ln_2.bias"), "{e}");
 }
+
+/// CLIP's vision tower (`aigen features extract --arch clip-vit-b16`) against transformers on
+/// a tiny random tower at CLIP's geometry (`scripts/fixtures/clip_fixtures.py`): CLIP's
+/// preprocessing gives `CLIPImageProcessor`'s pixels exactly, and the image embedding and the
+/// pooled CLS agree; with AIGEN_DATA, so do the 36 real views decoded by aigen's JPEG decoder.
+#[test]
+fn clip_vision_matches_transformers() {
+    use aigen_model::clip::{ClipOutput, ClipVision};
+    use aigen_model::resnet::{load_image, ImageEncoder, RgbImage};
+    let dir = fixture("clip_tiny");
+    let exp = expected("clip_tiny");
+    let img = RgbImage::from_fn(320, 240, |x, y| {
+        let (x, y) = (x as u64, y as u64);
+        image::Rgb([
+            ((3 * x + 5 * y) % 256) as u8,
+            ((x / 4) * (y / 4) % 256) as u8,
+            ((x * y / 7 + 40) % 256) as u8,
+        ])
+    });
+    let encoder = |output| {
+        let (clip, report) = ClipVision::load_hf_dir(&dir, output, Device::Cpu).unwrap();
+        assert_eq!(report.loaded, 8 + 2 * 16, "every vision tensor loaded");
+        ImageEncoder::clip(clip)
+    };
+    let projected = encoder(ClipOutput::Projected);
+    let crop = projected.preprocess.pixels(&img);
+    let want = &exp["synthetic_crop"];
+    let got = Tensor::from_slice(crop.as_raw()).view([224, 224, 3]);
+    assert!(
+        got.equal(want),
+        "CLIP preprocessing differs from CLIPImageProcessor's pixels"
+    );
+    let pooled = encoder(ClipOutput::Pooled);
+    assert_eq!((projected.feature_dim(), pooled.feature_dim()), (16, 32));
+    assert_close(
+        "projected",
+        &projected.encode(std::slice::from_ref(&img)).unwrap(),
+        &exp["synthetic_projected"],
+        1e-5,
+    );
+    assert_close(
+        "pooled",
+        &pooled.encode(std::slice::from_ref(&img)).unwrap(),
+        &exp["synthetic_pooled"],
+        1e-5,
+    );
+
+    let Some(data) = aigen_testutil::env_dir("AIGEN_DATA", "CLIP on the real views") else {
+        return;
+    };
+    let views: Vec<RgbImage> = (0..36)
+        .map(|i| {
+            load_image(&data.join(format!(
+                "Matterport3D/view_images_sample/17DRP5sb8fy/10c252c90fa24ef3b698c6f54d984c5c_rgb/{i}.jpg"
+            )))
+            .unwrap()
+        })
+        .collect();
+    for (enc, key) in [(&projected, "views_projected"), (&pooled, "views_pooled")] {
+        let f = enc.encode(&views).unwrap();
+        let e = rel_err(&f, &exp[key]);
+        eprintln!("CLIP {key} on the 36 real views: relative difference {e:.2e}");
+        assert!(e < 1e-5, "{key}: {e}");
+    }
+}

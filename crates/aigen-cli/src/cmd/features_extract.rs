@@ -33,14 +33,22 @@ pub struct ExtractArgs {
     /// Output layout; default from the extension of --out, else tsv.
     #[arg(long, value_parser = ["tsv", "hdf5", "safetensors"])]
     pub format: Option<String>,
-    /// torchvision/timm ResNet weights (`model.safetensors`). Required unless --random-weights.
+    /// torchvision/timm ResNet weights (`model.safetensors`), or for `clip-vit-b16` a Hugging
+    /// Face CLIP directory (`openai/clip-vit-base-patch16`: `config.json`, `model.safetensors`).
+    /// Required unless --random-weights.
     #[arg(long)]
     pub weights: Option<PathBuf>,
     /// Seeded random weights instead of --weights (benchmarks and tests only).
     #[arg(long, conflicts_with = "weights")]
     pub random_weights: bool,
-    #[arg(long, default_value = "resnet152", value_parser = ["resnet50", "resnet101", "resnet152"])]
+    /// The network: a ResNet, or CLIP ViT-B/16's vision tower (the view features DUET and
+    /// HAMT train on; CLIP's own preprocessing, 224 x 224).
+    #[arg(long, alias = "model", default_value = "resnet152", value_parser = ["resnet50", "resnet101", "resnet152", "clip-vit-b16"])]
     pub arch: String,
+    /// CLIP's feature: `projected` (the 512-d image embedding, as HAMT/DUET) or `pooled` (the
+    /// 768-d post-LayerNorm CLS).
+    #[arg(long, default_value = "projected", value_parser = ["projected", "pooled"])]
+    pub clip_output: String,
     /// Views decoded ahead of the network. Each forward pass is exactly one viewpoint's 36
     /// views, so features never depend on where a (resumed) run started or on this value.
     #[arg(long, default_value_t = 72)]
@@ -172,8 +180,7 @@ pub(crate) fn extract(
     use aigen_data::digest::{fnv1a64_from as fnv1a, FNV1A64_OFFSET};
     let mut h = fnv1a(FNV1A64_OFFSET, job.weights_id.as_bytes());
     // Typed settings serialised, not Debug text (which may change with any refactor).
-    let typed =
-        serde_json::json!({"net": job.encoder.net.config, "preprocess": job.encoder.preprocess});
+    let typed = serde_json::json!({"net": job.encoder.net.settings(), "preprocess": job.encoder.preprocess});
     h = fnv1a(h, typed.to_string().as_bytes());
     h = fnv1a(h, format!("vfov={}", job.vfov).as_bytes());
     for v in viewpoints {
@@ -457,32 +464,15 @@ pub fn run(a: ExtractArgs) -> anyhow::Result<Outcome> {
             a.device
         );
     }
-    let arch: Arch = a.arch.parse().map_err(anyhow::Error::msg)?;
-    let config = ResNetConfig::standard(arch);
-    let (mut encoder, weights_id) = match (&a.weights, a.random_weights) {
-        (Some(w), _) => {
-            let (enc, report) = ImageEncoder::load(w, &config, device)?;
-            tracing::info!(
-                "{}: loaded {} tensors, skipped {} (classifier, BatchNorm counters)",
-                w.display(),
-                report.loaded,
-                report.unused.len()
-            );
-            (enc, weights_id(w)?)
-        }
-        (None, true) => {
-            tracing::warn!("random weights: the features are for testing and benchmarks only");
-            (
-                ImageEncoder::random(&config, device, 0)?,
-                "random seed=0".to_owned(),
-            )
-        }
-        (None, false) => bail!(
-            "--weights <model.safetensors> is required (torchvision or timm {}; or --random-weights for tests)",
-            a.arch
-        ),
+    let (mut encoder, weights_id) = if a.arch == "clip-vit-b16" {
+        clip_encoder(&a, device)?
+    } else {
+        resnet_encoder(&a, device)?
     };
     if a.preprocess == "full" {
+        if a.arch == "clip-vit-b16" {
+            bail!("--preprocess full: CLIP reads 224 x 224 crops only (its position embeddings are for that size)");
+        }
         let (w, h) = a
             .full_size
             .split_once('x')
@@ -507,6 +497,65 @@ pub fn run(a: ExtractArgs) -> anyhow::Result<Outcome> {
     };
     extract(&job, &viewpoints, &a.out, format)?;
     Ok(Outcome::Ok)
+}
+
+/// A ResNet of `--arch` with `--weights` (or seeded random weights), and its weights' id.
+fn resnet_encoder(a: &ExtractArgs, device: Device) -> anyhow::Result<(ImageEncoder, String)> {
+    let arch: Arch = a.arch.parse().map_err(anyhow::Error::msg)?;
+    let config = ResNetConfig::standard(arch);
+    Ok(match (&a.weights, a.random_weights) {
+        (Some(w), _) => {
+            let (enc, report) = ImageEncoder::load(w, &config, device)?;
+            tracing::info!(
+                "{}: loaded {} tensors, skipped {} (classifier, BatchNorm counters)",
+                w.display(),
+                report.loaded,
+                report.unused.len()
+            );
+            (enc, weights_id(w)?)
+        }
+        (None, true) => {
+            tracing::warn!("random weights: the features are for testing and benchmarks only");
+            (
+                ImageEncoder::random(&config, device, 0)?,
+                "random seed=0".to_owned(),
+            )
+        }
+        (None, false) => bail!(
+            "--weights <model.safetensors> is required (torchvision or timm {}; or --random-weights for tests)",
+            a.arch
+        ),
+    })
+}
+
+/// CLIP ViT-B/16's vision tower from a Hugging Face directory (or seeded random weights).
+fn clip_encoder(a: &ExtractArgs, device: Device) -> anyhow::Result<(ImageEncoder, String)> {
+    use aigen_model::clip::{ClipOutput, ClipVision, ClipVisionConfig};
+    let output = match a.clip_output.as_str() {
+        "pooled" => ClipOutput::Pooled,
+        _ => ClipOutput::Projected,
+    };
+    Ok(match (&a.weights, a.random_weights) {
+        (Some(dir), _) => {
+            let (clip, report) = ClipVision::load_hf_dir(dir, output, device)
+                .with_context(|| format!("--weights {}: a Hugging Face CLIP directory", dir.display()))?;
+            tracing::info!(
+                "{}: loaded {} vision tensors, skipped {} (text tower, logit scale)",
+                dir.display(),
+                report.loaded,
+                report.unused.len()
+            );
+            (ImageEncoder::clip(clip), weights_id(&dir.join("model.safetensors"))?)
+        }
+        (None, true) => {
+            tracing::warn!("random weights: the features are for testing and benchmarks only");
+            let clip = ClipVision::random(&ClipVisionConfig::vit_b16(), output, device, 0)?;
+            (ImageEncoder::clip(clip), "random seed=0".to_owned())
+        }
+        (None, false) => bail!(
+            "--weights <dir> is required: a Hugging Face CLIP directory such as openai/clip-vit-base-patch16 (or --random-weights for tests)"
+        ),
+    })
 }
 
 #[cfg(test)]
