@@ -8,7 +8,7 @@ mod common;
 
 use common::{aigen, text};
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Output};
 
 fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/autovln")
@@ -171,6 +171,27 @@ fn autovln_files_to_duet_lines_without_hand_edits() {
         .collect();
     assert_eq!(lines.len(), sampled.lines().count());
     assert!(lines.iter().all(|l| l["objid"].is_string()), "{lines:?}");
+    // DUET's view features for every viewpoint the trajectories visit.
+    let images = dir.path().join("views");
+    let mut visited =
+        std::collections::BTreeMap::<String, std::collections::BTreeSet<String>>::new();
+    for l in &lines {
+        for vp in l["path"].as_array().unwrap() {
+            visited
+                .entry(l["scan"].as_str().unwrap().to_owned())
+                .or_default()
+                .insert(vp.as_str().unwrap().to_owned());
+        }
+    }
+    for (scan, vps) in &visited {
+        write_views(
+            &images,
+            scan,
+            &vps.iter().map(String::as_str).collect::<Vec<_>>(),
+        );
+    }
+    let o = extract_clip(&images, &dir.path().join("clip.hdf5"), &[]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
 
     let Some(models) = aigen_testutil::env_dir("AIGEN_MODELS", "DUET export of the AutoVLN run")
     else {
@@ -205,74 +226,70 @@ fn autovln_files_to_duet_lines_without_hand_edits() {
     assert_eq!(r["lines"].as_u64(), Some(lines.len() as u64));
 }
 
-/// DUET's view features for a new environment: `features extract --model clip-vit-b16` (here
-/// the tiny random tower of `scripts/fixtures/clip_fixtures.py`, whose parity with
-/// transformers the model crate tests) writes DUET's HDF5 layout, `<scan>_<viewpoint>` -> 36 x D.
+/// 36 small synthetic PNG views for each viewpoint, in the views layout.
+#[cfg(feature = "model")]
+fn write_views(images: &Path, scan: &str, vps: &[&str]) {
+    for (n, vp) in vps.iter().enumerate() {
+        let d = images.join(scan).join(format!("{vp}_rgb"));
+        std::fs::create_dir_all(&d).unwrap();
+        for i in 0..36u32 {
+            image::RgbImage::from_fn(320, 240, |x, y| {
+                image::Rgb([(x + 7 * i) as u8, (y * 2) as u8, (n as u32 * 40 + i) as u8])
+            })
+            .save(d.join(format!("{i}.png")))
+            .unwrap();
+        }
+    }
+}
+
+/// `features extract --model clip-vit-b16` with the tiny random tower of
+/// `scripts/fixtures/clip_fixtures.py` (its parity with transformers is the model crate's test).
+#[cfg(feature = "model")]
+fn extract_clip(images: &Path, out: &Path, extra: &[&str]) -> Output {
+    let clip =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../aigen-model/tests/fixtures/clip_tiny");
+    let mut a = vec![
+        "features",
+        "extract",
+        "--model",
+        "clip-vit-b16",
+        "--weights",
+        s(&clip),
+        "--images",
+        s(images),
+        "--ext",
+        "png",
+        "--out",
+        s(out),
+    ];
+    a.extend(extra);
+    aigen(&a)
+}
+
+/// DUET's view features for a new environment are in DUET's HDF5 layout,
+/// `<scan>_<viewpoint>` -> 36 x D.
 #[cfg(feature = "model")]
 #[test]
 fn clip_features_of_new_views_in_duets_hdf5_layout() {
     use aigen_data::features::{open_store, OpenOptions};
     let dir = tempfile::tempdir().unwrap();
     let images = dir.path().join("views");
-    for vp in ["a1", "b2"] {
-        let d = images.join("00900-synthetic00").join(format!("{vp}_rgb"));
-        std::fs::create_dir_all(&d).unwrap();
-        for i in 0..36u32 {
-            image::RgbImage::from_fn(320, 240, |x, y| {
-                image::Rgb([
-                    (x + 7 * i) as u8,
-                    (y * 2) as u8,
-                    (vp.len() as u32 * 40 + i) as u8,
-                ])
-            })
-            .save(d.join(format!("{i}.png")))
-            .unwrap();
-        }
-    }
-    let clip =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../aigen-model/tests/fixtures/clip_tiny");
+    write_views(&images, "00900-synthetic00", &["a1", "b2"]);
     let out = dir.path().join("clip.hdf5");
-    let o = aigen(&[
-        "features",
-        "extract",
-        "--model",
-        "clip-vit-b16",
-        "--weights",
-        s(&clip),
-        "--images",
-        s(&images),
-        "--ext",
-        "png",
-        "--out",
-        s(&out),
-    ]);
+    let o = extract_clip(&images, &out, &[]);
     assert!(o.status.success(), "{}", text(&o.stderr));
-    let store = open_store(
-        &out,
-        &OpenOptions {
-            expected_dim: Some(16),
-            ..OpenOptions::default()
-        },
-    )
-    .unwrap();
+    let options = OpenOptions {
+        expected_dim: Some(16),
+        ..OpenOptions::default()
+    };
+    let store = open_store(&out, &options).unwrap();
     let keys: Vec<String> = store.keys().iter().map(|k| k.to_string()).collect();
     assert_eq!(keys, ["00900-synthetic00_a1", "00900-synthetic00_b2"]);
-    let o = aigen(&[
-        "features",
-        "extract",
-        "--model",
-        "clip-vit-b16",
-        "--weights",
-        s(&clip),
-        "--images",
-        s(&images),
-        "--ext",
-        "png",
-        "--preprocess",
-        "full",
-        "--out",
-        s(&dir.path().join("x.hdf5")),
-    ]);
+    let o = extract_clip(
+        &images,
+        &dir.path().join("x.hdf5"),
+        &["--preprocess", "full"],
+    );
     assert_eq!(o.status.code(), Some(2));
     assert!(text(&o.stderr).contains("224 x 224"), "{}", text(&o.stderr));
 }
