@@ -123,6 +123,60 @@ pub fn decode_continuous(
     opts: &DecodeOptions,
     schedule: &Schedule,
 ) -> Result<(Vec<Item>, Stats)> {
+    check_inputs(requests, order, opts, schedule)?;
+    let _guard = tch::no_grad_guard();
+    let Some(max_prompt) = requests.iter().map(|r| r.prompt_len).max() else {
+        return Ok((Vec::new(), Stats::default()));
+    };
+    let mut d = Slots::new(lm, copy, requests, eos, opts, schedule, max_prompt)?;
+    let mut queue = order.iter().copied().peekable();
+    loop {
+        let busy = d.busy();
+        let admit = queue.peek().is_some()
+            && if schedule.static_batches {
+                busy == 0
+            } else {
+                d.slots - busy >= schedule.admit_at.min(d.slots) || busy == 0
+            };
+        if admit {
+            let free_rows: Vec<usize> = (0..d.slots).filter(|&s| d.rows[s].is_none()).collect();
+            let group: Vec<usize> = queue.by_ref().take(free_rows.len()).collect();
+            d.admit(&group, &free_rows[..group.len()], prompt(&group)?)?;
+        }
+        if d.busy() == 0 {
+            break;
+        }
+        let mut advance = d.select()?;
+        let busy: Vec<usize> = (0..d.slots).filter(|&s| d.rows[s].is_some()).collect();
+        if busy.is_empty() && queue.peek().is_none() {
+            break;
+        }
+        // Once nothing waits, drop idle rows when at most half are busy (amortised copies).
+        if !schedule.static_batches && queue.peek().is_none() && busy.len() * 2 <= d.slots {
+            advance = d.compact(&busy, &advance);
+        }
+        if !busy.is_empty() {
+            d.step(embed, &advance)?;
+        }
+    }
+    let items = d
+        .results
+        .into_iter()
+        .enumerate()
+        .map(|(i, r)| {
+            r.ok_or_else(|| ModelError::input("order", format!("item {i} was never decoded")))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok((items, d.stats))
+}
+
+/// The options and the admission order, checked before any work.
+fn check_inputs(
+    requests: &[Request],
+    order: &[usize],
+    opts: &DecodeOptions,
+    schedule: &Schedule,
+) -> Result<()> {
     opts.validate()?;
     if matches!(opts.strategy, Strategy::Beam { .. }) {
         return Err(ModelError::input(
@@ -148,200 +202,226 @@ pub fn decode_continuous(
             format!("not a permutation of the {} items", requests.len()),
         ));
     }
-    let _guard = tch::no_grad_guard();
-    let mut results: Vec<Option<Item>> = vec![None; requests.len()];
-    let mut stats = Stats::default();
-    let Some(max_prompt) = requests.iter().map(|r| r.prompt_len).max() else {
-        return Ok((Vec::new(), stats));
-    };
-    let capacity = (max_prompt + opts.max_new_tokens) as i64;
-    if capacity > lm.config.n_positions {
-        return Err(ModelError::input(
-            "max_new_tokens",
-            format!(
-                "prompt {max_prompt} + {} new tokens exceed n_positions {}",
-                opts.max_new_tokens, lm.config.n_positions
-            ),
-        ));
+    Ok(())
+}
+
+/// The decoding rows and what they share: the slot KV cache, the output head, the hidden
+/// state that predicts each row's next token and that token once chosen.
+struct Slots<'a> {
+    lm: &'a Gpt2Model,
+    copy: Option<&'a CopyHead>,
+    requests: &'a [Request],
+    opts: &'a DecodeOptions,
+    eos: i64,
+    sampling: bool,
+    device: tch::Device,
+    slots: usize,
+    cache: SlotCache,
+    head: Head<'a>,
+    rows: Vec<Option<Row>>,
+    last: Tensor,
+    next_ids: Vec<i64>,
+    results: Vec<Option<Item>>,
+    stats: Stats,
+}
+
+impl<'a> Slots<'a> {
+    fn new(
+        lm: &'a Gpt2Model,
+        copy: Option<&'a CopyHead>,
+        requests: &'a [Request],
+        eos: i64,
+        opts: &'a DecodeOptions,
+        schedule: &Schedule,
+        max_prompt: usize,
+    ) -> Result<Self> {
+        let capacity = (max_prompt + opts.max_new_tokens) as i64;
+        if capacity > lm.config.n_positions {
+            return Err(ModelError::input(
+                "max_new_tokens",
+                format!(
+                    "prompt {max_prompt} + {} new tokens exceed n_positions {}",
+                    opts.max_new_tokens, lm.config.n_positions
+                ),
+            ));
+        }
+        let device = lm.wte.device();
+        let kind = lm.wte.kind();
+        let slots = schedule.slots.min(requests.len());
+        Ok(Slots {
+            lm,
+            copy,
+            requests,
+            opts,
+            eos,
+            sampling: matches!(opts.strategy, Strategy::Sample { .. }),
+            device,
+            slots,
+            cache: SlotCache::new(&lm.config, slots as i64, capacity, kind, device),
+            head: Head::slots(lm, copy, slots as i64, max_prompt as i64),
+            rows: (0..slots).map(|_| None).collect(),
+            last: Tensor::zeros([slots as i64, lm.config.n_embd], (kind, device)),
+            next_ids: vec![eos; slots],
+            results: vec![None; requests.len()],
+            stats: Stats::default(),
+        })
     }
-    let sampling = matches!(opts.strategy, Strategy::Sample { .. });
-    let device = lm.wte.device();
-    let kind = lm.wte.kind();
-    let h = lm.config.n_embd;
-    let mut slots = schedule.slots.min(requests.len());
-    let mut cache = SlotCache::new(&lm.config, slots as i64, capacity, kind, device);
-    let mut head = Head::slots(lm, copy, slots as i64, max_prompt as i64);
-    let mut rows: Vec<Option<Row>> = (0..slots).map(|_| None).collect();
-    // Per slot: the hidden state that predicts its next token, and that token once chosen.
-    let mut last = Tensor::zeros([slots as i64, h], (kind, device));
-    let mut next_ids = vec![eos; slots];
-    let mut queue = order.iter().copied().peekable();
-    loop {
-        let busy = rows.iter().filter(|r| r.is_some()).count();
-        let free = slots - busy;
-        let admit = queue.peek().is_some()
-            && if schedule.static_batches {
-                busy == 0
-            } else {
-                free >= schedule.admit_at.min(slots) || busy == 0
-            };
-        if admit {
-            let free_rows: Vec<usize> = (0..slots).filter(|&s| rows[s].is_none()).collect();
-            let group: Vec<usize> = queue.by_ref().take(free_rows.len()).collect();
-            let targets = &free_rows[..group.len()];
-            let start = prompt(&group)?;
-            let (k, p, _) = start.embeds.size3().map_err(|_| {
-                ModelError::input(
-                    "embeds",
-                    format!("expected (k, P, H), got {:?}", start.embeds.size()),
-                )
-            })?;
-            if k != group.len() as i64 {
+
+    fn busy(&self) -> usize {
+        self.rows.iter().filter(|r| r.is_some()).count()
+    }
+
+    /// Prefills the prompts of `group` into the free rows `targets`.
+    fn admit(&mut self, group: &[usize], targets: &[usize], start: DecodeStart) -> Result<()> {
+        let (lm, requests) = (self.lm, self.requests);
+        let (k, p, _) = start.embeds.size3().map_err(|_| {
+            ModelError::input(
+                "embeds",
+                format!("expected (k, P, H), got {:?}", start.embeds.size()),
+            )
+        })?;
+        if k != group.len() as i64 {
+            return Err(ModelError::input(
+                "embeds",
+                format!("{k} prompts built for {} items", group.len()),
+            ));
+        }
+        let real = to_vec_i64(&start.mask.sum_dim_intlist(1, false, Kind::Int64));
+        for (j, &i) in group.iter().enumerate() {
+            if real[j] as usize != requests[i].prompt_len {
                 return Err(ModelError::input(
-                    "embeds",
-                    format!("{k} prompts built for {} items", group.len()),
+                    "prompt_len",
+                    format!(
+                        "item {i}: the request says {} prompt positions, its prompt has {}",
+                        requests[i].prompt_len, real[j]
+                    ),
                 ));
             }
-            let real = to_vec_i64(&start.mask.sum_dim_intlist(1, false, Kind::Int64));
-            for (j, &i) in group.iter().enumerate() {
-                if real[j] as usize != requests[i].prompt_len {
-                    return Err(ModelError::input(
-                        "prompt_len",
-                        format!(
-                            "item {i}: the request says {} prompt positions, its prompt has {}",
-                            requests[i].prompt_len, real[j]
-                        ),
-                    ));
-                }
-            }
-            let mut scratch = KvCache::new(&lm.config, k, p, kind, device);
-            let padded = start.mask.min().int64_value(&[]) == 0;
-            let hidden = lm.forward(
-                &Gpt2Input {
-                    embeds: &start.embeds,
-                    position_ids: &start.positions,
-                    attention_mask: padded.then_some(&start.mask),
-                },
-                Some(&mut scratch),
-                false,
-            )?;
-            let target_rows: Vec<i64> = targets.iter().map(|&s| s as i64).collect();
-            cache.admit(&target_rows, &scratch, &start.mask)?;
-            let index = Tensor::from_slice(&target_rows).to_device(device);
-            head.admit(
-                &index,
-                &Head::new(lm, copy, &hidden, start.objects.as_ref())?,
-            )?;
-            let _ = last.index_copy_(0, &index, &hidden.select(1, p - 1));
-            for (j, (&i, &s)) in group.iter().zip(targets).enumerate() {
-                rows[s] = Some(Row {
-                    item: i,
-                    tokens: Vec::new(),
-                    score: 0.0,
-                    position: real[j],
-                    rng: ChaCha8Rng::seed_from_u64(requests[i].seed),
-                });
-            }
-            stats.prefills += 1;
-            stats.prefill_positions += (k * p) as usize;
-            stats.prefill_real_positions += real.iter().sum::<i64>() as usize;
         }
-        if rows.iter().all(Option::is_none) {
-            break;
+        let mut scratch = KvCache::new(&lm.config, k, p, lm.wte.kind(), self.device);
+        let padded = start.mask.min().int64_value(&[]) == 0;
+        let hidden = lm.forward(
+            &Gpt2Input {
+                embeds: &start.embeds,
+                position_ids: &start.positions,
+                attention_mask: padded.then_some(&start.mask),
+            },
+            Some(&mut scratch),
+            false,
+        )?;
+        let target_rows: Vec<i64> = targets.iter().map(|&s| s as i64).collect();
+        self.cache.admit(&target_rows, &scratch, &start.mask)?;
+        let index = Tensor::from_slice(&target_rows).to_device(self.device);
+        self.head.admit(
+            &index,
+            &Head::new(lm, self.copy, &hidden, start.objects.as_ref())?,
+        )?;
+        let _ = self.last.index_copy_(0, &index, &hidden.select(1, p - 1));
+        for (j, (&i, &s)) in group.iter().zip(targets).enumerate() {
+            self.rows[s] = Some(Row {
+                item: i,
+                tokens: Vec::new(),
+                score: 0.0,
+                position: real[j],
+                rng: ChaCha8Rng::seed_from_u64(requests[i].seed),
+            });
         }
-        // Select one token per busy row (idle rows are computed and ignored).
-        let mut logits = head.scores(&last)?;
-        let histories: Vec<Vec<i64>> = rows
+        self.stats.prefills += 1;
+        self.stats.prefill_positions += (k * p) as usize;
+        self.stats.prefill_real_positions += real.iter().sum::<i64>() as usize;
+        Ok(())
+    }
+
+    /// Selects one token per busy row (idle rows are computed and ignored), finishes the rows
+    /// that ended, and says which rows go on.
+    fn select(&mut self) -> Result<Vec<bool>> {
+        let mut logits = self.head.scores(&self.last)?;
+        let histories: Vec<Vec<i64>> = self
+            .rows
             .iter()
             .map(|r| r.as_ref().map(|r| r.tokens.clone()).unwrap_or_default())
             .collect();
-        ban(&mut logits, &histories, opts.no_repeat_ngram);
-        force_lengths(&mut logits, &rows, requests, eos);
-        let u: Vec<f64> = if sampling {
-            rows.iter_mut()
+        ban(&mut logits, &histories, self.opts.no_repeat_ngram);
+        force_lengths(&mut logits, &self.rows, self.requests, self.eos);
+        let u: Vec<f64> = if self.sampling {
+            self.rows
+                .iter_mut()
                 .map(|r| r.as_mut().map_or(0.5, |r| r.rng.gen::<f64>()))
                 .collect()
         } else {
             Vec::new()
         };
-        let (idv, lpv) = choose(&logits, &opts.strategy, &u);
-        stats.steps += 1;
-        stats.computed_row_steps += slots;
-        let mut advance = vec![false; slots];
-        for s in 0..slots {
-            let Some(row) = rows[s].as_mut() else {
+        let (idv, lpv) = choose(&logits, &self.opts.strategy, &u);
+        self.stats.steps += 1;
+        self.stats.computed_row_steps += self.slots;
+        let mut advance = vec![false; self.slots];
+        for s in 0..self.slots {
+            let Some(row) = self.rows[s].as_mut() else {
                 continue;
             };
-            stats.useful_row_steps += 1;
+            self.stats.useful_row_steps += 1;
             row.score += lpv[s];
-            let ended = idv[s] == eos;
+            let ended = idv[s] == self.eos;
             if !ended {
                 row.tokens.push(idv[s]);
             }
-            if ended || row.tokens.len() == opts.max_new_tokens {
-                let row = rows[s].take().expect("busy row");
-                results[row.item] = Some(Item {
+            if ended || row.tokens.len() == self.opts.max_new_tokens {
+                let row = self.rows[s].take().expect("busy row");
+                self.results[row.item] = Some(Item {
                     tokens: row.tokens,
                     score: row.score,
                 });
             } else {
-                next_ids[s] = idv[s];
+                self.next_ids[s] = idv[s];
                 advance[s] = true;
             }
         }
-        let busy: Vec<usize> = (0..slots).filter(|&s| rows[s].is_some()).collect();
-        if busy.is_empty() && queue.peek().is_none() {
-            break;
-        }
-        // Once nothing waits, drop idle rows when at most half are busy (amortised copies).
-        if !schedule.static_batches && queue.peek().is_none() && busy.len() * 2 <= slots {
-            let keep: Vec<i64> = busy.iter().map(|&s| s as i64).collect();
-            cache.keep(&keep);
-            let index = Tensor::from_slice(&keep).to_device(device);
-            head.select_rows(&index);
-            last = last.index_select(0, &index);
-            rows = busy.iter().map(|&s| rows[s].take()).collect();
-            next_ids = busy.iter().map(|&s| next_ids[s]).collect();
-            advance = busy.iter().map(|&s| advance[s]).collect();
-            slots = busy.len();
-        }
-        if busy.is_empty() {
-            continue;
-        }
-        let positions: Vec<i64> = rows
+        Ok(advance)
+    }
+
+    /// Keeps only the `busy` rows (in order); returns their `advance` flags.
+    fn compact(&mut self, busy: &[usize], advance: &[bool]) -> Vec<bool> {
+        let keep: Vec<i64> = busy.iter().map(|&s| s as i64).collect();
+        self.cache.keep(&keep);
+        let index = Tensor::from_slice(&keep).to_device(self.device);
+        self.head.select_rows(&index);
+        self.last = self.last.index_select(0, &index);
+        self.rows = busy.iter().map(|&s| self.rows[s].take()).collect();
+        self.next_ids = busy.iter().map(|&s| self.next_ids[s]).collect();
+        self.slots = busy.len();
+        busy.iter().map(|&s| advance[s]).collect()
+    }
+
+    /// Feeds each row's chosen token: one decode step over the slot cache.
+    fn step(&mut self, embed: &dyn Fn(&Tensor) -> Tensor, advance: &[bool]) -> Result<()> {
+        let positions: Vec<i64> = self
+            .rows
             .iter()
             .map(|r| r.as_ref().map_or(0, |r| r.position))
             .collect();
         let x = embed(
-            &Tensor::from_slice(&next_ids)
-                .to_device(device)
+            &Tensor::from_slice(&self.next_ids)
+                .to_device(self.device)
                 .view([-1, 1]),
         );
         let pos = Tensor::from_slice(&positions)
-            .to_device(device)
+            .to_device(self.device)
             .view([-1, 1]);
-        let hidden = lm.forward_slots(
+        let hidden = self.lm.forward_slots(
             &Gpt2Input {
                 embeds: &x,
                 position_ids: &pos,
                 attention_mask: None,
             },
-            &mut cache,
-            &advance,
+            &mut self.cache,
+            advance,
         )?;
-        last = hidden.select(1, 0);
-        for row in rows.iter_mut().flatten() {
+        self.last = hidden.select(1, 0);
+        for row in self.rows.iter_mut().flatten() {
             row.position += 1;
         }
+        Ok(())
     }
-    let items = results
-        .into_iter()
-        .enumerate()
-        .map(|(i, r)| {
-            r.ok_or_else(|| ModelError::input("order", format!("item {i} was never decoded")))
-        })
-        .collect::<Result<Vec<_>>>()?;
-    Ok((items, stats))
 }
 
 /// Applies each busy row's forced length: EOS banned before it, the only choice at it.
