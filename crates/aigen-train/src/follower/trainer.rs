@@ -130,115 +130,127 @@ fn build_tokenizer(
     }
 }
 
-/// Loads what `config.data` names; `tokenizer` (a resumed run's) replaces building one.
-pub fn load_data(
-    config: &FollowerTrainConfig,
-    tokenizer: Option<TextTokenizer>,
-) -> Result<FollowerData> {
-    struct Split {
-        name: String,
-        path: PathBuf,
-        episodes: Vec<Episode>,
-    }
-    let (train, val, objects, graphs_source): (
-        Vec<Split>,
-        Vec<Split>,
-        Option<ObjectTable>,
-        Option<PathBuf>,
-    );
-    let mut demo_graphs: Option<(Vec<NavGraph>, Vec<NavGraph>)> = None;
-    let dataset;
-    match config.data.dataset {
-        FollowerDataset::Demo => {
-            let world = DemoWorld::generate(DemoConfig::default());
-            let split = |name: &str| -> Result<Split> {
-                let v = world.reverie.get(name).ok_or_else(|| {
-                    TrainError::Dataset(format!("the demo world has no split `{name}`"))
-                })?;
-                let path = PathBuf::from(format!("<demo>/REVERIE_{name}.json"));
-                Ok(Split {
-                    name: name.to_owned(),
-                    episodes: episodes_from_value(&path, v)?,
-                    path,
-                })
-            };
-            let t = config
-                .data
-                .train
-                .clone()
-                .unwrap_or_else(|| vec!["train".into()]);
-            let v = config
-                .data
-                .val
-                .clone()
-                .unwrap_or_else(|| vec!["val_seen".into(), "val_unseen".into()]);
-            train = t.iter().map(|n| split(n)).collect::<Result<_>>()?;
-            val = v.iter().map(|n| split(n)).collect::<Result<_>>()?;
-            objects = Some(world.objects.clone());
-            demo_graphs = Some((world.graphs(), world.graphs()));
-            graphs_source = None;
-            dataset = aigen_data::Dataset::Reverie;
-        }
-        kind => {
-            let root = data_root(config)?;
-            let (dt, dv): (&[&str], &[&str]) = match kind {
-                FollowerDataset::Reverie => (
-                    &["REVERIE/data_v2/REVERIE_train.json"],
-                    &[
-                        "REVERIE/data_v2/REVERIE_val_seen.json",
-                        "REVERIE/data_v2/REVERIE_val_unseen.json",
-                    ],
-                ),
-                _ => (
-                    &["R2R/R2R_train.json"],
-                    &["R2R/R2R_val_seen.json", "R2R/R2R_val_unseen.json"],
-                ),
-            };
-            let names = |given: &Option<Vec<String>>, default: &[&str]| -> Vec<String> {
-                given
-                    .clone()
-                    .unwrap_or_else(|| default.iter().map(|s| s.to_string()).collect())
-            };
-            let load = |name: &String| -> Result<Split> {
-                let path = root.join(name);
-                Ok(Split {
-                    name: name.clone(),
-                    episodes: load_episodes(&path)?,
-                    path,
-                })
-            };
-            train = names(&config.data.train, dt)
-                .iter()
-                .map(load)
-                .collect::<Result<_>>()?;
-            val = names(&config.data.val, dv)
-                .iter()
-                .map(load)
-                .collect::<Result<_>>()?;
-            let boxes = config
-                .data
-                .objects
-                .clone()
-                .unwrap_or_else(|| root.join("REVERIE/BBoxes.json"));
-            objects = if boxes.exists() {
-                Some(ObjectTable::load(&boxes)?)
-            } else if kind == FollowerDataset::Reverie || config.data.objects.is_some() {
-                return Err(TrainError::Dataset(format!(
-                    "{}: object boxes not found (the follower reads object names, and REVERIE scores need them)",
-                    boxes.display()
-                )));
-            } else {
-                None
-            };
-            graphs_source = Some(root.join("Matterport3D/connectivity"));
-            dataset = if kind == FollowerDataset::Reverie {
-                aigen_data::Dataset::Reverie
-            } else {
-                aigen_data::Dataset::R2r
-            };
-        }
-    }
-    for s in train.iter().chain(&val) {
+/// One annotation file of the run.
+struct Split {
+    name: String,
+    path: PathBuf,
+    episodes: Vec<Episode>,
+}
+
+/// What `config.data` names, read: the splits, the objects, where the graphs come from.
+struct Sources {
+    train: Vec<Split>,
+    val: Vec<Split>,
+    objects: Option<ObjectTable>,
+    /// The demo world's graphs (training and evaluation copies), else the connectivity dir.
+    graphs: Result<(Vec<NavGraph>, Vec<NavGraph>), PathBuf>,
+    dataset: aigen_data::Dataset,
+}
+
+/// The demo world's REVERIE-style splits, objects and graphs.
+fn demo_sources(config: &FollowerTrainConfig) -> Result<Sources> {
+    let world = DemoWorld::generate(DemoConfig::default());
+    let split = |name: &str| -> Result<Split> {
+        let v = world
+            .reverie
+            .get(name)
+            .ok_or_else(|| TrainError::Dataset(format!("the demo world has no split `{name}`")))?;
+        let path = PathBuf::from(format!("<demo>/REVERIE_{name}.json"));
+        Ok(Split {
+            name: name.to_owned(),
+            episodes: episodes_from_value(&path, v)?,
+            path,
+        })
+    };
+    let t = config
+        .data
+        .train
+        .clone()
+        .unwrap_or_else(|| vec!["train".into()]);
+    let v = config
+        .data
+        .val
+        .clone()
+        .unwrap_or_else(|| vec!["val_seen".into(), "val_unseen".into()]);
+    let train = t.iter().map(|n| split(n)).collect::<Result<_>>()?;
+    let val = v.iter().map(|n| split(n)).collect::<Result<_>>()?;
+    Ok(Sources {
+        train,
+        val,
+        objects: Some(world.objects.clone()),
+        graphs: Ok((world.graphs(), world.graphs())),
+        dataset: aigen_data::Dataset::Reverie,
+    })
+}
+
+/// R2R or REVERIE files under the data root (or the ones `config.data` names).
+fn file_sources(config: &FollowerTrainConfig, kind: FollowerDataset) -> Result<Sources> {
+    let root = data_root(config)?;
+    let (dt, dv): (&[&str], &[&str]) = match kind {
+        FollowerDataset::Reverie => (
+            &["REVERIE/data_v2/REVERIE_train.json"],
+            &[
+                "REVERIE/data_v2/REVERIE_val_seen.json",
+                "REVERIE/data_v2/REVERIE_val_unseen.json",
+            ],
+        ),
+        _ => (
+            &["R2R/R2R_train.json"],
+            &["R2R/R2R_val_seen.json", "R2R/R2R_val_unseen.json"],
+        ),
+    };
+    let names = |given: &Option<Vec<String>>, default: &[&str]| -> Vec<String> {
+        given
+            .clone()
+            .unwrap_or_else(|| default.iter().map(|s| s.to_string()).collect())
+    };
+    let load = |name: &String| -> Result<Split> {
+        let path = root.join(name);
+        Ok(Split {
+            name: name.clone(),
+            episodes: load_episodes(&path)?,
+            path,
+        })
+    };
+    let train = names(&config.data.train, dt)
+        .iter()
+        .map(load)
+        .collect::<Result<_>>()?;
+    let val = names(&config.data.val, dv)
+        .iter()
+        .map(load)
+        .collect::<Result<_>>()?;
+    let boxes = config
+        .data
+        .objects
+        .clone()
+        .unwrap_or_else(|| root.join("REVERIE/BBoxes.json"));
+    let objects = if boxes.exists() {
+        Some(ObjectTable::load(&boxes)?)
+    } else if kind == FollowerDataset::Reverie || config.data.objects.is_some() {
+        return Err(TrainError::Dataset(format!(
+            "{}: object boxes not found (the follower reads object names, and REVERIE scores need them)",
+            boxes.display()
+        )));
+    } else {
+        None
+    };
+    Ok(Sources {
+        train,
+        val,
+        objects,
+        graphs: Err(root.join("Matterport3D/connectivity")),
+        dataset: if kind == FollowerDataset::Reverie {
+            aigen_data::Dataset::Reverie
+        } else {
+            aigen_data::Dataset::R2r
+        },
+    })
+}
+
+/// Every split holds records of the run's dataset only.
+fn check_datasets(splits: &[&Split], dataset: aigen_data::Dataset) -> Result<()> {
+    for s in splits {
         if let Some(e) = s.episodes.iter().find(|e| e.dataset != dataset) {
             return Err(TrainError::Dataset(format!(
                 "{} record {}: a {} record in a {} run",
@@ -249,6 +261,64 @@ pub fn load_data(
             )));
         }
     }
+    Ok(())
+}
+
+/// The generated instructions of `--augment` files as items, ids unique across files.
+fn augment_items(
+    config: &FollowerTrainConfig,
+    env: &NavEnv,
+    tokenizer: &TextTokenizer,
+    max_tokens: usize,
+) -> Result<Vec<FollowItem>> {
+    let mut generated: Vec<FollowItem> = Vec::new();
+    // Ids are unique within a file (checked there) and across files: the same file given
+    // twice, or two files of one job, would weight their items twice.
+    let mut first_file: std::collections::HashMap<String, &std::path::Path> = Default::default();
+    for a in &config.data.augment {
+        let items = items_from_generated(
+            a,
+            config.data.augment_limit,
+            env,
+            tokenizer,
+            TokenLimit::Refuse(max_tokens),
+        )?;
+        for it in &items {
+            if let Some(other) = first_file.insert(it.instr_id.clone(), a) {
+                return Err(TrainError::Dataset(format!(
+                    "{}: record {}: field `id`: duplicate id across --augment files (also in {}{})",
+                    a.display(),
+                    it.instr_id,
+                    other.display(),
+                    if other == a.as_path() {
+                        ", given twice"
+                    } else {
+                        ""
+                    }
+                )));
+            }
+        }
+        generated.extend(items);
+    }
+    Ok(generated)
+}
+
+/// Loads what `config.data` names; `tokenizer` (a resumed run's) replaces building one.
+pub fn load_data(
+    config: &FollowerTrainConfig,
+    tokenizer: Option<TextTokenizer>,
+) -> Result<FollowerData> {
+    let Sources {
+        train,
+        val,
+        objects,
+        graphs,
+        dataset,
+    } = match config.data.dataset {
+        FollowerDataset::Demo => demo_sources(config)?,
+        kind => file_sources(config, kind)?,
+    };
+    check_datasets(&train.iter().chain(&val).collect::<Vec<_>>(), dataset)?;
     let mut scans: BTreeSet<String> = train
         .iter()
         .chain(&val)
@@ -257,10 +327,9 @@ pub fn load_data(
     for a in &config.data.augment {
         scans.extend(generated_scans(a, config.data.augment_limit)?);
     }
-    let (graphs, eval_graphs) = match (demo_graphs, &graphs_source) {
-        (Some((a, b)), _) => (a, GraphSet::from_graphs("<demo>", b)),
-        (None, Some(dir)) => (load_graphs(dir, &scans)?, GraphSet::new(dir.clone())),
-        (None, None) => (Vec::new(), GraphSet::from_graphs("<none>", Vec::new())),
+    let (graphs, eval_graphs) = match graphs {
+        Ok((a, b)) => (a, GraphSet::from_graphs("<demo>", b)),
+        Err(dir) => (load_graphs(&dir, &scans)?, GraphSet::new(dir)),
     };
     let human_eps: Vec<Episode> = train
         .iter()
@@ -292,35 +361,7 @@ pub fn load_data(
     for s in &train {
         human.extend(human_items(s)?);
     }
-    let mut generated: Vec<FollowItem> = Vec::new();
-    // Ids are unique within a file (checked there) and across files: the same file given
-    // twice, or two files of one job, would weight their items twice.
-    let mut first_file: std::collections::HashMap<String, &std::path::Path> = Default::default();
-    for a in &config.data.augment {
-        let items = items_from_generated(
-            a,
-            config.data.augment_limit,
-            &env,
-            &tokenizer,
-            TokenLimit::Refuse(max_tokens),
-        )?;
-        for it in &items {
-            if let Some(other) = first_file.insert(it.instr_id.clone(), a) {
-                return Err(TrainError::Dataset(format!(
-                    "{}: record {}: field `id`: duplicate id across --augment files (also in {}{})",
-                    a.display(),
-                    it.instr_id,
-                    other.display(),
-                    if other == a.as_path() {
-                        ", given twice"
-                    } else {
-                        ""
-                    }
-                )));
-            }
-        }
-        generated.extend(items);
-    }
+    let generated = augment_items(config, &env, &tokenizer, max_tokens)?;
     if human.is_empty() && config.data.augment_ratio < 1.0 {
         return Err(TrainError::Dataset("no human training instructions".into()));
     }
