@@ -154,7 +154,8 @@ fn argmax(row: &[f32]) -> usize {
     best
 }
 
-/// Walks `items` from their starts.
+/// Walks `items` from their starts: observe the candidates of every row still walking, score
+/// them, choose a move by the policy, advance; at the end, point at an object.
 pub fn rollout(
     follower: &Follower,
     env: &NavEnv,
@@ -162,86 +163,141 @@ pub fn rollout(
     mut policy: Policy,
     options: &RolloutOptions,
 ) -> Result<Walked> {
-    let device = follower.device();
-    let b = items.len();
-    let max_steps = follower.config.max_steps as usize;
-    let image_width = follower.config.image_width as usize;
-    let l = items
-        .iter()
-        .map(|i| i.tokens.len())
-        .max()
-        .unwrap_or(1)
-        .max(1);
-    let mut ids = vec![0i64; b * l];
-    let mut mask = vec![0i64; b * l];
-    for (r, it) in items.iter().enumerate() {
-        for (t, &id) in it.tokens.iter().enumerate() {
-            ids[r * l + t] = id;
-            mask[r * l + t] = 1;
-        }
-    }
-    let shape = [b as i64, l as i64];
-    let enc = follower.encode(
-        &i64_tensor(&ids, &shape, device),
-        &i64_tensor(&mask, &shape, device),
-        options.train,
-    )?;
-    let (mut state, mut prev) = follower.initial(&enc);
-    let mut reading = state.zeros_like();
-    let scans: Vec<&super::env::ScanEnv> = items
-        .iter()
-        .map(|it| env.scan(&it.scan, &it.instr_id))
-        .collect::<Result<_>>()?;
-    let mut node: Vec<usize> = items.iter().map(|i| i.start).collect();
-    let mut heading: Vec<f64> = items.iter().map(|i| i.heading).collect();
-    let mut done = vec![false; b];
-    let mut paths: Vec<Vec<(usize, f64)>> = (0..b).map(|r| vec![(node[r], heading[r])]).collect();
-    let mut nav_terms: Vec<Tensor> = Vec::new();
-    let (mut decisions, mut correct) = (0usize, 0usize);
-    for t in 0..max_steps {
-        let active: Vec<usize> = (0..b).filter(|&r| !done[r]).collect();
+    let mut walk = Walk::start(follower, env, items, options)?;
+    for t in 0..follower.config.max_steps as usize {
+        let active: Vec<usize> = (0..items.len()).filter(|&r| !walk.done[r]).collect();
         if active.is_empty() {
             break;
         }
-        let mut rows = Vec::with_capacity(active.len());
-        let mut targets: Vec<i64> = Vec::with_capacity(active.len());
-        for &r in &active {
-            let it = items[r];
-            let vp = &scans[r].viewpoints[node[r]];
-            let images = if image_width > 0 {
-                let id = &scans[r].graph.nodes()[node[r]].id;
-                Some(view_images(env, &it.scan, id, vp)?)
-            } else {
-                None
-            };
-            let mut entries = Vec::with_capacity(1 + vp.candidates.len());
-            let empty: &[i64] = &[];
-            entries.push((
-                stop_features(shared(&it.words, &vp.panorama_words)),
-                vp.panorama.as_slice(),
-                Some(empty),
-                images.as_ref().map(|i| i[0].clone()),
-            ));
-            for (j, c) in vp.candidates.iter().enumerate() {
-                entries.push((
-                    angle_features(
-                        heading[r],
-                        c.heading,
-                        c.elevation,
-                        c.distance_m,
-                        [
-                            shared(&it.words, &c.words),
-                            shared(&it.words, &scans[r].viewpoints[c.node].panorama_words),
-                        ],
-                    ),
-                    c.names.as_slice(),
-                    Some(scans[r].viewpoints[c.node].panorama.as_slice()),
-                    images.as_ref().map(|i| i[j + 1].clone()),
-                ));
+        walk.decide(t, &active, &mut policy)?;
+    }
+    walk.finish()
+}
+
+/// A batch being walked: the encoded instructions, the recurrent state and where each row is.
+struct Walk<'a> {
+    follower: &'a Follower,
+    env: &'a NavEnv,
+    items: &'a [&'a FollowItem],
+    options: &'a RolloutOptions,
+    device: Device,
+    enc: aigen_model::follower::Encoded,
+    state: Tensor,
+    prev: Tensor,
+    reading: Tensor,
+    scans: Vec<&'a super::env::ScanEnv>,
+    node: Vec<usize>,
+    heading: Vec<f64>,
+    done: Vec<bool>,
+    paths: Vec<Vec<(usize, f64)>>,
+    nav_terms: Vec<Tensor>,
+    decisions: usize,
+    correct: usize,
+}
+
+impl<'a> Walk<'a> {
+    /// Encodes the (right-padded) instructions and puts every row at its start.
+    fn start(
+        follower: &'a Follower,
+        env: &'a NavEnv,
+        items: &'a [&'a FollowItem],
+        options: &'a RolloutOptions,
+    ) -> Result<Self> {
+        let device = follower.device();
+        let b = items.len();
+        let l = items
+            .iter()
+            .map(|i| i.tokens.len())
+            .max()
+            .unwrap_or(1)
+            .max(1);
+        let mut ids = vec![0i64; b * l];
+        let mut mask = vec![0i64; b * l];
+        for (r, it) in items.iter().enumerate() {
+            for (t, &id) in it.tokens.iter().enumerate() {
+                ids[r * l + t] = id;
+                mask[r * l + t] = 1;
             }
-            rows.push(entries);
-            if let Some(goal) = it.goal {
-                let label = match env.next_hop(&it.scan, node[r], goal, &it.instr_id)? {
+        }
+        let shape = [b as i64, l as i64];
+        let enc = follower.encode(
+            &i64_tensor(&ids, &shape, device),
+            &i64_tensor(&mask, &shape, device),
+            options.train,
+        )?;
+        let (state, prev) = follower.initial(&enc);
+        let reading = state.zeros_like();
+        let scans = items
+            .iter()
+            .map(|it| env.scan(&it.scan, &it.instr_id))
+            .collect::<Result<_>>()?;
+        let node: Vec<usize> = items.iter().map(|i| i.start).collect();
+        let heading: Vec<f64> = items.iter().map(|i| i.heading).collect();
+        let paths = (0..b).map(|r| vec![(node[r], heading[r])]).collect();
+        Ok(Walk {
+            follower,
+            env,
+            items,
+            options,
+            device,
+            enc,
+            state,
+            prev,
+            reading,
+            scans,
+            node,
+            heading,
+            done: vec![false; b],
+            paths,
+            nav_terms: Vec::new(),
+            decisions: 0,
+            correct: 0,
+        })
+    }
+
+    /// What row `r` sees where it stands (STOP first, then each neighbour) and, when its goal
+    /// is known, the teacher's choice: the next hop of a shortest path from there.
+    fn observe(&self, r: usize) -> Result<(Vec<Entry<'a>>, Option<i64>)> {
+        let (it, scan) = (self.items[r], self.scans[r]);
+        let vp = &scan.viewpoints[self.node[r]];
+        let images = if self.follower.config.image_width > 0 {
+            let id = &scan.graph.nodes()[self.node[r]].id;
+            Some(view_images(self.env, &it.scan, id, vp)?)
+        } else {
+            None
+        };
+        let mut entries = Vec::with_capacity(1 + vp.candidates.len());
+        let empty: &[i64] = &[];
+        entries.push((
+            stop_features(shared(&it.words, &vp.panorama_words)),
+            vp.panorama.as_slice(),
+            Some(empty),
+            images.as_ref().map(|i| i[0].clone()),
+        ));
+        for (j, c) in vp.candidates.iter().enumerate() {
+            entries.push((
+                angle_features(
+                    self.heading[r],
+                    c.heading,
+                    c.elevation,
+                    c.distance_m,
+                    [
+                        shared(&it.words, &c.words),
+                        shared(&it.words, &scan.viewpoints[c.node].panorama_words),
+                    ],
+                ),
+                c.names.as_slice(),
+                Some(scan.viewpoints[c.node].panorama.as_slice()),
+                images.as_ref().map(|i| i[j + 1].clone()),
+            ));
+        }
+        let label = match it.goal {
+            None => None,
+            Some(goal) => {
+                Some(match self
+                    .env
+                    .next_hop(&it.scan, self.node[r], goal, &it.instr_id)?
+                {
                     None => 0,
                     Some(n) => {
                         1 + vp
@@ -250,36 +306,47 @@ pub fn rollout(
                             .position(|c| c.node == n)
                             .expect("next hop is a neighbour")
                     }
-                };
-                targets.push(label as i64);
+                } as i64)
             }
+        };
+        Ok((entries, label))
+    }
+
+    /// One decision of the `active` rows at step `t`: observe, score, choose, advance.
+    fn decide(&mut self, t: usize, active: &[usize], policy: &mut Policy) -> Result<()> {
+        let device = self.device;
+        let mut rows = Vec::with_capacity(active.len());
+        let mut targets: Vec<i64> = Vec::with_capacity(active.len());
+        for &r in active {
+            let (entries, label) = self.observe(r)?;
+            rows.push(entries);
+            targets.extend(label);
         }
         let labelled = targets.len() == active.len();
-        if options.losses && !labelled {
+        if self.options.losses && !labelled {
             return Err(TrainError::Dataset(
                 "training needs every item's goal".into(),
             ));
         }
-        let seen = batch_seen(&rows, follower.config.lookahead, image_width, device);
+        let config = &self.follower.config;
+        let seen = batch_seen(&rows, config.lookahead, config.image_width as usize, device);
         let idx = Tensor::from_slice(&active.iter().map(|&r| r as i64).collect::<Vec<_>>())
             .to_device(device);
-        let enc_a = select_rows(&enc, &idx);
+        let enc_a = select_rows(&self.enc, &idx);
         let steps = Tensor::full([active.len() as i64], t as i64, (Kind::Int64, device));
-        let out = follower.step(
+        let out = self.follower.step(
             &enc_a,
-            &state.index_select(0, &idx),
-            &prev.index_select(0, &idx),
+            &self.state.index_select(0, &idx),
+            &self.prev.index_select(0, &idx),
             &steps,
             &seen,
-            options.train,
+            self.options.train,
         )?;
-        let target_t = labelled.then(|| Tensor::from_slice(&targets).to_device(device));
-        if options.losses {
+        if self.options.losses {
+            let target_t = Tensor::from_slice(&targets).to_device(device);
             let logp = out.logits.log_softmax(-1, Kind::Float);
-            let nll = -logp
-                .gather(1, &target_t.as_ref().expect("labelled").unsqueeze(1), false)
-                .squeeze_dim(1);
-            nav_terms.push(nll.sum(Kind::Float));
+            let nll = -logp.gather(1, &target_t.unsqueeze(1), false).squeeze_dim(1);
+            self.nav_terms.push(nll.sum(Kind::Float));
         }
         let c = out.logits.size()[1] as usize;
         let logits: Vec<f32> = Vec::try_from(
@@ -294,97 +361,90 @@ pub fn rollout(
             .map(|i| argmax(&logits[i * c..(i + 1) * c]))
             .collect();
         if labelled {
-            decisions += active.len();
-            correct += greedy
+            self.decisions += active.len();
+            self.correct += greedy
                 .iter()
                 .zip(&targets)
                 .filter(|(g, t)| **g as i64 == **t)
                 .count();
         }
-        let actions: Vec<usize> = match &mut policy {
-            Policy::Teacher => targets.iter().map(|&t| t as usize).collect(),
-            Policy::Greedy
-            | Policy::Student {
-                feedback: Feedback::Argmax,
-                ..
-            } => greedy,
-            Policy::Student {
-                feedback: Feedback::Sample,
-                rng,
-                ..
-            } => {
-                let probs: Vec<f32> = Vec::try_from(
-                    out.logits
-                        .detach()
-                        .softmax(-1, Kind::Float)
-                        .to_device(Device::Cpu)
-                        .flatten(0, -1),
-                )
-                .map_err(TrainError::torch("follower probabilities"))?;
-                (0..active.len())
-                    .map(|i| {
-                        let row = &probs[i * c..(i + 1) * c];
-                        let u: f32 = rng.gen();
-                        let mut acc = 0f32;
-                        let mut pick = greedy[i];
-                        for (j, &p) in row.iter().enumerate() {
-                            acc += p;
-                            if p > 0.0 && u < acc {
-                                pick = j;
-                                break;
-                            }
-                        }
-                        pick
-                    })
-                    .collect()
-            }
-        };
-        let mut actions = actions;
-        if let Policy::Student { teacher_rows, .. } = &policy {
-            for (i, &r) in active.iter().enumerate() {
-                if r < *teacher_rows {
-                    actions[i] = targets[i] as usize;
-                }
-            }
-        }
+        let actions = choose(policy, active, &targets, greedy, &out.logits)?;
         let act = Tensor::from_slice(&actions.iter().map(|&a| a as i64).collect::<Vec<_>>())
             .to_device(device);
-        let h = follower.config.hidden;
+        let h = config.hidden;
         let chosen = out
             .candidates
             .gather(1, &act.view([-1, 1, 1]).expand([-1, 1, h], false), false)
             .squeeze_dim(1);
-        state = state.index_copy(0, &idx, &out.state);
-        prev = prev.index_copy(0, &idx, &chosen);
-        reading = reading.index_copy(0, &idx, &out.reading);
+        self.state = self.state.index_copy(0, &idx, &out.state);
+        self.prev = self.prev.index_copy(0, &idx, &chosen);
+        self.reading = self.reading.index_copy(0, &idx, &out.reading);
         for (i, &r) in active.iter().enumerate() {
             if actions[i] == 0 {
-                done[r] = true;
+                self.done[r] = true;
                 continue;
             }
-            let cand = &scans[r].viewpoints[node[r]].candidates[actions[i] - 1];
-            node[r] = cand.node;
-            heading[r] = cand.heading;
-            paths[r].push((node[r], heading[r]));
+            let cand = &self.scans[r].viewpoints[self.node[r]].candidates[actions[i] - 1];
+            self.node[r] = cand.node;
+            self.heading[r] = cand.heading;
+            self.paths[r].push((self.node[r], self.heading[r]));
         }
+        Ok(())
     }
-    // Grounding at the stop.
-    let mut objects: Vec<Option<String>> = vec![None; b];
-    let mut ground_terms: Vec<Tensor> = Vec::new();
-    if options.grounding {
+
+    /// Points each row at an object where it stopped (grounding), then the losses.
+    fn finish(self) -> Result<Walked> {
+        let (objects, ground_terms) = if self.options.grounding {
+            self.ground()?
+        } else {
+            (vec![None; self.items.len()], Vec::new())
+        };
+        let decisions = self.decisions;
+        let mut walked = Walked {
+            loss: None,
+            nav_loss: 0.0,
+            ground_loss: 0.0,
+            accuracy: if decisions > 0 {
+                self.correct as f64 / decisions as f64
+            } else {
+                0.0
+            },
+            decisions,
+            paths: self.paths,
+            objects,
+        };
+        if self.options.losses && decisions > 0 {
+            let nav = Tensor::stack(&self.nav_terms, 0).sum(Kind::Float) / decisions as f64;
+            walked.nav_loss = nav.double_value(&[]);
+            let mut loss = nav;
+            if !ground_terms.is_empty() {
+                let g = Tensor::stack(&ground_terms, 0).mean(Kind::Float);
+                walked.ground_loss = g.double_value(&[]);
+                loss += g * self.options.grounding_weight;
+            }
+            walked.loss = Some(loss);
+        }
+        Ok(walked)
+    }
+
+    /// The object each row points at where it stopped, and the grounding loss terms.
+    fn ground(&self) -> Result<(Vec<Option<String>>, Vec<Tensor>)> {
+        let b = self.items.len();
+        let mut objects: Vec<Option<String>> = vec![None; b];
+        let mut ground_terms: Vec<Tensor> = Vec::new();
         let rows: Vec<Vec<Entry>> = (0..b)
             .map(|r| {
-                scans[r].viewpoints[node[r]]
+                self.scans[r].viewpoints[self.node[r]]
                     .objects
                     .iter()
                     .map(|o| {
                         (
                             angle_features(
-                                heading[r],
+                                self.heading[r],
                                 o.heading,
                                 o.elevation,
                                 0.0,
-                                [shared(&items[r].words, &o.words), 0],
+                                [shared(&self.items[r].words, &o.words), 0],
                             ),
                             o.names.as_slice(),
                             None,
@@ -394,55 +454,95 @@ pub fn rollout(
                     .collect()
             })
             .collect();
-        if rows.iter().any(|r| !r.is_empty()) {
-            let seen = batch_seen(&rows, false, 0, device);
-            let logits = follower.ground(&enc, &reading, &seen, options.train)?;
-            let o = logits.size()[1] as usize;
-            let flat: Vec<f32> =
-                Vec::try_from(logits.detach().to_device(Device::Cpu).flatten(0, -1))
-                    .map_err(TrainError::torch("grounding logits"))?;
-            let logp = options.losses.then(|| logits.log_softmax(-1, Kind::Float));
-            for r in 0..b {
-                let objs = &scans[r].viewpoints[node[r]].objects;
-                if objs.is_empty() {
-                    continue;
-                }
-                objects[r] = Some(
-                    objs[argmax(&flat[r * o..r * o + objs.len()])]
-                        .obj_id
-                        .clone(),
-                );
-                if let (Some(lp), Some(target)) = (&logp, &items[r].target) {
-                    if let Some(j) = objs.iter().position(|x| &x.obj_id == target) {
-                        ground_terms.push(-lp.get(r as i64).get(j as i64));
-                    }
+        if rows.iter().all(|r| r.is_empty()) {
+            return Ok((objects, ground_terms));
+        }
+        let seen = batch_seen(&rows, false, 0, self.device);
+        let logits = self
+            .follower
+            .ground(&self.enc, &self.reading, &seen, self.options.train)?;
+        let o = logits.size()[1] as usize;
+        let flat: Vec<f32> = Vec::try_from(logits.detach().to_device(Device::Cpu).flatten(0, -1))
+            .map_err(TrainError::torch("grounding logits"))?;
+        let logp = self
+            .options
+            .losses
+            .then(|| logits.log_softmax(-1, Kind::Float));
+        for r in 0..b {
+            let objs = &self.scans[r].viewpoints[self.node[r]].objects;
+            if objs.is_empty() {
+                continue;
+            }
+            objects[r] = Some(
+                objs[argmax(&flat[r * o..r * o + objs.len()])]
+                    .obj_id
+                    .clone(),
+            );
+            if let (Some(lp), Some(target)) = (&logp, &self.items[r].target) {
+                if let Some(j) = objs.iter().position(|x| &x.obj_id == target) {
+                    ground_terms.push(-lp.get(r as i64).get(j as i64));
                 }
             }
         }
+        Ok((objects, ground_terms))
     }
-    let mut walked = Walked {
-        loss: None,
-        nav_loss: 0.0,
-        ground_loss: 0.0,
-        accuracy: if decisions > 0 {
-            correct as f64 / decisions as f64
-        } else {
-            0.0
-        },
-        decisions,
-        paths,
-        objects,
-    };
-    if options.losses && decisions > 0 {
-        let nav = Tensor::stack(&nav_terms, 0).sum(Kind::Float) / decisions as f64;
-        walked.nav_loss = nav.double_value(&[]);
-        let mut loss = nav;
-        if !ground_terms.is_empty() {
-            let g = Tensor::stack(&ground_terms, 0).mean(Kind::Float);
-            walked.ground_loss = g.double_value(&[]);
-            loss += g * options.grounding_weight;
+}
+
+/// The moves the policy takes: the teacher's, the argmax, or a draw from the softmax (inverse
+/// CDF over the row's f32 probabilities, one uniform per row); a student's first
+/// `teacher_rows` rows keep the teacher's.
+fn choose(
+    policy: &mut Policy,
+    active: &[usize],
+    targets: &[i64],
+    greedy: Vec<usize>,
+    logits: &Tensor,
+) -> Result<Vec<usize>> {
+    let mut actions: Vec<usize> = match policy {
+        Policy::Teacher => targets.iter().map(|&t| t as usize).collect(),
+        Policy::Greedy
+        | Policy::Student {
+            feedback: Feedback::Argmax,
+            ..
+        } => greedy,
+        Policy::Student {
+            feedback: Feedback::Sample,
+            rng,
+            ..
+        } => {
+            let c = logits.size()[1] as usize;
+            let probs: Vec<f32> = Vec::try_from(
+                logits
+                    .detach()
+                    .softmax(-1, Kind::Float)
+                    .to_device(Device::Cpu)
+                    .flatten(0, -1),
+            )
+            .map_err(TrainError::torch("follower probabilities"))?;
+            (0..active.len())
+                .map(|i| {
+                    let row = &probs[i * c..(i + 1) * c];
+                    let u: f32 = rng.gen();
+                    let mut acc = 0f32;
+                    let mut pick = greedy[i];
+                    for (j, &p) in row.iter().enumerate() {
+                        acc += p;
+                        if p > 0.0 && u < acc {
+                            pick = j;
+                            break;
+                        }
+                    }
+                    pick
+                })
+                .collect()
         }
-        walked.loss = Some(loss);
+    };
+    if let Policy::Student { teacher_rows, .. } = policy {
+        for (i, &r) in active.iter().enumerate() {
+            if r < *teacher_rows {
+                actions[i] = targets[i] as usize;
+            }
+        }
     }
-    Ok(walked)
+    Ok(actions)
 }
