@@ -177,21 +177,7 @@ pub(crate) fn extract(
     let mut parts = out.as_os_str().to_owned();
     parts.push(".parts");
     let parts = PathBuf::from(parts);
-    use aigen_data::digest::{fnv1a64_from as fnv1a, FNV1A64_OFFSET};
-    let mut h = fnv1a(FNV1A64_OFFSET, job.weights_id.as_bytes());
-    // Typed settings serialised, not Debug text (which may change with any refactor).
-    let typed = serde_json::json!({"net": job.encoder.net.settings(), "preprocess": job.encoder.preprocess});
-    h = fnv1a(h, typed.to_string().as_bytes());
-    h = fnv1a(h, format!("vfov={}", job.vfov).as_bytes());
-    for v in viewpoints {
-        h = fnv1a(h, v.key.to_string().as_bytes());
-        h = fnv1a(h, b"\n");
-    }
-    let plan = ShardPlan {
-        fingerprint: format!("{h:016x}"),
-        total_items: viewpoints.len(),
-        chunk_size: job.chunk.max(1),
-    };
+    let plan = plan(job, viewpoints);
     let shards = ShardDir::open(&parts, plan.clone())?;
     let pending = shards.pending(None, false)?;
     let todo: Vec<usize> = pending.iter().flat_map(|&c| plan.chunk_range(c)).collect();
@@ -215,132 +201,20 @@ pub(crate) fn extract(
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     bar.set_position((viewpoints.len() - todo.len()) as u64);
-
-    // Decoding and resizing run on a second thread, one viewpoint ahead of the network.
-    let (tx, rx) = mpsc::sync_channel::<Decoded>(2);
-    let preprocess = job.encoder.preprocess.clone();
     let started = std::time::Instant::now();
-    let written = std::thread::scope(|s| -> anyhow::Result<Option<usize>> {
-        // Owned here, so that returning early unblocks the decoding thread.
-        let rx = rx;
-        let todo_ref = &todo;
-        s.spawn(move || {
-            for &i in todo_ref {
-                let r = decode_viewpoint(&viewpoints[i], &preprocess);
-                if tx.send((i, r)).is_err() {
-                    return;
-                }
-            }
-        });
-        let dim = job.encoder.feature_dim() as usize;
-        let mut geometry: Option<((u32, u32), FeatureKey)> = None;
-        // Views waiting for a forward pass: (viewpoint position in `todo`, pixels).
-        let mut queue: Vec<(usize, RgbImage)> = Vec::new();
-        let mut feats: Vec<Vec<f32>> = vec![Vec::new(); todo.len()];
-        let mut lines: Vec<Option<String>> = vec![None; todo.len()];
-        let mut received = 0;
-        let mut next_chunk = 0; // index into `pending`
-        let mut chunks_done = 0;
-        // A bad viewpoint stops intake, but the views already queued (whole viewpoints) are
-        // still encoded and their chunks written before the error is returned.
-        let mut failed: Option<anyhow::Error> = None;
-        let line_of = |t: usize, feats: &mut Vec<Vec<f32>>, size: (u32, u32)| {
-            let f = std::mem::take(&mut feats[t]);
-            let vf = ViewFeatures::new(dim, f).expect("36 rows of D collected");
-            let g = ViewGeometry {
-                image_w: size.0,
-                image_h: size.1,
-                vfov: job.vfov,
-            };
-            tsv_line(&viewpoints[todo[t]].key, &g, &vf)
-        };
-        let intake = |received: usize, failed: &Option<anyhow::Error>| {
-            received < todo.len() && failed.is_none()
-        };
-        while intake(received, &failed) || !queue.is_empty() {
-            if intake(received, &failed) && queue.len() < job.batch.max(1) {
-                let (i, r) = rx.recv().context("image decoding thread stopped")?;
-                let (pixels, size) = match r {
-                    Ok(v) => v,
-                    Err(e) => {
-                        failed = Some(e);
-                        continue;
-                    }
-                };
-                let key = &viewpoints[i].key;
-                match &geometry {
-                    None => geometry = Some((size, key.clone())),
-                    Some((s0, k0)) if *s0 != size => {
-                        failed = Some(anyhow::anyhow!(
-                            "viewpoint `{key}`: views are {}x{}, those of `{k0}` are {}x{} (one output file holds one view size)",
-                            size.0, size.1, s0.0, s0.1
-                        ));
-                        continue;
-                    }
-                    Some(_) => {}
-                }
-                let t = received;
-                debug_assert_eq!(todo[t], i);
-                queue.extend(pixels.into_iter().map(|p| (t, p)));
-                received += 1;
-                continue;
-            }
-            // One viewpoint per forward pass: libtorch's kernels may round differently for other
-            // batch shapes, and a resumed run must reproduce an uninterrupted one bit for bit.
-            let first = queue[0].0;
-            let n = queue.iter().take_while(|(t, _)| *t == first).count();
-            let batch: Vec<(usize, RgbImage)> = queue.drain(..n).collect();
-            let imgs: Vec<RgbImage> = batch.iter().map(|(_, p)| p.clone()).collect();
-            let x = job
-                .encoder
-                .preprocess
-                .to_tensor(&imgs)?
-                .to_device(job.encoder.device());
-            let f = job
-                .encoder
-                .net
-                .features(&x)?
-                .to_device(Device::Cpu)
-                .contiguous();
-            let mut values = vec![0f32; f.numel()];
-            f.f_copy_data(&mut values, f.numel())?;
-            let size = geometry.as_ref().map(|g| g.0).unwrap_or_default();
-            for ((t, _), row) in batch.iter().zip(values.chunks_exact(dim)) {
-                feats[*t].extend_from_slice(row);
-                if feats[*t].len() == VIEWS_PER_PANORAMA * dim {
-                    lines[*t] = Some(line_of(*t, &mut feats, size));
-                    bar.inc(1);
-                }
-            }
-            // Write every chunk whose viewpoints are all finished, in order.
-            let mut start = pending[..next_chunk]
-                .iter()
-                .map(|&c| plan.chunk_range(c).len())
-                .sum::<usize>();
-            while next_chunk < pending.len() {
-                let c = pending[next_chunk];
-                let len = plan.chunk_range(c).len();
-                if !lines[start..start + len].iter().all(Option::is_some) {
-                    break;
-                }
-                let chunk_lines: Vec<String> = lines[start..start + len]
-                    .iter_mut()
-                    .map(|l| l.take().expect("checked above"))
-                    .collect();
-                shards.write_chunk(c, &chunk_lines)?;
-                next_chunk += 1;
-                start += len;
-                chunks_done += 1;
-                if job.stop_after_chunks == Some(chunks_done) {
-                    return Ok(None);
-                }
-            }
-        }
-        match failed {
-            Some(e) => Err(e),
-            None => Ok(Some(todo.len())),
-        }
-    })?;
+    let mut run = Pending {
+        job,
+        viewpoints,
+        shards: &shards,
+        plan: &plan,
+        pending: &pending,
+        todo: &todo,
+        bar: &bar,
+        lines: vec![None; todo.len()],
+        next_chunk: 0,
+        chunks_done: 0,
+    };
+    let written = run.encode_all()?;
     bar.finish_and_clear();
     let Some(done_now) = written else {
         return Ok(None);
@@ -353,8 +227,207 @@ pub(crate) fn extract(
             (done_now * VIEWS_PER_PANORAMA) as f64 / secs
         );
     }
+    assemble(job, viewpoints, &shards, &plan, &parts, out, format)?;
+    Ok(Some(viewpoints.len()))
+}
 
-    // Every chunk is on disk: write the output through the checking writer, then drop parts.
+/// The shard plan, fingerprinted by the weights, the network's and preprocessing's typed
+/// settings (serialised, not Debug text, which may change with any refactor), the field of
+/// view and the viewpoint list.
+fn plan(job: &Job, viewpoints: &[Viewpoint]) -> ShardPlan {
+    use aigen_data::digest::{fnv1a64_from as fnv1a, FNV1A64_OFFSET};
+    let mut h = fnv1a(FNV1A64_OFFSET, job.weights_id.as_bytes());
+    let typed = serde_json::json!({"net": job.encoder.net.settings(), "preprocess": job.encoder.preprocess});
+    h = fnv1a(h, typed.to_string().as_bytes());
+    h = fnv1a(h, format!("vfov={}", job.vfov).as_bytes());
+    for v in viewpoints {
+        h = fnv1a(h, v.key.to_string().as_bytes());
+        h = fnv1a(h, b"\n");
+    }
+    ShardPlan {
+        fingerprint: format!("{h:016x}"),
+        total_items: viewpoints.len(),
+        chunk_size: job.chunk.max(1),
+    }
+}
+
+/// The viewpoints still to do, encoded and written chunk by chunk in order.
+struct Pending<'a> {
+    job: &'a Job,
+    viewpoints: &'a [Viewpoint],
+    shards: &'a ShardDir,
+    plan: &'a ShardPlan,
+    pending: &'a [usize],
+    todo: &'a [usize],
+    bar: &'a indicatif::ProgressBar,
+    /// The finished TSV row of each `todo` viewpoint, until its chunk is written.
+    lines: Vec<Option<String>>,
+    /// Index into `pending` of the next chunk to write.
+    next_chunk: usize,
+    chunks_done: usize,
+}
+
+impl Pending<'_> {
+    /// Decodes on a second thread (one viewpoint ahead of the network) and encodes one
+    /// viewpoint per forward pass; `None` when stopped early.
+    fn encode_all(&mut self) -> anyhow::Result<Option<usize>> {
+        let (tx, rx) = mpsc::sync_channel::<Decoded>(2);
+        let preprocess = self.job.encoder.preprocess.clone();
+        let (viewpoints, todo) = (self.viewpoints, self.todo);
+        std::thread::scope(|s| -> anyhow::Result<Option<usize>> {
+            // Owned here, so that returning early unblocks the decoding thread.
+            let rx = rx;
+            s.spawn(move || {
+                for &i in todo {
+                    let r = decode_viewpoint(&viewpoints[i], &preprocess);
+                    if tx.send((i, r)).is_err() {
+                        return;
+                    }
+                }
+            });
+            let dim = self.job.encoder.feature_dim() as usize;
+            let mut geometry: Option<((u32, u32), FeatureKey)> = None;
+            // Views waiting for a forward pass: (viewpoint position in `todo`, pixels).
+            let mut queue: Vec<(usize, RgbImage)> = Vec::new();
+            let mut feats: Vec<Vec<f32>> = vec![Vec::new(); todo.len()];
+            let mut received = 0;
+            // A bad viewpoint stops intake, but the views already queued (whole viewpoints)
+            // are still encoded and their chunks written before the error is returned.
+            let mut failed: Option<anyhow::Error> = None;
+            let intake = |received: usize, failed: &Option<anyhow::Error>| {
+                received < todo.len() && failed.is_none()
+            };
+            while intake(received, &failed) || !queue.is_empty() {
+                if intake(received, &failed) && queue.len() < self.job.batch.max(1) {
+                    let (i, r) = rx.recv().context("image decoding thread stopped")?;
+                    match r
+                        .map_err(Some)
+                        .and_then(|v| check_size(&mut geometry, &viewpoints[i].key, v))
+                    {
+                        Ok(pixels) => {
+                            debug_assert_eq!(todo[received], i);
+                            queue.extend(pixels.into_iter().map(|p| (received, p)));
+                            received += 1;
+                        }
+                        Err(e) => failed = e,
+                    }
+                    continue;
+                }
+                // One viewpoint per forward pass: libtorch's kernels may round differently for
+                // other batch shapes, and a resumed run must reproduce an uninterrupted one
+                // bit for bit.
+                let first = queue[0].0;
+                let n = queue.iter().take_while(|(t, _)| *t == first).count();
+                let batch: Vec<(usize, RgbImage)> = queue.drain(..n).collect();
+                let values = self.encode(&batch)?;
+                let size = geometry.as_ref().map(|g| g.0).unwrap_or_default();
+                for ((t, _), row) in batch.iter().zip(values.chunks_exact(dim)) {
+                    feats[*t].extend_from_slice(row);
+                    if feats[*t].len() == VIEWS_PER_PANORAMA * dim {
+                        let f = std::mem::take(&mut feats[*t]);
+                        self.lines[*t] = Some(self.row(*t, dim, f, size));
+                        self.bar.inc(1);
+                    }
+                }
+                if self.flush()? {
+                    return Ok(None);
+                }
+            }
+            match failed {
+                Some(e) => Err(e),
+                None => Ok(Some(todo.len())),
+            }
+        })
+    }
+
+    /// The features of a batch of views, row-major `(views, D)`.
+    fn encode(&self, batch: &[(usize, RgbImage)]) -> anyhow::Result<Vec<f32>> {
+        let imgs: Vec<RgbImage> = batch.iter().map(|(_, p)| p.clone()).collect();
+        let encoder = &self.job.encoder;
+        let x = encoder
+            .preprocess
+            .to_tensor(&imgs)?
+            .to_device(encoder.device());
+        let f = encoder
+            .net
+            .features(&x)?
+            .to_device(Device::Cpu)
+            .contiguous();
+        let mut values = vec![0f32; f.numel()];
+        f.f_copy_data(&mut values, f.numel())?;
+        Ok(values)
+    }
+
+    /// The TSV row of the `t`-th viewpoint to do.
+    fn row(&self, t: usize, dim: usize, features: Vec<f32>, size: (u32, u32)) -> String {
+        let vf = ViewFeatures::new(dim, features).expect("36 rows of D collected");
+        let g = ViewGeometry {
+            image_w: size.0,
+            image_h: size.1,
+            vfov: self.job.vfov,
+        };
+        tsv_line(&self.viewpoints[self.todo[t]].key, &g, &vf)
+    }
+
+    /// Writes every chunk whose viewpoints are all finished, in order; true when the job's
+    /// `stop_after_chunks` is reached.
+    fn flush(&mut self) -> anyhow::Result<bool> {
+        let mut start = self.pending[..self.next_chunk]
+            .iter()
+            .map(|&c| self.plan.chunk_range(c).len())
+            .sum::<usize>();
+        while self.next_chunk < self.pending.len() {
+            let c = self.pending[self.next_chunk];
+            let len = self.plan.chunk_range(c).len();
+            if !self.lines[start..start + len].iter().all(Option::is_some) {
+                break;
+            }
+            let chunk_lines: Vec<String> = self.lines[start..start + len]
+                .iter_mut()
+                .map(|l| l.take().expect("checked above"))
+                .collect();
+            self.shards.write_chunk(c, &chunk_lines)?;
+            self.next_chunk += 1;
+            start += len;
+            self.chunks_done += 1;
+            if self.job.stop_after_chunks == Some(self.chunks_done) {
+                return Ok(true);
+            }
+        }
+        Ok(false)
+    }
+}
+
+/// A decoded viewpoint's pixels, if its views have the size of the first viewpoint's (one
+/// output file holds one view size); the error that stops intake otherwise.
+fn check_size(
+    geometry: &mut Option<((u32, u32), FeatureKey)>,
+    key: &FeatureKey,
+    (pixels, size): (Vec<RgbImage>, (u32, u32)),
+) -> std::result::Result<Vec<RgbImage>, Option<anyhow::Error>> {
+    match geometry {
+        None => *geometry = Some((size, key.clone())),
+        Some((s0, k0)) if *s0 != size => {
+            return Err(Some(anyhow::anyhow!(
+                "viewpoint `{key}`: views are {}x{}, those of `{k0}` are {}x{} (one output file holds one view size)",
+                size.0, size.1, s0.0, s0.1
+            )));
+        }
+        Some(_) => {}
+    }
+    Ok(pixels)
+}
+
+/// Every chunk is on disk: writes the output through the checking writer, then drops the parts.
+fn assemble(
+    job: &Job,
+    viewpoints: &[Viewpoint],
+    shards: &ShardDir,
+    plan: &ShardPlan,
+    parts: &Path,
+    out: &Path,
+    format: FeatureFormat,
+) -> anyhow::Result<()> {
     let dim = job.encoder.feature_dim() as usize;
     let keys = viewpoints.iter().map(|v| v.key.clone()).collect();
     let first_line = std::fs::read_to_string(shards.chunk_path(0))
@@ -378,14 +451,14 @@ pub(crate) fn extract(
         }
     }
     let written_to = writer.finish()?;
-    std::fs::remove_dir_all(&parts)
+    std::fs::remove_dir_all(parts)
         .with_context(|| format!("{}: cannot remove the finished parts", parts.display()))?;
     tracing::info!(
         "wrote {} viewpoints x 36 x {dim} to {} ({format})",
         viewpoints.len(),
         written_to.display()
     );
-    Ok(Some(viewpoints.len()))
+    Ok(())
 }
 
 /// `image_w`, `image_h`, `vfov` of a chunk row (all rows of a run share them).
