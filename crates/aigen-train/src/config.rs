@@ -313,7 +313,21 @@ fn default_no_repeat_ngram() -> usize {
 impl TrainConfig {
     /// The named preset.
     pub fn preset(name: &str) -> Option<TrainConfig> {
-        let base = TrainConfig {
+        let base = Self::paper_preset(name);
+        match name {
+            // The paper fine-tunes GPT-2: `generator.init_from = "<HF gpt2 dir>"` on this preset
+            // (weights cannot ship here, so the preset itself starts from random weights).
+            "paper" => Some(base),
+            "cpu" => Some(Self::cpu_preset(base)),
+            "demo" => Some(Self::demo_preset(base)),
+            _ => None,
+        }
+    }
+
+    /// The paper's sizes and optimiser (GPT-2 12 x 768, BERT 12 x 768 x 3072, Adam 2e-4,
+    /// batch 6), recorded under the preset `name`; the other presets start from it.
+    fn paper_preset(name: &str) -> TrainConfig {
+        TrainConfig {
             preset: Some(name.to_owned()),
             seed: 0,
             device: "cpu".into(),
@@ -414,118 +428,120 @@ impl TrainConfig {
                 meteor_jar: None,
                 meteor: true,
             },
-        };
-        match name {
-            // The paper fine-tunes GPT-2: `generator.init_from = "<HF gpt2 dir>"` on this preset
-            // (weights cannot ship here, so the preset itself starts from random weights).
-            "paper" => Some(base),
-            "cpu" => Some(TrainConfig {
-                tokenizer: TokenizerConfig::Bpe {
-                    vocab_size: 2_000,
-                    min_frequency: 2,
-                },
-                generator: GeneratorSize {
-                    layers: 4,
-                    hidden: 256,
-                    heads: 4,
-                    positions: 256,
-                    dropout: 0.1,
-                    copy: false,
-                    init_from: None,
-                },
-                discriminator: DiscriminatorSize {
-                    layers: 2,
-                    hidden: 256,
-                    heads: 4,
-                    intermediate: 1024,
-                    positions: 256,
-                    dropout: 0.1,
-                    ..base.discriminator.clone()
-                },
-                mle: MleConfig {
-                    steps: 6_000,
-                    batch_size: 32,
-                    lr: 1e-3,
-                    warmup_steps: 300,
-                    max_instruction_tokens: 128,
-                    ..base.mle.clone()
-                },
-                adversarial: AdversarialConfig {
-                    steps: 300,
-                    batch_size: 16,
-                    lr_generator: 1e-4,
-                    lr_discriminator: 5e-4,
-                    discriminator_warmup_steps: 50,
-                    max_rollout_tokens: 32,
-                    ..base.adversarial.clone()
-                },
-                eval: EvalConfig {
-                    every: 1_000,
-                    checkpoint_every: 500,
-                    ..base.eval.clone()
-                },
-                ..base.clone()
-            }),
-            "demo" => Some(TrainConfig {
-                data: DataConfig {
-                    dataset: DatasetKind::Demo,
-                    val_limit: 48,
-                    ..base.data.clone()
-                },
-                tokenizer: TokenizerConfig::Bpe {
-                    vocab_size: 400,
-                    min_frequency: 2,
-                },
-                generator: GeneratorSize {
-                    layers: 2,
-                    hidden: 64,
-                    heads: 2,
-                    positions: 128,
-                    dropout: 0.0,
-                    copy: false,
-                    init_from: None,
-                },
-                discriminator: DiscriminatorSize {
-                    layers: 1,
-                    hidden: 64,
-                    heads: 2,
-                    intermediate: 128,
-                    positions: 128,
-                    dropout: 0.0,
-                    ..base.discriminator.clone()
-                },
-                prefix: PrefixOptions {
-                    max_objects: 12,
-                    ..base.prefix.clone()
-                },
-                mle: MleConfig {
-                    steps: 400,
-                    batch_size: 16,
-                    lr: 3e-3,
-                    warmup_steps: 20,
-                    max_instruction_tokens: 64,
-                    ..base.mle.clone()
-                },
-                adversarial: AdversarialConfig {
-                    steps: 30,
-                    batch_size: 8,
-                    lr_generator: 1e-4,
-                    lr_discriminator: 1e-3,
-                    discriminator_warmup_steps: 10,
-                    max_rollout_tokens: 24,
-                    ..base.adversarial.clone()
-                },
-                eval: EvalConfig {
-                    every: 200,
-                    max_new_tokens: 32,
-                    batch_size: 48,
-                    checkpoint_every: 100,
-                    meteor: false,
-                    ..base.eval.clone()
-                },
-                ..base.clone()
-            }),
-            _ => None,
+        }
+    }
+
+    /// A model this 2-core CPU trains in hours: GPT-2 4 x 256, a 2,000-token BPE.
+    fn cpu_preset(base: TrainConfig) -> TrainConfig {
+        TrainConfig {
+            tokenizer: TokenizerConfig::Bpe {
+                vocab_size: 2_000,
+                min_frequency: 2,
+            },
+            generator: GeneratorSize {
+                layers: 4,
+                hidden: 256,
+                heads: 4,
+                positions: 256,
+                dropout: 0.1,
+                copy: false,
+                init_from: None,
+            },
+            discriminator: DiscriminatorSize {
+                layers: 2,
+                hidden: 256,
+                heads: 4,
+                intermediate: 1024,
+                positions: 256,
+                dropout: 0.1,
+                ..base.discriminator.clone()
+            },
+            mle: MleConfig {
+                steps: 6_000,
+                batch_size: 32,
+                lr: 1e-3,
+                warmup_steps: 300,
+                max_instruction_tokens: 128,
+                ..base.mle.clone()
+            },
+            adversarial: AdversarialConfig {
+                steps: 300,
+                batch_size: 16,
+                lr_generator: 1e-4,
+                lr_discriminator: 5e-4,
+                discriminator_warmup_steps: 50,
+                max_rollout_tokens: 32,
+                ..base.adversarial.clone()
+            },
+            eval: EvalConfig {
+                every: 1_000,
+                checkpoint_every: 500,
+                ..base.eval.clone()
+            },
+            ..base.clone()
+        }
+    }
+
+    /// The demo world at toy sizes, for the quickstart and the tests (seconds).
+    fn demo_preset(base: TrainConfig) -> TrainConfig {
+        TrainConfig {
+            data: DataConfig {
+                dataset: DatasetKind::Demo,
+                val_limit: 48,
+                ..base.data.clone()
+            },
+            tokenizer: TokenizerConfig::Bpe {
+                vocab_size: 400,
+                min_frequency: 2,
+            },
+            generator: GeneratorSize {
+                layers: 2,
+                hidden: 64,
+                heads: 2,
+                positions: 128,
+                dropout: 0.0,
+                copy: false,
+                init_from: None,
+            },
+            discriminator: DiscriminatorSize {
+                layers: 1,
+                hidden: 64,
+                heads: 2,
+                intermediate: 128,
+                positions: 128,
+                dropout: 0.0,
+                ..base.discriminator.clone()
+            },
+            prefix: PrefixOptions {
+                max_objects: 12,
+                ..base.prefix.clone()
+            },
+            mle: MleConfig {
+                steps: 400,
+                batch_size: 16,
+                lr: 3e-3,
+                warmup_steps: 20,
+                max_instruction_tokens: 64,
+                ..base.mle.clone()
+            },
+            adversarial: AdversarialConfig {
+                steps: 30,
+                batch_size: 8,
+                lr_generator: 1e-4,
+                lr_discriminator: 1e-3,
+                discriminator_warmup_steps: 10,
+                max_rollout_tokens: 24,
+                ..base.adversarial.clone()
+            },
+            eval: EvalConfig {
+                every: 200,
+                max_new_tokens: 32,
+                batch_size: 48,
+                checkpoint_every: 100,
+                meteor: false,
+                ..base.eval.clone()
+            },
+            ..base.clone()
         }
     }
 
@@ -589,8 +605,14 @@ impl TrainConfig {
         Ok(config)
     }
 
-    /// Range checks that serde cannot express.
+    /// Range checks that serde cannot express, then the rules between keys.
     pub fn validate(&self, path: &Path) -> Result<()> {
+        self.validate_values(path)?;
+        self.validate_combinations(path)
+    }
+
+    /// Each key's own range.
+    fn validate_values(&self, path: &Path) -> Result<()> {
         let bad = |key: &str, message: &str| -> Result<()> {
             Err(TrainError::Config {
                 path: path.to_owned(),
@@ -698,6 +720,19 @@ impl TrainConfig {
         if self.discriminator.minibatch_features < 0 {
             return bad("discriminator.minibatch_features", "must be >= 0");
         }
+        Ok(())
+    }
+
+    /// What keys require of each other (stages, starts, inputs, device).
+    fn validate_combinations(&self, path: &Path) -> Result<()> {
+        let bad = |key: &str, message: &str| -> Result<()> {
+            Err(TrainError::Config {
+                path: path.to_owned(),
+                key: key.into(),
+                message: message.into(),
+            })
+        };
+        let a = &self.adversarial;
         if self.generator.init_from.is_some() && a.init_from.is_some() {
             return bad(
                 "generator.init_from",
