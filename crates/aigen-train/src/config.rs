@@ -613,13 +613,7 @@ impl TrainConfig {
 
     /// Each key's own range.
     fn validate_values(&self, path: &Path) -> Result<()> {
-        let bad = |key: &str, message: &str| -> Result<()> {
-            Err(TrainError::Config {
-                path: path.to_owned(),
-                key: key.into(),
-                message: message.into(),
-            })
-        };
+        let bad = |key: &str, message: &str| config_error(path, key, message);
         for (key, positions) in [
             ("generator.positions", self.generator.positions),
             ("discriminator.positions", self.discriminator.positions),
@@ -725,13 +719,7 @@ impl TrainConfig {
 
     /// What keys require of each other (stages, starts, inputs, device).
     fn validate_combinations(&self, path: &Path) -> Result<()> {
-        let bad = |key: &str, message: &str| -> Result<()> {
-            Err(TrainError::Config {
-                path: path.to_owned(),
-                key: key.into(),
-                message: message.into(),
-            })
-        };
+        let bad = |key: &str, message: &str| config_error(path, key, message);
         let a = &self.adversarial;
         if self.generator.init_from.is_some() && a.init_from.is_some() {
             return bad(
@@ -842,6 +830,15 @@ pub(crate) fn merge(base: &mut toml::Table, over: toml::Table) {
             }
         }
     }
+}
+
+/// A configuration error naming the file and the key.
+fn config_error(path: &Path, key: &str, message: &str) -> Result<()> {
+    Err(TrainError::Config {
+        path: path.to_owned(),
+        key: key.into(),
+        message: message.into(),
+    })
 }
 
 #[cfg(test)]
