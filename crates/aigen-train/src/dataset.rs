@@ -163,13 +163,47 @@ pub fn load(
         features,
         options: config.prefix.clone(),
     };
-    let max = config.mle.max_instruction_tokens;
+    let train = training_examples(
+        &mut conditioning,
+        &tokenizer,
+        &train_eps,
+        &train_file,
+        config.mle.max_instruction_tokens,
+    )?;
+    let mut val = validation_items(&mut conditioning, &tokenizer, &val_eps, &val_file)?;
+    if config.data.val_limit > 0 {
+        val.truncate(config.data.val_limit);
+    }
+    if val.is_empty() {
+        return Err(TrainError::Dataset(format!(
+            "{val_file}: no validation items"
+        )));
+    }
+    Ok(TrainingData {
+        conditioning,
+        tokenizer,
+        train,
+        val,
+        train_sentences,
+        train_file,
+        val_file,
+    })
+}
+
+/// Every training instruction with its trajectory's prompt; an instruction longer than `max`
+/// tokens with EOS is an error naming the first ones.
+fn training_examples(
+    conditioning: &mut Conditioning,
+    tokenizer: &TextTokenizer,
+    train_eps: &[Episode],
+    train_file: &str,
+    max: usize,
+) -> Result<Vec<Example>> {
     let mut train = Vec::new();
     let mut too_long = Vec::new();
-    for ep in &train_eps {
+    for ep in train_eps {
         let context = format!("{train_file} record {}", ep.item_id);
-        let (input, names) =
-            conditioning.input_and_names(&episode_ref(ep, &context), &tokenizer)?;
+        let (input, names) = conditioning.input_and_names(&episode_ref(ep, &context), tokenizer)?;
         for (k, text) in ep.instructions.iter().enumerate() {
             let text = clean_instruction(text);
             let target = tokenizer.encode(&text)?;
@@ -193,8 +227,18 @@ pub fn load(
             too_long.iter().take(5).cloned().collect::<Vec<_>>().join(", ")
         )));
     }
+    Ok(train)
+}
+
+/// The validation items (full paths with instructions) with their prompts.
+fn validation_items(
+    conditioning: &mut Conditioning,
+    tokenizer: &TextTokenizer,
+    val_eps: &[Episode],
+    val_file: &str,
+) -> Result<Vec<EvalItem>> {
     let mut val = Vec::new();
-    for ep in &val_eps {
+    for ep in val_eps {
         if ep.instructions.is_empty() || ep.is_start_only() {
             return Err(TrainError::Dataset(format!(
                 "{val_file} record {}: validation needs full paths and instructions",
@@ -202,30 +246,14 @@ pub fn load(
             )));
         }
         let context = format!("{val_file} record {}", ep.item_id);
-        let input = conditioning.input(&episode_ref(ep, &context), &tokenizer)?;
+        let input = conditioning.input(&episode_ref(ep, &context), tokenizer)?;
         val.push(EvalItem {
             key: ep.reference_key(ep.dataset.default_grouping()),
             input,
             references: ep.instructions.clone(),
         });
     }
-    if config.data.val_limit > 0 {
-        val.truncate(config.data.val_limit);
-    }
-    if val.is_empty() {
-        return Err(TrainError::Dataset(format!(
-            "{val_file}: no validation items"
-        )));
-    }
-    Ok(TrainingData {
-        conditioning,
-        tokenizer,
-        train,
-        val,
-        train_sentences,
-        train_file,
-        val_file,
-    })
+    Ok(val)
 }
 
 /// `data.selection = "heldout_scans"`: the training records of the selection scans become the

@@ -80,21 +80,7 @@ pub fn run(a: GenerateBenchArgs) -> anyhow::Result<Outcome> {
     }
     let device = aigen_model::device::open_device(&a.device)?;
     let dtype = InferDtype::parse(&a.dtype, device)?;
-    let mut model = Model::load(&a.model, device, false)?;
-    if let Some(size) = &a.random_weights {
-        tch::manual_seed(a.seed as i64);
-        let own = &model.generator.config;
-        let config = match size.as_str() {
-            // The paper's GPT-2 as it is: no copy head, so it exports to Hugging Face.
-            "paper" => GeneratorConfig {
-                prefix: own.prefix.clone(),
-                ..GeneratorConfig::paper()
-            },
-            "model" => own.clone(),
-            other => bail!("--random-weights: expected paper or model, got `{other}`"),
-        };
-        model.generator = Generator::new(&config, device).context("building the model")?;
-    }
+    let mut model = bench_model(&a, device)?;
     let random = a.random_weights.is_some();
     let human = match a.lengths.as_str() {
         "human" => true,
@@ -117,21 +103,8 @@ pub fn run(a: GenerateBenchArgs) -> anyhow::Result<Outcome> {
     if base.is_empty() {
         bail!("{}: no trajectories", a.input.display());
     }
-    let human_lengths: Vec<usize> = if human {
-        let episodes = load_episodes(&a.input)?;
-        episodes
-            .iter()
-            .map(|e| {
-                let text = e.instructions.first().ok_or_else(|| {
-                    anyhow::anyhow!(
-                        "{}: record {}: field `instructions`: empty, so there is no human length to force",
-                        a.input.display(),
-                        e.item_id
-                    )
-                })?;
-                Ok(model.tokenizer.encode(text)?.len())
-            })
-            .collect::<anyhow::Result<_>>()?
+    let human_lengths = if human {
+        human_lengths(&a, &model)?
     } else {
         Vec::new()
     };
@@ -231,6 +204,45 @@ pub fn run(a: GenerateBenchArgs) -> anyhow::Result<Outcome> {
     });
     println!("{result}");
     Ok(Outcome::Ok)
+}
+
+/// The model of `--model`, or with seeded random weights of its own or the paper's sizes.
+fn bench_model(a: &GenerateBenchArgs, device: tch::Device) -> anyhow::Result<Model> {
+    let mut model = Model::load(&a.model, device, false)?;
+    if let Some(size) = &a.random_weights {
+        tch::manual_seed(a.seed as i64);
+        let own = &model.generator.config;
+        let config = match size.as_str() {
+            // The paper's GPT-2 as it is: no copy head, so it exports to Hugging Face.
+            "paper" => GeneratorConfig {
+                prefix: own.prefix.clone(),
+                ..GeneratorConfig::paper()
+            },
+            "model" => own.clone(),
+            other => bail!("--random-weights: expected paper or model, got `{other}`"),
+        };
+        model.generator = Generator::new(&config, device).context("building the model")?;
+    }
+    Ok(model)
+}
+
+/// The token length of each record's first human instruction (the lengths forced with
+/// random weights).
+fn human_lengths(a: &GenerateBenchArgs, model: &Model) -> anyhow::Result<Vec<usize>> {
+    let episodes = load_episodes(&a.input)?;
+    episodes
+        .iter()
+        .map(|e| {
+            let text = e.instructions.first().ok_or_else(|| {
+                anyhow::anyhow!(
+                    "{}: record {}: field `instructions`: empty, so there is no human length to force",
+                    a.input.display(),
+                    e.item_id
+                )
+            })?;
+            Ok(model.tokenizer.encode(text)?.len())
+        })
+        .collect()
 }
 
 /// Writes what scripts/bench/generate_hf.py reads (f32, before any cast).

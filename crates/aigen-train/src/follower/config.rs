@@ -320,14 +320,13 @@ impl FollowerTrainConfig {
 
     /// Range checks serde cannot express, each naming its key.
     pub fn validate(&self, path: &Path) -> Result<()> {
-        let bad = |key: &str, message: String| -> Result<()> {
-            Err(TrainError::Config {
-                path: path.to_owned(),
-                key: key.into(),
-                message,
-            })
-        };
-        let finite_pos = |v: f64| v.is_finite() && v > 0.0;
+        self.validate_data(path)?;
+        self.validate_model_and_training(path)
+    }
+
+    /// The device and what `[data]` names.
+    fn validate_data(&self, path: &Path) -> Result<()> {
+        let bad = |key: &str, message: String| config_error(path, key, message);
         if let Err(e) = aigen_model::device::parse_device(&self.device) {
             return bad("device", e.to_string());
         }
@@ -365,6 +364,13 @@ impl FollowerTrainConfig {
         if self.model.use_images && self.data.features.is_none() {
             return bad("model.use_images", "needs data.features".into());
         }
+        Ok(())
+    }
+
+    /// The model's sizes and the optimisation's values.
+    fn validate_model_and_training(&self, path: &Path) -> Result<()> {
+        let bad = |key: &str, message: String| config_error(path, key, message);
+        let finite_pos = |v: f64| v.is_finite() && v > 0.0;
         if let FollowerEncoder::Own {
             layers,
             hidden,
@@ -486,6 +492,15 @@ impl FollowerTrainConfig {
     pub fn tch_device(&self) -> Result<tch::Device> {
         Ok(aigen_model::device::open_device(&self.device)?)
     }
+}
+
+/// A configuration error naming the file and the key.
+fn config_error(path: &Path, key: &str, message: String) -> Result<()> {
+    Err(TrainError::Config {
+        path: path.to_owned(),
+        key: key.into(),
+        message,
+    })
 }
 
 #[cfg(test)]
