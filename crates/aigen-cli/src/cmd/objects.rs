@@ -114,8 +114,11 @@ pub struct CocoArgs {
     /// and, unless --labels, the categories.
     #[arg(long)]
     pub images: PathBuf,
+    /// Class names by category id, instead of the images file's `categories` (a JSON list,
+    /// an object {"<id>": name} or a Hugging Face config.json with id2label).
     #[arg(long, value_name = "FILE")]
     pub labels: Option<PathBuf>,
+    /// The detections file to write (JSON lines, one per viewpoint).
     #[arg(long)]
     pub out: PathBuf,
 }
@@ -128,6 +131,7 @@ pub struct PanopticArgs {
     /// Class names [default: the file's `categories`, else ADE20K-150].
     #[arg(long, value_name = "FILE")]
     pub labels: Option<PathBuf>,
+    /// The detections file to write (JSON lines, one per viewpoint).
     #[arg(long)]
     pub out: PathBuf,
 }
