@@ -50,10 +50,7 @@ impl ModelArgs {
     /// Parses the device (refusing CUDA when libtorch sees none), sets the thread count and
     /// seeds libtorch.
     fn setup(&self) -> anyhow::Result<Device> {
-        let device = parse_device(&self.device)?;
-        if matches!(device, Device::Cuda(_)) && !tch::Cuda::is_available() {
-            bail!("--device {}: libtorch sees no CUDA device (see crates/aigen-model/README.md, CUDA build)", self.device);
-        }
+        let device = aigen_model::device::open_device(&self.device)?;
         if self.threads > 0 {
             tch::set_num_threads(self.threads.into());
         }
@@ -106,17 +103,6 @@ pub fn run(c: BenchCommand) -> anyhow::Result<Outcome> {
         BenchCommand::Train(a) => train(a),
         BenchCommand::Generate(a) => super::bench_generate::run(*a),
     }
-}
-
-pub(crate) fn parse_device(s: &str) -> anyhow::Result<Device> {
-    Ok(match s {
-        "cpu" => Device::Cpu,
-        "cuda" => Device::Cuda(0),
-        other => match other.strip_prefix("cuda:").map(str::parse::<usize>) {
-            Some(Ok(i)) => Device::Cuda(i),
-            _ => bail!("--device: expected cpu, cuda or cuda:N, got `{other}`"),
-        },
-    })
 }
 
 /// Peak resident memory of this process so far (VmHWM), bytes.

@@ -530,13 +530,7 @@ pub fn run(a: ExtractArgs) -> anyhow::Result<Outcome> {
             None => FeatureFormat::Tsv,
         },
     };
-    let device = crate::cmd::bench::parse_device(&a.device)?;
-    if matches!(device, Device::Cuda(_)) && !tch::Cuda::is_available() {
-        bail!(
-            "--device {}: libtorch sees no CUDA device (see crates/aigen-model/README.md, CUDA build)",
-            a.device
-        );
-    }
+    let device = aigen_model::device::open_device(&a.device)?;
     let (mut encoder, weights_id) = if a.arch == "clip-vit-b16" {
         clip_encoder(&a, device)?
     } else {
