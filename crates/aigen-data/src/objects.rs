@@ -191,10 +191,11 @@ impl ObjectTable {
         options: &DetectionOptions,
     ) -> Result<(ObjectTable, Option<DetectionReport>)> {
         if path.is_dir() {
-            if detections::detection_files(path)?.is_empty() {
+            let files = detections::detection_files(path)?;
+            if files.is_empty() {
                 return Ok((Self::load_reverie_dir(path)?, None));
             }
-            let (t, r) = detections::load_detections(path, options)?;
+            let (t, r) = detections::load_detection_files(&files, options)?;
             return Ok((t, Some(r)));
         }
         let named = path
@@ -288,11 +289,6 @@ impl ObjectTable {
             )?;
         }
         Ok(table)
-    }
-
-    /// Reads a detections file with the default [`DetectionOptions`] ([`crate::detections`]).
-    pub fn load_detections_jsonl(path: &Path) -> Result<ObjectTable> {
-        Ok(detections::load_detections(path, &DetectionOptions::default())?.0)
     }
 
     /// Serialises in the merged REVERIE layout (used by the demo world).
@@ -454,7 +450,9 @@ mod tests {
         let line1 = format!(r#"{{"scanvp": "s_a", "bboxes": [{}]}}"#, views.join(","));
         let line2 = r#"{"scanvp": "s_b", "bboxes": [{"id": 7, "name": "lamp", "view_id": 3}, {"id": 7, "name": "lamp", "view_id": 4}]}"#;
         let p = write(d.path(), "det.jsonl", &format!("{line1}\n{line2}\n"));
-        let t = ObjectTable::load_detections_jsonl(&p).unwrap();
+        let t = detections::load_detections(&p, &DetectionOptions::default())
+            .map(|(t, _)| t)
+            .unwrap();
         let s = ScanId::from("s");
         let a = t.view_objects(&s, &ViewpointId::from("a"), 4);
         assert_eq!(
@@ -469,7 +467,8 @@ mod tests {
             "bad.jsonl",
             "{\"scanvp\": \"s_b\", \"bboxes\": [{\"class\": \"x\"}]}\n",
         );
-        let e = ObjectTable::load_detections_jsonl(&p)
+        let e = detections::load_detections(&p, &DetectionOptions::default())
+            .map(|(t, _)| t)
             .unwrap_err()
             .to_string();
         assert!(e.contains("line 1") && e.contains("view_id"), "{e}");

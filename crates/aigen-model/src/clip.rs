@@ -65,7 +65,10 @@ impl ClipVisionConfig {
     /// of a `CLIPModel` (`vision_config` inside, `projection_dim` at the top).
     pub fn from_hf_file(path: &Path) -> Result<Self> {
         let value: serde_json::Value = crate::config::read_json(path)?;
-        let mut vision = value.get("vision_config").cloned().unwrap_or(value.clone());
+        let mut vision = value
+            .get("vision_config")
+            .cloned()
+            .unwrap_or_else(|| value.clone());
         if let (Some(p), Some(map)) = (value.get("projection_dim"), vision.as_object_mut()) {
             map.entry("projection_dim").or_insert(p.clone());
         }

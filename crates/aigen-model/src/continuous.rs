@@ -13,7 +13,9 @@
 //! which finished items leave.
 
 use crate::copy::CopyHead;
-use crate::decode::{ban, choose, to_vec_i64, DecodeOptions, DecodeStart, Head, Strategy};
+use crate::decode::{
+    ban, check_capacity, choose, to_vec_i64, DecodeOptions, DecodeStart, Head, Strategy,
+};
 use crate::error::{ModelError, Result};
 use crate::gpt2::{Gpt2Input, Gpt2Model, KvCache, SlotCache};
 use rand::{Rng, SeedableRng};
@@ -235,16 +237,7 @@ impl<'a> Slots<'a> {
         schedule: &Schedule,
         max_prompt: usize,
     ) -> Result<Self> {
-        let capacity = (max_prompt + opts.max_new_tokens) as i64;
-        if capacity > lm.config.n_positions {
-            return Err(ModelError::input(
-                "max_new_tokens",
-                format!(
-                    "prompt {max_prompt} + {} new tokens exceed n_positions {}",
-                    opts.max_new_tokens, lm.config.n_positions
-                ),
-            ));
-        }
+        let capacity = check_capacity(lm, max_prompt, opts.max_new_tokens)?;
         let device = lm.wte.device();
         let kind = lm.wte.kind();
         let slots = schedule.slots.min(requests.len());

@@ -274,6 +274,22 @@ fn sample_step(logits: &Tensor, temperature: f64, top_k: usize, top_p: f64, u: &
     }
 }
 
+/// The positions a decode of prompts up to `prompt` long needs (`prompt + max_new_tokens`),
+/// refused when the model has fewer.
+pub(crate) fn check_capacity(lm: &Gpt2Model, prompt: usize, max_new_tokens: usize) -> Result<i64> {
+    let capacity = (prompt + max_new_tokens) as i64;
+    if capacity > lm.config.n_positions {
+        return Err(ModelError::input(
+            "max_new_tokens",
+            format!(
+                "prompt {prompt} + {max_new_tokens} new tokens exceed n_positions {}",
+                lm.config.n_positions
+            ),
+        ));
+    }
+    Ok(capacity)
+}
+
 /// Decodes from `start`; `embed` turns `(B, 1)` new token ids into `(B, 1, H)` inputs.
 pub fn decode(
     lm: &Gpt2Model,
@@ -291,16 +307,7 @@ pub fn decode(
             format!("expected (B, P, H), got {:?}", start.embeds.size()),
         )
     })?;
-    let capacity = p + opts.max_new_tokens as i64;
-    if capacity > lm.config.n_positions {
-        return Err(ModelError::input(
-            "max_new_tokens",
-            format!(
-                "prompt {p} + {} new tokens exceed n_positions {}",
-                opts.max_new_tokens, lm.config.n_positions
-            ),
-        ));
-    }
+    let capacity = check_capacity(lm, p as usize, opts.max_new_tokens)?;
     let padded = start.mask.min().int64_value(&[]) == 0;
     let width = match opts.strategy {
         Strategy::Beam { width, .. } => width as i64,

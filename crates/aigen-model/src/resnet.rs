@@ -282,8 +282,9 @@ fn skipped_key(key: &str) -> bool {
 }
 
 /// The network of an [`ImageEncoder`].
+/// Each owns its variables.
 pub enum Backbone {
-    ResNet(ResNet),
+    ResNet { vs: VarStore, net: ResNet },
     Clip(Box<crate::clip::ClipVision>),
 }
 
@@ -291,23 +292,32 @@ impl Backbone {
     /// `(B, 3, H, W)` normalised pixels to `(B, D)` features.
     pub fn features(&self, x: &Tensor) -> Result<Tensor> {
         match self {
-            Backbone::ResNet(n) => n.features(x),
+            Backbone::ResNet { net, .. } => net.features(x),
             Backbone::Clip(c) => c.features(x),
         }
     }
 
     pub fn feature_dim(&self) -> i64 {
         match self {
-            Backbone::ResNet(n) => n.config.feature_dim(),
+            Backbone::ResNet { net, .. } => net.config.feature_dim(),
             Backbone::Clip(c) => c.feature_dim(),
         }
     }
 
     /// The typed settings that decide the features (for fingerprints): a ResNet's config as
     /// before CLIP existed, so earlier partial outputs stay resumable.
+    pub fn device(&self) -> Device {
+        match self {
+            Backbone::ResNet { vs, .. } => vs.device(),
+            Backbone::Clip(c) => c.device(),
+        }
+    }
+
     pub fn settings(&self) -> serde_json::Value {
         match self {
-            Backbone::ResNet(n) => serde_json::to_value(&n.config).expect("a config serialises"),
+            Backbone::ResNet { net, .. } => {
+                serde_json::to_value(&net.config).expect("a config serialises")
+            }
             Backbone::Clip(c) => serde_json::json!({"clip": c.config, "output": c.output}),
         }
     }
@@ -316,7 +326,6 @@ impl Backbone {
 /// A view encoder (ResNet or CLIP's vision tower) on one device, plus the preprocessing it
 /// expects.
 pub struct ImageEncoder {
-    pub vs: VarStore,
     pub net: Backbone,
     pub preprocess: Preprocess,
 }
@@ -325,7 +334,7 @@ impl std::fmt::Debug for ImageEncoder {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("ImageEncoder")
             .field("net", &self.net.settings())
-            .field("device", &self.vs.device())
+            .field("device", &self.device())
             .field("preprocess", &self.preprocess)
             .finish()
     }
@@ -337,10 +346,9 @@ impl ImageEncoder {
         let _rng = crate::torch_rng_lock();
         tch::manual_seed(seed);
         let vs = VarStore::new(device);
-        let net = Backbone::ResNet(ResNet::new(&vs.root(), config)?);
+        let net = ResNet::new(&vs.root(), config)?;
         Ok(ImageEncoder {
-            vs,
-            net,
+            net: Backbone::ResNet { vs, net },
             preprocess: Preprocess::imagenet(),
         })
     }
@@ -348,8 +356,11 @@ impl ImageEncoder {
     /// Loads torchvision/timm-named weights strictly (see the module doc for what is skipped).
     pub fn load(path: &Path, config: &ResNetConfig, device: Device) -> Result<(Self, LoadReport)> {
         let enc = Self::random(config, device, 0)?;
+        let Backbone::ResNet { vs, .. } = &enc.net else {
+            unreachable!("random builds a ResNet")
+        };
         let report = weights::load(
-            &enc.vs,
+            vs,
             path,
             |k| {
                 if skipped_key(k) {
@@ -365,12 +376,9 @@ impl ImageEncoder {
 
     /// CLIP's vision tower with CLIP's preprocessing ([`Preprocess::clip`]).
     pub fn clip(clip: crate::clip::ClipVision) -> Self {
-        let preprocess = Preprocess::clip(clip.config.image_size as u32);
-        // The tower owns its variables; the encoder's store is an empty one on its device.
         ImageEncoder {
-            vs: VarStore::new(clip.device()),
+            preprocess: Preprocess::clip(clip.config.image_size as u32),
             net: Backbone::Clip(Box::new(clip)),
-            preprocess,
         }
     }
 
@@ -379,10 +387,7 @@ impl ImageEncoder {
     }
 
     pub fn device(&self) -> Device {
-        match &self.net {
-            Backbone::Clip(c) => c.device(),
-            Backbone::ResNet(_) => self.vs.device(),
-        }
+        self.net.device()
     }
 
     /// Preprocesses decoded images and returns their features as a `(B, D)` CPU tensor.

@@ -3,7 +3,7 @@
 //! found by their file names in `aigen features extract`'s layout,
 //! `<scan>/<viewpoint>_rgb/<ix>.<ext>`, so each box lands on its viewpoint and view.
 
-use super::{first_synonym, LabelMap};
+use super::LabelMap;
 use crate::error::{DataError, Result};
 use crate::json::{self, Record};
 use crate::objects::VIEWS;
@@ -66,17 +66,7 @@ fn images(
     root: &Value,
     out: &mut Gathered,
 ) -> Result<BTreeMap<String, (String, usize)>> {
-    let list = root
-        .get("images")
-        .and_then(Value::as_array)
-        .ok_or_else(|| {
-            DataError::field(
-                path,
-                "<root>",
-                "images",
-                "expected a list of {id, file_name}",
-            )
-        })?;
+    let list = root_list(path, root, "images", "expected a list of {id, file_name}")?;
     let mut by_id = BTreeMap::new();
     for (i, v) in list.iter().enumerate() {
         let rec = Record::new(path, format!("images[{i}]"), v)?;
@@ -91,6 +81,18 @@ fn images(
         }
     }
     Ok(by_id)
+}
+
+/// The list under `key` at the top of a COCO file.
+fn root_list<'v>(
+    path: &Path,
+    root: &'v Value,
+    key: &str,
+    expected: &str,
+) -> Result<&'v Vec<Value>> {
+    root.get(key)
+        .and_then(Value::as_array)
+        .ok_or_else(|| DataError::field(path, "<root>", key, expected))
 }
 
 /// `categories` of a COCO file as a label map, if it has them.
@@ -123,19 +125,16 @@ fn id_text(rec: &Record, field: &str) -> Result<String> {
 }
 
 fn class_name(rec: &Record, field: &str, id: u64, labels: &LabelMap) -> Result<String> {
-    labels
-        .name(id)
-        .map(|n| first_synonym(n).to_owned())
-        .ok_or_else(|| {
-            rec.err(
-                field,
-                format!(
-                    "category {id} is not in the label map {} ({} classes)",
-                    labels.source,
-                    labels.len()
-                ),
-            )
-        })
+    labels.name(id).map(str::to_owned).ok_or_else(|| {
+        rec.err(
+            field,
+            format!(
+                "category {id} is not in the label map {} ({} classes)",
+                labels.source,
+                labels.len()
+            ),
+        )
+    })
 }
 
 /// `[x, y, w, h]` as `[x1, y1, x2, y2]`.
@@ -229,17 +228,12 @@ pub fn panoptic(path: &Path, labels: Option<&LabelMap>) -> Result<Vec<Value>> {
     let own = categories(path, &root)?;
     let ade = LabelMap::ade20k();
     let labels = labels.or(own.as_ref()).unwrap_or(&ade);
-    let anns = root
-        .get("annotations")
-        .and_then(Value::as_array)
-        .ok_or_else(|| {
-            DataError::field(
-                path,
-                "<root>",
-                "annotations",
-                "expected a list of {file_name, segments_info}",
-            )
-        })?;
+    let anns = root_list(
+        path,
+        &root,
+        "annotations",
+        "expected a list of {file_name, segments_info}",
+    )?;
     for (i, a) in anns.iter().enumerate() {
         let rec = Record::new(path, format!("annotations[{i}]"), a)?;
         let (scanvp, view) = match (&by_id, rec.opt("image_id")) {

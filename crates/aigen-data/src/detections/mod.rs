@@ -127,28 +127,34 @@ pub fn load_detections(
     path: &Path,
     options: &DetectionOptions,
 ) -> Result<(ObjectTable, DetectionReport)> {
-    let files = if path.is_dir() {
-        let files = detection_files(path)?;
-        if files.is_empty() {
-            return Err(DataError::invalid(
-                path.display().to_string(),
-                format!(
-                    "no detections here: expected *.jsonl files or <scan>/{} (or {}) subdirectories",
-                    AUTOVLN_FILES[0], AUTOVLN_FILES[1]
-                ),
-            ));
-        }
-        files
-    } else {
-        vec![path.to_owned()]
-    };
+    if !path.is_dir() {
+        return load_detection_files(&[path.to_owned()], options);
+    }
+    let files = detection_files(path)?;
+    if files.is_empty() {
+        return Err(DataError::invalid(
+            path.display().to_string(),
+            format!(
+                "no detections here: expected *.jsonl files or <scan>/{} (or {}) subdirectories",
+                AUTOVLN_FILES[0], AUTOVLN_FILES[1]
+            ),
+        ));
+    }
+    load_detection_files(&files, options)
+}
+
+/// Reads detection files into one table (a viewpoint listed twice is an error).
+pub fn load_detection_files(
+    files: &[PathBuf],
+    options: &DetectionOptions,
+) -> Result<(ObjectTable, DetectionReport)> {
     let mut table = ObjectTable::default();
     let mut report = DetectionReport {
         max_depth_m: options.max_depth_m,
         min_score: options.min_score,
         ..DetectionReport::default()
     };
-    for file in &files {
+    for file in files {
         read_file(file, options, &mut table, &mut report)?;
         report.files += 1;
     }
@@ -215,7 +221,7 @@ fn read_file(
                 ))
             }
         }
-        let objects = reader.objects.into_values().map(|(o, _)| o).collect();
+        let objects = reader.objects.into_values().collect();
         table.insert(key, objects, &rec.id)?;
         report.viewpoints += 1;
     }
@@ -227,7 +233,7 @@ struct BoxReader<'a, 'r> {
     rec: &'a Record<'r>,
     options: &'a DetectionOptions,
     report: &'a mut DetectionReport,
-    objects: BTreeMap<String, (ViewpointObject, Vec<f64>)>,
+    objects: BTreeMap<String, ViewpointObject>,
 }
 
 impl BoxReader<'_, '_> {
@@ -243,6 +249,9 @@ impl BoxReader<'_, '_> {
     ) -> Result<()> {
         let rec = self.rec;
         let sub = |name: &str| format!("{field}.{name}");
+        // `id` is the object id where a box names its own view (flat and grouped layouts), a
+        // segment id within its view in the per-view layout.
+        let id_names_object = view.is_none();
         let b = match value {
             Value::Object(map) => map,
             other => {
@@ -286,27 +295,16 @@ impl BoxReader<'_, '_> {
             }
         }
         let name = self.name(b, field)?;
-        let obj_id = match (
-            group_id,
-            b.get("obj_id").or_else(|| {
-                // `id` is the object id in the flat layout, a segment id within its view otherwise.
-                b.get("id").filter(|_| view_known_from_box(b))
-            }),
-        ) {
+        let id_field = ["obj_id", "id"]
+            .into_iter()
+            .find(|&k| b.contains_key(k) && (k == "obj_id" || id_names_object));
+        let obj_id = match (group_id, id_field) {
             (Some(g), _) => object_id(
                 rec,
                 &format!("{field} (its group)"),
                 &Value::String(g.to_owned()),
             )?,
-            (None, Some(v)) => object_id(
-                rec,
-                &sub(if b.contains_key("obj_id") {
-                    "obj_id"
-                } else {
-                    "id"
-                }),
-                v,
-            )?,
+            (None, Some(k)) => object_id(rec, &sub(k), &b[k])?,
             (None, None) => {
                 let local = match b.get("id") {
                     Some(v) => v.as_u64().filter(|&i| i < 1000).ok_or_else(|| {
@@ -347,9 +345,9 @@ impl BoxReader<'_, '_> {
         self.report.kept += 1;
         self.report.no_depth += usize::from(depth.is_none());
         self.report.no_score += usize::from(score.is_none());
-        let area = bbox.map_or(0.0, |b| b[2] * b[3]);
+        let area = |b: &Option<[f64; 4]>| b.map_or(0.0, |b| b[2] * b[3]);
         match self.objects.get_mut(&obj_id) {
-            Some((o, areas)) => {
+            Some(o) => {
                 if o.name != name {
                     return Err(rec.err(
                         field,
@@ -358,15 +356,9 @@ impl BoxReader<'_, '_> {
                 }
                 // Several segments of one object in one view: the largest box stands for it.
                 match o.views.iter().position(|&(v, _)| v == view) {
-                    Some(i) if areas[i] >= area => {}
-                    Some(i) => {
-                        o.views[i] = (view, bbox);
-                        areas[i] = area;
-                    }
-                    None => {
-                        o.views.push((view, bbox));
-                        areas.push(area);
-                    }
+                    Some(i) if area(&o.views[i].1) >= area(&bbox) => {}
+                    Some(i) => o.views[i] = (view, bbox),
+                    None => o.views.push((view, bbox)),
                 }
             }
             None => {
@@ -375,7 +367,7 @@ impl BoxReader<'_, '_> {
                     name,
                     views: vec![(view, bbox)],
                 };
-                self.objects.insert(obj_id, (o, vec![area]));
+                self.objects.insert(obj_id, o);
             }
         }
         Ok(())
@@ -433,11 +425,6 @@ impl BoxReader<'_, '_> {
         }
         Ok(name)
     }
-}
-
-/// Whether a box names its view itself (the flat layout), where `id` means the object.
-fn view_known_from_box(b: &serde_json::Map<String, Value>) -> bool {
-    b.contains_key("view_id")
 }
 
 fn number(

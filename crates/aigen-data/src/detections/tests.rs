@@ -72,8 +72,9 @@ fn autovln_merged_layouts_keep_3d_ids_and_filter_by_depth() {
     let d = tempfile::tempdir().unwrap();
     let flat = r#"{"scanvp": "00800-TEEsavR23oF_b2", "bboxes": [
         {"view_id": 3, "obj_id": "12", "xyxy": [0, 0, 4, 4], "depth": 1.5, "score": 0.9, "class": 7, "name": "chest of drawers, chest", "center": [0.1, 0.2], "3d_center": [1, 2, 3], "3d_size": [1, 1, 1], "inst_id": 4},
-        {"view_id": 5, "obj_id": "12", "xyxy": [0, 0, 8, 8], "depth": 1.7, "score": 0.9, "name": "chest of drawers"},
         {"view_id": 5, "obj_id": "12", "xyxy": [0, 0, 2, 2], "depth": 1.7, "score": 0.9, "name": "chest of drawers"},
+        {"view_id": 5, "obj_id": "12", "xyxy": [0, 0, 8, 8], "depth": 1.7, "score": 0.9, "name": "chest of drawers"},
+        {"view_id": 5, "obj_id": "12", "xyxy": [0, 0, 4, 4], "depth": 1.7, "score": 0.9, "name": "chest of drawers"},
         {"view_id": 9, "obj_id": 40, "xyxy": [0, 0, 4, 4], "depth": 7.5, "score": 0.99, "name": "wall"}]}"#
         .replace('\n', " ");
     let grouped = r#"{"scanvp": "00800-TEEsavR23oF_c3", "bboxes": {"7": [{"view_id": 0, "name": "lamp", "score": 0.6}, {"view_id": 35, "name": "lamp", "score": 0.7}]}}"#;
@@ -85,7 +86,7 @@ fn autovln_merged_layouts_keep_3d_ids_and_filter_by_depth() {
         (b[0].obj_id.as_str(), b[0].name.as_str()),
         ("12", "chest of drawers")
     );
-    // Two segments of object 12 in view 5: the larger box stands for it.
+    // Three segments of object 12 in view 5: the largest box stands for it, wherever it comes.
     assert_eq!(
         b[0].views,
         [
@@ -97,7 +98,7 @@ fn autovln_merged_layouts_keep_3d_ids_and_filter_by_depth() {
     assert_eq!((c[0].obj_id.as_str(), c[0].views.len()), ("7", 2));
     assert_eq!(
         (r.viewpoints, r.boxes, r.too_far, r.kept, r.objects),
-        (2, 6, 1, 5, 2)
+        (2, 7, 1, 6, 2)
     );
     assert!(r.to_string().contains("dropped 1 farther than 3 m"), "{r}");
     let far = DetectionOptions {
