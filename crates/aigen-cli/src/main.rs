@@ -55,6 +55,11 @@ enum Command {
     #[cfg(feature = "model")]
     #[command(subcommand)]
     Chooser(cmd::chooser::ChooserCommand),
+    /// The trajectory–instruction critic: train one on labelled negatives, evaluate it per kind
+    /// of negative, score instructions with it.
+    #[cfg(feature = "model")]
+    #[command(subcommand)]
+    Critic(cmd::critic::CriticCommand),
     /// Join the shards of `aigen generate --shard K/N` runs (checks completeness).
     #[cfg(feature = "model")]
     Merge(cmd::generate::MergeArgs),
@@ -105,6 +110,8 @@ fn main() -> ExitCode {
         Command::Export(args) => cmd::export::run(args),
         #[cfg(feature = "model")]
         Command::Chooser(c) => cmd::chooser::run(c),
+        #[cfg(feature = "model")]
+        Command::Critic(c) => cmd::critic::run(c),
         Command::Features(c) => cmd::features::run(c),
         #[cfg(feature = "model")]
         Command::Eval(args) => cmd::eval_follower::run(args),

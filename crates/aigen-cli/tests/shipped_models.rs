@@ -242,3 +242,63 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
     }
     out
 }
+
+/// The shipped critic: complete, within the size limit, weights matching its card, and (with
+/// `AIGEN_DATA`) its card's ROC-AUC per kind on REVERIE v1 val_unseen regenerated (to 0.002:
+/// a rank statistic, which another CPU's last-bit rounding of near-equal scores can move).
+#[test]
+fn the_shipped_critic_is_complete_and_reproduces_its_card() {
+    const CRITIC: &str = "reverie-critic";
+    let dir = model_dir(CRITIC);
+    for f in [
+        "model.safetensors",
+        "aigen_discriminator.json",
+        "aigen_critic.json",
+        "tokenizer.json",
+        "train_config.toml",
+        "README.md",
+        "card.json",
+    ] {
+        assert!(dir.join(f).is_file(), "{CRITIC}: {f} missing");
+    }
+    let weights = dir.join("model.safetensors");
+    assert!(std::fs::metadata(&weights).unwrap().len() <= 16 * 1024 * 1024);
+    let sha = sha256_hex(&weights);
+    let card = card(CRITIC);
+    assert_eq!(card["weights_sha256"], sha.as_str());
+    assert!(std::fs::read_to_string(dir.join("README.md"))
+        .unwrap()
+        .contains(&sha));
+    let config = std::fs::read_to_string(dir.join("train_config.toml")).unwrap();
+    assert!(
+        !config.contains("root ="),
+        "a machine's data root in the shipped config"
+    );
+    let Some(data) = aigen_testutil::real_data("the shipped critic on real data") else {
+        return;
+    };
+    let check = &card["check"];
+    let out = aigen(&[
+        "critic",
+        "eval",
+        "--model",
+        dir.to_str().unwrap(),
+        "--split",
+        data.join(check["split"].as_str().unwrap())
+            .to_str()
+            .unwrap(),
+        "--data-root",
+        data.to_str().unwrap(),
+        "--seed",
+        "0",
+    ]);
+    let report: serde_json::Value = serde_json::from_str(&out).unwrap();
+    for (kind, want) in check["auc"].as_object().unwrap() {
+        let got = report["kinds"][kind]["auc"].as_f64().unwrap();
+        let want = want.as_f64().unwrap();
+        assert!(
+            (got - want).abs() < 0.002,
+            "{kind}: {got} vs the card's {want}"
+        );
+    }
+}

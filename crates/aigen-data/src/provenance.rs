@@ -31,6 +31,10 @@ pub struct Provenance {
     /// SHA-256 of the object table the prompts name objects from ([`crate::objects::ObjectTable::digest`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub objects_sha256: Option<String>,
+    /// The critic directory that scored in place of the discriminator (`--critic`); its
+    /// weights are part of `model_weights_sha256`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub critic: Option<String>,
     /// SHA-256 of the connectivity graphs of the job's scans ([`crate::graph::GraphSet::digest`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub graphs_sha256: Option<String>,

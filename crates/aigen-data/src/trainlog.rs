@@ -17,6 +17,8 @@ pub enum LogRecord {
     Eval(Box<EvalRecord>),
     FollowerStep(FollowerStep),
     FollowerEval(Box<FollowerEval>),
+    CriticStep(CriticStep),
+    CriticEval(Box<CriticEval>),
 }
 
 impl LogRecord {
@@ -43,8 +45,38 @@ impl LogRecord {
             LogRecord::Eval(r) => r.order,
             LogRecord::FollowerStep(r) => r.order,
             LogRecord::FollowerEval(r) => r.order,
+            LogRecord::CriticStep(r) => r.order,
+            LogRecord::CriticEval(r) => r.order,
         }
     }
+}
+
+/// A critic's training step (`aigen critic train`), logged every 10 steps and at the last.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct CriticStep {
+    pub order: u64,
+    pub step: u64,
+    /// Binary cross-entropy over the batch (half real, half negative).
+    pub loss: f64,
+    /// Share of the batch on the right side of 0.5.
+    pub accuracy: f64,
+    pub lr: f64,
+    pub grad_norm: f64,
+    pub steps_per_s: f64,
+}
+
+/// A critic's evaluation on its validation items: ROC-AUC of real instructions against each
+/// kind of negative, and their mean (what selects the best model).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct CriticEval {
+    pub order: u64,
+    pub step: u64,
+    pub mean_auc: f64,
+    pub auc: std::collections::BTreeMap<String, f64>,
+    pub best: bool,
+    pub seconds: f64,
 }
 
 /// A follower's training step (`aigen follower train`), logged every 10 steps and at the last.

@@ -167,10 +167,11 @@ impl<'m> Job<'m> {
     ) -> Result<Job<'m>> {
         settings.validate()?;
         settings.generate.score |= settings.min_score.is_some();
-        if settings.needs_discriminator() && model.discriminator.is_none() {
+        if settings.needs_discriminator() && model.discriminator.is_none() && model.critic.is_none()
+        {
             return Err(InferError::setting(
                 "score",
-                "scoring, min_score and candidates need the model loaded with its discriminator",
+                "scoring, min_score and candidates need the model loaded with its discriminator or a critic",
             ));
         }
         if items.is_empty() {
@@ -196,6 +197,7 @@ impl<'m> Job<'m> {
             chunk_size: settings.chunk_size,
             dtype: model.dtype().name().into(),
             objects_sha256: conditioning.objects.as_ref().map(|o| o.digest()),
+            critic: model.critic_dir.as_ref().map(|d| d.display().to_string()),
             graphs_sha256: Some(conditioning.graphs.digest(&scans)?),
             features_sha256: match &conditioning.features {
                 Some(store) => {
@@ -385,6 +387,7 @@ mod tests {
             chunk_size: 2,
             dtype: "f32".into(),
             objects_sha256: Some("2".repeat(64)),
+            critic: None,
             graphs_sha256: Some("3".repeat(64)),
             features_sha256: None,
             dropped_below_min_score: None,

@@ -4,6 +4,7 @@
 
 pub mod chooser;
 pub mod conditioning;
+pub mod critic;
 pub mod error;
 pub mod job;
 pub mod model;

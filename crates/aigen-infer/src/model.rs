@@ -10,6 +10,7 @@
 
 use crate::chooser::{self, Chooser, TwoStage};
 use crate::conditioning::{Conditioning, PrefixOptions, Setting, TrajectoryRef};
+use crate::critic::{Critic, CriticPrompt};
 use crate::error::{InferError, Result};
 use crate::seed::mix;
 use aigen_data::digest::sha256_file;
@@ -45,8 +46,42 @@ pub struct Model {
     /// A two-stage benchmark speaker's chooser: the goal name it gives replaces whatever the
     /// input says about the target ([`chooser`]).
     pub chooser: Option<Chooser>,
+    /// A trajectory–instruction critic that scores in place of the discriminator
+    /// ([`Model::attach_critic`]).
+    pub critic: Option<Critic>,
+    /// Where the critic was read from (provenance).
+    pub critic_dir: Option<std::path::PathBuf>,
     device: Device,
     dtype: InferDtype,
+}
+
+/// Who scores candidates: the speaker's discriminator on its own prompts, or the attached
+/// critic on the critic's prompts of the same trajectories.
+struct Scorer<'a> {
+    model: &'a Model,
+    inputs: &'a [TrajectoryInput],
+    critic_rows: Option<Vec<CriticPrompt>>,
+}
+
+impl Scorer<'_> {
+    /// Scores of `tokens[j]` as the instruction of item `items[j]`.
+    fn score(&self, items: &[usize], tokens: &[Vec<i64>]) -> Result<Vec<f64>> {
+        match (&self.model.critic, &self.critic_rows) {
+            (Some(critic), Some(rows)) => {
+                let texts = tokens
+                    .iter()
+                    .map(|t| self.model.tokenizer.decode(t))
+                    .collect::<std::result::Result<Vec<_>, _>>()?;
+                let rows: Vec<_> = items.iter().map(|&i| &rows[i]).collect();
+                critic.score_texts(&rows, &texts)
+            }
+            _ => {
+                let inputs: Vec<TrajectoryInput> =
+                    items.iter().map(|&i| self.inputs[i].clone()).collect();
+                self.model.scores(&inputs, tokens)
+            }
+        }
+    }
 }
 
 /// How to decode and what to do with the critic.
@@ -206,6 +241,8 @@ impl Model {
             tokenizer,
             prefix,
             chooser: None,
+            critic: None,
+            critic_dir: None,
             device,
             dtype: InferDtype::F32,
         })
@@ -284,6 +321,23 @@ impl Model {
 
     /// Casts the generator (weights, hence prompts and KV cache) to `dtype`; the discriminator
     /// stays f32, so scores do not change with it.
+    /// Scores with the critic directory `dir` instead of the discriminator (`--critic`): its
+    /// weights join the model's digest, so a job's provenance and fingerprint name it.
+    pub fn attach_critic(&mut self, dir: &Path) -> Result<()> {
+        let critic = Critic::load(dir, self.device)?;
+        self.weights_sha256 = aigen_data::digest::sha256_hex(
+            format!(
+                "{}:critic:{}",
+                self.weights_sha256,
+                sha256_file(&dir.join(model_dir::WEIGHTS))?
+            )
+            .as_bytes(),
+        );
+        self.critic = Some(critic);
+        self.critic_dir = Some(dir.to_owned());
+        Ok(())
+    }
+
     pub fn set_dtype(&mut self, dtype: InferDtype) {
         if dtype == self.dtype {
             return;
@@ -398,6 +452,7 @@ impl Model {
         inputs: &[TrajectoryInput],
         first_index: u64,
         options: &GenerateOptions,
+        scorer: &Scorer,
     ) -> Result<Chosen> {
         let sampling = matches!(options.decode.strategy, Strategy::Sample { .. });
         let per_item = if sampling {
@@ -420,10 +475,8 @@ impl Model {
             if options.score {
                 // Scored in the groups of the static decoder (so scores keep their bits).
                 for group in by_prompt_size(inputs).chunks(options.batch_size.max(1)) {
-                    let gi: Vec<TrajectoryInput> =
-                        group.iter().map(|&i| inputs[i].clone()).collect();
                     let gt: Vec<Vec<i64>> = group.iter().map(|&i| tokens[i].clone()).collect();
-                    for (&i, s) in group.iter().zip(self.scores(&gi, &gt)?) {
+                    for (&i, s) in group.iter().zip(scorer.score(group, &gt)?) {
                         scores[i] = Some(s);
                     }
                 }
@@ -431,14 +484,11 @@ impl Model {
             return Ok((tokens, scores));
         }
         let critic = options.candidates > 1 || options.score;
-        for (i, (input, cands)) in inputs.iter().zip(decoded.chunks(per_item)).enumerate() {
+        for (i, cands) in decoded.chunks(per_item).enumerate() {
             let mut best: Option<(f64, &Vec<i64>)> = None;
             for cand in cands {
                 let s = if critic {
-                    self.scores(
-                        std::slice::from_ref(input),
-                        std::slice::from_ref(&cand.tokens),
-                    )?[0]
+                    scorer.score(&[i], std::slice::from_ref(&cand.tokens))?[0]
                 } else {
                     0.0
                 };
@@ -461,6 +511,7 @@ impl Model {
         &self,
         inputs: &[TrajectoryInput],
         options: &GenerateOptions,
+        scorer: &Scorer,
     ) -> Result<Chosen> {
         let mut tokens: Vec<Vec<i64>> = vec![Vec::new(); inputs.len()];
         let mut scores: Vec<Option<f64>> = vec![None; inputs.len()];
@@ -470,15 +521,15 @@ impl Model {
             let decoded = self.decode(&batch_inputs, &options.decode)?;
             if options.candidates > 1 {
                 // Rerank each row's n-best list by the critic; ties keep beam order.
-                let (mut owners, mut cands, mut cand_inputs) = (Vec::new(), Vec::new(), Vec::new());
+                let (mut owners, mut cands, mut cand_items) = (Vec::new(), Vec::new(), Vec::new());
                 for (k, list) in decoded.nbest.iter().enumerate() {
                     for (_, t) in list.iter().take(options.candidates) {
                         owners.push(k);
                         cands.push(t.clone());
-                        cand_inputs.push(batch_inputs[k].clone());
+                        cand_items.push(batch[k]);
                     }
                 }
-                let s = self.scores(&cand_inputs, &cands)?;
+                let s = scorer.score(&cand_items, &cands)?;
                 let mut best: Vec<Option<(f64, usize)>> = vec![None; batch.len()];
                 for (c, &k) in owners.iter().enumerate() {
                     if best[k].is_none_or(|b| s[c] > b.0) {
@@ -493,7 +544,7 @@ impl Model {
                 continue;
             }
             let batch_scores = if options.score {
-                Some(self.scores(&batch_inputs, &decoded.tokens)?)
+                Some(scorer.score(batch, &decoded.tokens)?)
             } else {
                 None
             };
@@ -522,9 +573,30 @@ impl Model {
             ));
         }
         let inputs = self.inputs(conditioning, items, context)?;
+        let scoring = options.score || options.candidates > 1;
+        let critic_rows = match &self.critic {
+            Some(critic) if scoring => {
+                let contexts: Vec<String> = items
+                    .iter()
+                    .map(|t| format!("{context} trajectory {}", t.id))
+                    .collect();
+                let refs = items
+                    .iter()
+                    .zip(&contexts)
+                    .map(|(t, ctx)| self.trajectory_ref(conditioning, t, ctx))
+                    .collect::<Result<Vec<_>>>()?;
+                Some(critic.rows_for(conditioning, &refs)?)
+            }
+            _ => None,
+        };
+        let scorer = Scorer {
+            model: self,
+            inputs: &inputs,
+            critic_rows,
+        };
         let (tokens, scores) = match options.decode.strategy {
-            Strategy::Beam { .. } => self.generate_beam(&inputs, options)?,
-            _ => self.generate_slots(&inputs, first_index, options)?,
+            Strategy::Beam { .. } => self.generate_beam(&inputs, options, &scorer)?,
+            _ => self.generate_slots(&inputs, first_index, options, &scorer)?,
         };
         items
             .iter()

@@ -217,6 +217,17 @@ impl Vocabulary {
     /// The object mentions of a tokenized instruction, in order.
     pub fn mentions(&self, tokens: &str) -> Vec<Mention> {
         let words: Vec<&str> = tokens.split_whitespace().collect();
+        self.mention_spans(&words)
+            .into_iter()
+            .map(|m| Mention {
+                phrase: words[m.start..m.end].join(" "),
+                head: m.head,
+            })
+            .collect()
+    }
+
+    /// [`Self::mentions`] as word ranges of `words` (what a perturbation rewrites).
+    pub fn mention_spans(&self, words: &[&str]) -> Vec<MentionSpan> {
         let canon: Vec<String> = words.iter().map(|w| self.canonical(w)).collect();
         // Longest names first, left to right; adjacent names join one compound.
         let mut units: Vec<(usize, usize, String)> = Vec::new();
@@ -256,8 +267,9 @@ impl Vocabulary {
             let lone_ambiguous = units[end_unit].1 - units[end_unit].0 == 1
                 && self.ambiguous.contains(head.as_str());
             if !self.rooms.contains(head.as_str()) && !lone_ambiguous {
-                out.push(Mention {
-                    phrase: words[start..units[end_unit].1].join(" "),
+                out.push(MentionSpan {
+                    start,
+                    end: units[end_unit].1,
                     head: head.clone(),
                 });
             }
@@ -265,6 +277,14 @@ impl Vocabulary {
         }
         out
     }
+}
+
+/// An object mention as a word range `start..end` of an instruction, with its canonical head.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct MentionSpan {
+    pub start: usize,
+    pub end: usize,
+    pub head: String,
 }
 
 /// What a trajectory shows: the canonical heads of the objects visible along it.

@@ -4,6 +4,7 @@
 //! Every metric takes [`TokenizedItem`]s (one candidate and its references, already tokenized as
 //! the toolkit does) and returns a [`MetricScore`]: the corpus score plus one score per item.
 
+pub mod auc;
 pub mod bleu;
 pub mod cider_d;
 pub mod diversity;

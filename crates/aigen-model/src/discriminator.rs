@@ -37,7 +37,20 @@ pub struct DiscriminatorConfig {
     /// Minibatch-discrimination kernels (0 = off).
     #[serde(default)]
     pub minibatch_features: i64,
+    /// Match cues (the critic): each instruction token learns whether it is a token of the
+    /// trajectory's object names and of its goal's name ([`MATCH_CUES`] channels), so that
+    /// "names what the path shows" need not be learnt from co-occurrence. Absent when off, so
+    /// older directories read and write back unchanged.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub match_cues: bool,
 }
+
+fn is_false(b: &bool) -> bool {
+    !*b
+}
+
+/// Cue channels: a token of the trajectory's object names; a token of the goal's name.
+pub const MATCH_CUES: i64 = 2;
 
 /// Positions the discriminator's mean pooling reads.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -112,6 +125,8 @@ pub struct Discriminator {
     head: Linear,
     /// Minibatch-discrimination projection `(H, K * C)`, when enabled.
     minibatch: Option<Tensor>,
+    /// Match-cue embeddings `(MATCH_CUES, H)`, when enabled.
+    cues: Option<Tensor>,
     pub config: DiscriminatorConfig,
 }
 
@@ -153,12 +168,24 @@ impl Discriminator {
                 },
             )
         });
+        // Built last, so a discriminator without cues initialises exactly as before.
+        let cues = config.match_cues.then(|| {
+            (vs.root() / "cues").var(
+                "weight",
+                &[MATCH_CUES, c.hidden_size],
+                tch::nn::Init::Randn {
+                    mean: 0.0,
+                    stdev: c.initializer_range,
+                },
+            )
+        });
         Ok(Discriminator {
             vs,
             bert,
             prefix,
             head,
             minibatch,
+            cues,
             config: config.clone(),
         })
     }
@@ -183,20 +210,72 @@ impl Discriminator {
         instruction: Instruction,
         train: bool,
     ) -> Result<Judgement> {
+        self.judge_with_cues(prefix, instruction, None, train)
+    }
+
+    /// [`Self::judge`] for a discriminator with match cues: `cue_sets: (B, MATCH_CUES, V)`,
+    /// 1 where a vocabulary token is of the row's object names (channel 0) or its goal's name
+    /// (channel 1), from [`cue_sets`]. A soft token's cue is its probability mass on the set,
+    /// so gradients still reach the generator.
+    pub fn judge_with_cues(
+        &self,
+        prefix: &PrefixTensors,
+        instruction: Instruction,
+        cue_sets: Option<&Tensor>,
+        train: bool,
+    ) -> Result<Judgement> {
         let wte = &self.bert.word_embeddings;
-        let (te, tmask) = match instruction {
-            Instruction::Ids { ids, mask } => (self.prefix.embed_text(ids, wte), mask),
+        let v = self.config.bert.vocab_size;
+        let (mut te, tmask, cues) = match instruction {
+            Instruction::Ids { ids, mask } => {
+                let cues = cue_sets.map(|sets| {
+                    let (b, t) = (ids.size()[0], ids.size()[1]);
+                    sets.gather(
+                        2,
+                        &ids.unsqueeze(1).expand([b, MATCH_CUES, t], false),
+                        false,
+                    )
+                    .transpose(1, 2)
+                });
+                (self.prefix.embed_text(ids, wte), mask, cues)
+            }
             Instruction::Soft { probs, mask } => {
-                let v = self.config.bert.vocab_size;
                 if probs.size().len() != 3 || probs.size()[2] != v {
                     return Err(ModelError::input(
                         "instruction",
                         format!("soft tokens {:?} are not (B, T, V={v})", probs.size()),
                     ));
                 }
-                (self.prefix.embed_soft_text(probs, wte), mask)
+                let cues =
+                    cue_sets.map(|sets| probs.to_kind(sets.kind()).matmul(&sets.transpose(1, 2)));
+                (self.prefix.embed_soft_text(probs, wte), mask, cues)
             }
         };
+        match (&self.cues, cues) {
+            (Some(w), Some(c)) => {
+                let b = te.size()[0];
+                if c.size() != [b, te.size()[1], MATCH_CUES] {
+                    return Err(ModelError::input(
+                        "cue_sets",
+                        format!("cues {:?} do not fit the instruction batch", c.size()),
+                    ));
+                }
+                te += c.to_kind(w.kind()).matmul(w);
+            }
+            (Some(_), None) => {
+                return Err(ModelError::config(
+                    "match_cues",
+                    "this discriminator reads match cues: give the rows' cue sets",
+                ))
+            }
+            (None, Some(_)) => {
+                return Err(ModelError::config(
+                    "match_cues",
+                    "cue sets given to a discriminator without match cues",
+                ))
+            }
+            (None, None) => {}
+        }
         let b = prefix.batch();
         if te.size()[0] != b || tmask.size() != te.size()[..2] {
             return Err(ModelError::input(
@@ -322,9 +401,62 @@ impl Discriminator {
     }
 }
 
+/// The cue sets of a batch: row `i` marks `rows[i].0` (object-name tokens) in channel 0 and
+/// `rows[i].1` (goal-name tokens) in channel 1; ids outside the vocabulary are an error.
+///
+/// # Shapes
+/// -> `(B, MATCH_CUES, vocab)` float.
+pub fn cue_sets(rows: &[(Vec<i64>, Vec<i64>)], vocab: i64, device: Device) -> Result<Tensor> {
+    let b = rows.len() as i64;
+    let mut flat = vec![0f32; (b * MATCH_CUES * vocab) as usize];
+    for (i, (path, goal)) in rows.iter().enumerate() {
+        for (c, ids) in [path, goal].into_iter().enumerate() {
+            for &t in ids {
+                if t < 0 || t >= vocab {
+                    return Err(ModelError::input(
+                        &format!("cue_sets[{i}]"),
+                        format!("token id {t} outside vocabulary of {vocab}"),
+                    ));
+                }
+                flat[((i as i64 * MATCH_CUES + c as i64) * vocab + t) as usize] = 1.0;
+            }
+        }
+    }
+    Ok(Tensor::from_slice(&flat)
+        .view([b, MATCH_CUES, vocab])
+        .to_device(device))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A cue reaches only the marked tokens; a soft token gets its probability mass on the
+    /// set, equal to the hard cue for a one-hot row.
+    #[test]
+    fn match_cues_mark_tokens_and_soft_tokens_alike() {
+        let sets = cue_sets(&[(vec![2, 3], vec![3]), (vec![], vec![1])], 5, Device::Cpu).unwrap();
+        let ids = Tensor::from_slice(&[3i64, 0, 2, 1, 1, 4]).view([2, 3]);
+        let hard = sets
+            .gather(
+                2,
+                &ids.unsqueeze(1).expand([2, MATCH_CUES, 3], false),
+                false,
+            )
+            .transpose(1, 2);
+        let want = Tensor::from_slice(&[
+            1.0f32, 1.0, 0.0, 0.0, 1.0, 0.0, //
+            0.0, 1.0, 0.0, 1.0, 0.0, 0.0,
+        ])
+        .view([2, 3, 2]);
+        assert_eq!(hard, want);
+        let soft = ids
+            .one_hot(5)
+            .to_kind(Kind::Float)
+            .matmul(&sets.transpose(1, 2));
+        assert_eq!(soft, want);
+        assert!(cue_sets(&[(vec![5], vec![])], 5, Device::Cpu).is_err());
+    }
 
     /// Identical items are close (1 per kernel), distant ones not (0); a lone item has
     /// nothing to compare with.

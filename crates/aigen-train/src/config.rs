@@ -35,6 +35,143 @@ pub struct TrainConfig {
     pub mle: MleConfig,
     pub adversarial: AdversarialConfig,
     pub eval: EvalConfig,
+    /// `aigen critic train`: the discriminator trained alone as a trajectory–instruction
+    /// critic. Left out of a written configuration while it has its defaults, so speaker runs
+    /// record what they did before.
+    #[serde(default, skip_serializing_if = "CriticSettings::is_default")]
+    pub critic: CriticSettings,
+}
+
+/// The critic's training (`aigen critic train`): batches of real instructions, each beside a
+/// negative of a kind drawn by `negatives` (see `crate::critic::negatives`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CriticSettings {
+    pub steps: u64,
+    /// Items per batch: half real instructions, half their negatives.
+    pub batch_size: usize,
+    pub lr: f64,
+    pub warmup_steps: u64,
+    pub decay: Decay,
+    pub min_lr_ratio: f64,
+    pub weight_decay: f64,
+    pub grad_clip: f64,
+    /// Evaluate (ROC-AUC per negative kind on the validation items), keep the best model by
+    /// the mean AUC over kinds, and checkpoint, every N steps.
+    pub eval_every: u64,
+    /// Longest instruction read (tokens, EOS included); longer ones are cut and counted.
+    pub max_instruction_tokens: usize,
+    /// Weight of each negative kind (`other_scan`, `same_scan`, `goal_swap`, `object_shown`,
+    /// `object_unseen`, `left_right`, `level`, `reorder`, `generated`); a kind that does not
+    /// apply to an instruction is redrawn among the others.
+    pub negatives: std::collections::BTreeMap<String, f64>,
+    /// Files of generated instructions (`{"id": <item id>, "instruction": ...}`, a list or
+    /// JSON lines, as `aigen generate` writes them) for training or validation items: the
+    /// `generated` negatives (and, for validation items, a kind of the evaluation). An id of
+    /// neither split is an error.
+    pub generated: Vec<PathBuf>,
+}
+
+impl Default for CriticSettings {
+    fn default() -> Self {
+        let negatives = [
+            ("other_scan", 1.0),
+            ("same_scan", 1.0),
+            ("goal_swap", 1.0),
+            ("object_shown", 1.0),
+            ("object_unseen", 1.0),
+            ("left_right", 0.5),
+            ("level", 0.5),
+            ("reorder", 0.5),
+            ("generated", 1.0),
+        ]
+        .into_iter()
+        .map(|(k, w)| (k.to_string(), w))
+        .collect();
+        CriticSettings {
+            steps: 3000,
+            batch_size: 32,
+            lr: 5e-4,
+            warmup_steps: 200,
+            decay: Decay::Linear,
+            min_lr_ratio: 0.1,
+            weight_decay: 0.0,
+            grad_clip: 1.0,
+            eval_every: 250,
+            max_instruction_tokens: 128,
+            negatives,
+            generated: Vec::new(),
+        }
+    }
+}
+
+impl CriticSettings {
+    pub fn is_default(&self) -> bool {
+        *self == CriticSettings::default()
+    }
+
+    fn validate(&self, path: &Path) -> Result<()> {
+        let bad = |key: &str, message: String| config_error(path, key, &message);
+        if self.steps == 0 {
+            return bad("critic.steps", "must be at least 1".into());
+        }
+        if self.batch_size < 2 || !self.batch_size.is_multiple_of(2) {
+            return bad(
+                "critic.batch_size",
+                format!(
+                    "{} is not an even number of at least 2 (half real, half negative)",
+                    self.batch_size
+                ),
+            );
+        }
+        for (key, v) in [
+            ("critic.lr", self.lr),
+            ("critic.min_lr_ratio", self.min_lr_ratio),
+            ("critic.weight_decay", self.weight_decay),
+            ("critic.grad_clip", self.grad_clip),
+        ] {
+            if !v.is_finite() || v < 0.0 || (key == "critic.lr" && v == 0.0) {
+                return bad(key, format!("{v} is not a finite value above 0"));
+            }
+        }
+        if self.eval_every == 0 {
+            return bad("critic.eval_every", "must be at least 1".into());
+        }
+        if self.max_instruction_tokens < 2 {
+            return bad("critic.max_instruction_tokens", "must be at least 2".into());
+        }
+        let mut total = 0.0;
+        for (name, &w) in &self.negatives {
+            if crate::critic::NegativeKind::parse(name).is_none() {
+                return bad(
+                    &format!("critic.negatives.{name}"),
+                    format!(
+                        "no such kind (kinds: {})",
+                        crate::critic::NegativeKind::ALL
+                            .map(|k| k.name())
+                            .join(", ")
+                    ),
+                );
+            }
+            if !w.is_finite() || w < 0.0 {
+                return bad(
+                    &format!("critic.negatives.{name}"),
+                    format!("{w} is not a weight >= 0"),
+                );
+            }
+            if name != "generated" || !self.generated.is_empty() {
+                total += w;
+            }
+        }
+        if total <= 0.0 {
+            return bad(
+                "critic.negatives",
+                "no kind with a weight above 0 (generated counts only with critic.generated)"
+                    .into(),
+            );
+        }
+        Ok(())
+    }
 }
 
 /// What a trainer trains on (both trainers; `--dataset` parses it).
@@ -142,6 +279,10 @@ pub struct DiscriminatorSize {
     /// Minibatch-discrimination kernels (0 = off): D sees how alike the batch's items are.
     #[serde(default)]
     pub minibatch_features: i64,
+    /// Match cues (`aigen critic train`): each instruction token is told whether it is a token
+    /// of the trajectory's object names or of the goal's name.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub match_cues: bool,
 }
 
 /// Learning-rate schedule: linear warm-up, then `decay` to `min_lr_ratio * lr` at `steps`.
@@ -362,6 +503,7 @@ impl TrainConfig {
                 init_from: None,
                 pooling: Pooling::All,
                 minibatch_features: 0,
+                match_cues: false,
             },
             prefix: PrefixOptions {
                 use_visual: false,
@@ -419,6 +561,7 @@ impl TrainConfig {
                 loss: AdversarialLoss::Standard,
                 rollout_temperature: 1.0,
             },
+            critic: CriticSettings::default(),
             eval: EvalConfig {
                 every: 1_000,
                 max_new_tokens: 60,
@@ -473,6 +616,7 @@ impl TrainConfig {
                 max_rollout_tokens: 32,
                 ..base.adversarial.clone()
             },
+            critic: CriticSettings::default(),
             eval: EvalConfig {
                 every: 1_000,
                 checkpoint_every: 500,
@@ -533,6 +677,7 @@ impl TrainConfig {
                 max_rollout_tokens: 24,
                 ..base.adversarial.clone()
             },
+            critic: CriticSettings::default(),
             eval: EvalConfig {
                 every: 200,
                 max_new_tokens: 32,
@@ -714,7 +859,7 @@ impl TrainConfig {
         if self.discriminator.minibatch_features < 0 {
             return bad("discriminator.minibatch_features", "must be >= 0");
         }
-        Ok(())
+        self.critic.validate(path)
     }
 
     /// What keys require of each other (stages, starts, inputs, device).

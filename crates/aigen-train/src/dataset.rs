@@ -68,12 +68,19 @@ pub(crate) fn root_or_env(root: Option<&Path>) -> Result<PathBuf> {
         .ok_or_else(|| TrainError::Dataset("data.root is not set and AIGEN_DATA is not set".into()))
 }
 
-/// Loads episodes, graphs, objects and features as `config.data` says, and builds (or reads)
-/// the tokenizer: a BPE is trained on the training instructions plus object names.
-pub fn load(
-    config: &TrainConfig,
-    tokenizer_override: Option<TextTokenizer>,
-) -> Result<TrainingData> {
+/// What a run reads before any tokenizer exists: the training and validation episodes (the
+/// held-out scans already split off), graphs, objects and features (the speaker's and the
+/// critic's trainers).
+pub struct Sources {
+    pub train_eps: Vec<Episode>,
+    pub val_eps: Vec<Episode>,
+    pub conditioning: Conditioning,
+    pub train_file: String,
+    pub val_file: String,
+}
+
+/// Loads episodes, graphs, objects and features as `config.data` says.
+pub fn load_sources(config: &TrainConfig) -> Result<Sources> {
     let (train_eps, val_eps, graphs, objects, train_file, val_file) = match config.data.dataset {
         DatasetKind::Demo => {
             let world = DemoWorld::generate(DemoConfig {
@@ -144,6 +151,33 @@ pub fn load(
         Some(p) => Some(open_store(p, &OpenOptions::default())?),
         None => None,
     };
+    Ok(Sources {
+        train_eps,
+        val_eps,
+        conditioning: Conditioning {
+            graphs,
+            objects,
+            features,
+            options: config.prefix.clone(),
+        },
+        train_file,
+        val_file,
+    })
+}
+
+/// Loads what [`load_sources`] loads and builds (or reads) the tokenizer: a BPE is trained on
+/// the training instructions plus object names.
+pub fn load(
+    config: &TrainConfig,
+    tokenizer_override: Option<TextTokenizer>,
+) -> Result<TrainingData> {
+    let Sources {
+        train_eps,
+        val_eps,
+        mut conditioning,
+        train_file,
+        val_file,
+    } = load_sources(config)?;
     let train_sentences: Vec<String> = train_eps
         .iter()
         .flat_map(|e| e.instructions.iter().map(|t| clean_instruction(t)))
@@ -155,13 +189,11 @@ pub fn load(
     }
     let tokenizer = match tokenizer_override {
         Some(t) => t,
-        None => build_tokenizer(&config.tokenizer, &train_sentences, objects.as_ref())?,
-    };
-    let mut conditioning = Conditioning {
-        graphs,
-        objects,
-        features,
-        options: config.prefix.clone(),
+        None => build_tokenizer(
+            &config.tokenizer,
+            &train_sentences,
+            conditioning.objects.as_ref(),
+        )?,
     };
     let train = training_examples(
         &mut conditioning,
@@ -291,7 +323,7 @@ fn heldout_scans(
     ))
 }
 
-fn episode_ref<'a>(ep: &'a Episode, context: &'a str) -> TrajectoryRef<'a> {
+pub(crate) fn episode_ref<'a>(ep: &'a Episode, context: &'a str) -> TrajectoryRef<'a> {
     TrajectoryRef {
         context,
         scan: &ep.scan,

@@ -4,6 +4,7 @@
 
 pub mod augment;
 pub mod config;
+pub mod critic;
 pub mod dataset;
 pub mod error;
 pub mod follower;

@@ -193,6 +193,19 @@ impl RunDir {
         Ok(())
     }
 
+    /// A fresh run's first files (every trainer's): the log begun anew ([`Self::start_log`]),
+    /// `tokenizer.json` and the resolved `config.toml`.
+    pub fn begin(
+        &self,
+        tokenizer: &aigen_model::tokenize::TextTokenizer,
+        config_toml: &str,
+    ) -> Result<()> {
+        self.start_log()?;
+        tokenizer.save(&self.root.join("tokenizer.json"))?;
+        write_atomic(&self.root.join("config.toml"), config_toml.as_bytes())?;
+        Ok(())
+    }
+
     /// Starts `log.jsonl` anew for a run with no checkpoint: lines a killed start left behind
     /// (before its first checkpoint) would otherwise be logged twice by the rerun.
     pub fn start_log(&self) -> Result<()> {
@@ -223,5 +236,100 @@ impl RunDir {
             .collect();
         write_atomic(&path, kept.as_bytes())?;
         Ok(())
+    }
+}
+
+/// What a one-model checkpoint's `state.json` must give back (the follower's and the critic's).
+pub trait CheckpointState: serde::Serialize + serde::de::DeserializeOwned {
+    /// The resolved configuration the run was started with.
+    fn config_toml(&self) -> &str;
+    /// Adam's step count.
+    fn adam_step(&self) -> i64;
+}
+
+/// The files of a one-model checkpoint: the weights, Adam's moments, the state.
+fn one_model_files(weights: &str) -> [&str; 3] {
+    [weights, "adam.safetensors", "state.json"]
+}
+
+impl RunDir {
+    /// Writes the checkpoint `name` of one model (`<weights>` from `vs`, `adam.safetensors`,
+    /// `state.json`, and the manifest over them), staged and published keeping the newest two.
+    pub fn save_one_model_checkpoint(
+        &self,
+        name: &str,
+        weights: &str,
+        vs: &tch::nn::VarStore,
+        opt: &crate::optim::Adam,
+        state: &impl CheckpointState,
+    ) -> Result<()> {
+        let tmp = self.checkpoints().join(format!("{name}.tmp"));
+        self.stage(
+            &tmp,
+            |tmp| {
+                aigen_model::weights::save(
+                    &tmp.join(weights),
+                    &aigen_model::weights::named_vars(vs),
+                )?;
+                aigen_model::weights::save(&tmp.join("adam.safetensors"), &opt.state())?;
+                let text = serde_json::to_string_pretty(state).expect("state serialises");
+                write_atomic(&tmp.join("state.json"), text.as_bytes())?;
+                write_manifest(tmp, &one_model_files(weights))
+            },
+            |tmp| self.publish_checkpoint(tmp, name, 2),
+        )?;
+        Ok(())
+    }
+
+    /// Verifies and reads a checkpoint written by [`Self::save_one_model_checkpoint`] into `vs`
+    /// and `opt`; refused (naming the first differing key) when it was written with another
+    /// configuration than `config_toml`. The log is cut back to the checkpoint's `step`.
+    pub fn load_one_model_checkpoint<S: CheckpointState>(
+        &self,
+        dir: &Path,
+        weights: &str,
+        vs: &tch::nn::VarStore,
+        opt: &mut crate::optim::Adam,
+        config_toml: &str,
+        step: impl Fn(&S) -> u64,
+    ) -> Result<S> {
+        verify_manifest(dir, &one_model_files(weights))?;
+        let state_path = dir.join("state.json");
+        let state: S =
+            serde_json::from_value(aigen_data::json::read_json(&state_path)?).map_err(|e| {
+                TrainError::Checkpoint {
+                    path: state_path.clone(),
+                    message: e.to_string(),
+                }
+            })?;
+        if state.config_toml() != config_toml {
+            let message = match crate::config::first_difference(state.config_toml(), config_toml)
+            {
+                Some((key, was, now)) => format!(
+                    "it was written with another configuration: `{key}` was {was}, the config given has {now}"
+                ),
+                None => "it was written with another configuration".into(),
+            };
+            return Err(TrainError::Checkpoint {
+                path: dir.to_owned(),
+                message,
+            });
+        }
+        let _guard = tch::no_grad_guard();
+        aigen_model::weights::load(
+            vs,
+            &dir.join(weights),
+            |k| aigen_model::weights::KeyUse::Var(k.to_string()),
+            |_| false,
+        )?;
+        let path = dir.join("adam.safetensors");
+        let device = vs.device();
+        opt.load_state(
+            &path,
+            state.adam_step(),
+            &aigen_model::weights::read_all(&path, device)?,
+        )?;
+        self.truncate_log_after(step(&state))?;
+        Ok(state)
     }
 }

@@ -80,6 +80,11 @@ pub struct Args {
     /// Drop instructions the discriminator scores below this (implies --score); the count is reported.
     #[arg(long)]
     pub min_score: Option<f64>,
+    /// Score with this critic directory (`aigen critic train`'s `best/`) instead of the model's
+    /// discriminator: `--score`, `--min-score` and `--candidates` then use it. It builds its
+    /// own prompts of the same trajectories and reads the instructions as text.
+    #[arg(long)]
+    pub critic: Option<PathBuf>,
     /// Candidates per trajectory from which the discriminator's favourite is kept: this many
     /// samples (`--strategy sample`) or the top of the beam's n-best list (`--strategy beam`,
     /// at most `--beam-width`).
@@ -250,7 +255,19 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     settings.validate()?;
     let device = aigen_model::device::open_device(&args.device)?;
     let dtype = aigen_model::device::InferDtype::parse(&args.dtype, device)?;
-    let mut model = Model::load(&args.model, device, settings.needs_discriminator())?;
+    let mut model = Model::load(
+        &args.model,
+        device,
+        settings.needs_discriminator() && args.critic.is_none(),
+    )?;
+    if let Some(dir) = &args.critic {
+        if !settings.needs_discriminator() {
+            bail!(
+                "--critic scores instructions: give --score, --min-score or --candidates with it"
+            );
+        }
+        model.attach_critic(dir)?;
+    }
     model.set_dtype(dtype);
     let prefix = model.prefix.clone();
     let connectivity = args.data.connectivity_dir()?;

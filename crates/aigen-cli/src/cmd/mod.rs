@@ -7,6 +7,8 @@ pub mod bench;
 pub mod bench_generate;
 #[cfg(feature = "model")]
 pub mod chooser;
+#[cfg(feature = "model")]
+pub mod critic;
 pub mod data;
 pub mod demo;
 pub mod eval;

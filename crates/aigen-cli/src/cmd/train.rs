@@ -62,28 +62,16 @@ pub struct Args {
 
 impl Args {
     pub fn resolve(&self) -> anyhow::Result<TrainConfig> {
-        let mut c = match (&self.config, &self.preset) {
-            (Some(path), _) => TrainConfig::from_toml_file(path)?,
-            (None, Some(name)) => TrainConfig::preset(name).with_context(|| {
-                format!(
-                    "unknown preset `{name}` (one of {})",
-                    TrainConfig::PRESETS.join(", ")
-                )
-            })?,
-            (None, None) => bail!("give --config <file.toml> or --preset <paper|cpu|demo>"),
-        };
-        if let Some(d) = self.dataset {
-            c.data.dataset = d;
-        }
-        if self.data_root.is_some() {
-            c.data.root = self.data_root.clone();
-        }
-        if let Some(s) = self.seed {
-            c.seed = s;
-        }
-        if let Some(d) = &self.device {
-            c.device = d.clone();
-        }
+        let mut c = base_config(
+            self.config.as_deref(),
+            self.preset.as_deref(),
+            &CommonFlags {
+                dataset: self.dataset,
+                data_root: self.data_root.clone(),
+                seed: self.seed,
+                device: self.device.clone(),
+            },
+        )?;
         if let Some(s) = self.mle_steps {
             c.mle.steps = s;
         }
@@ -104,6 +92,47 @@ impl Args {
         c.validate(&origin)?;
         Ok(c)
     }
+}
+
+/// The flags both trainers of the speaker's configuration take (`aigen train`, `aigen critic
+/// train`).
+pub(crate) struct CommonFlags {
+    pub dataset: Option<DatasetKind>,
+    pub data_root: Option<PathBuf>,
+    pub seed: Option<u64>,
+    pub device: Option<String>,
+}
+
+/// The configuration of `--config FILE` or `--preset NAME`, with the common flags applied
+/// (not validated yet: the caller applies its own flags first).
+pub(crate) fn base_config(
+    config: Option<&std::path::Path>,
+    preset: Option<&str>,
+    flags: &CommonFlags,
+) -> anyhow::Result<TrainConfig> {
+    let mut c = match (config, preset) {
+        (Some(path), _) => TrainConfig::from_toml_file(path)?,
+        (None, Some(name)) => TrainConfig::preset(name).with_context(|| {
+            format!(
+                "unknown preset `{name}` (one of {})",
+                TrainConfig::PRESETS.join(", ")
+            )
+        })?,
+        (None, None) => bail!("give --config <file.toml> or --preset <paper|cpu|demo>"),
+    };
+    if let Some(d) = flags.dataset {
+        c.data.dataset = d;
+    }
+    if flags.data_root.is_some() {
+        c.data.root = flags.data_root.clone();
+    }
+    if let Some(s) = flags.seed {
+        c.seed = s;
+    }
+    if let Some(d) = &flags.device {
+        c.device = d.clone();
+    }
+    Ok(c)
 }
 
 /// Draws one progress bar per stage (loss, steps/s, ETA) on a terminal; logs evaluations.
@@ -161,6 +190,26 @@ impl Observer for Progress {
                     r.val_div2,
                     r.val_mean_length,
                     r.samples.first().map_or("", String::as_str)
+                );
+                match &self.bar {
+                    Some(b) => b.println(line),
+                    None => eprintln!("{line}"),
+                }
+            }
+            Event::Record(LogRecord::CriticStep(r)) => {
+                if let Some(b) = &self.bar {
+                    b.set_position(r.step);
+                    b.set_message(format!("loss {:.3} acc {:.2}", r.loss, r.accuracy));
+                }
+            }
+            Event::Record(LogRecord::CriticEval(r)) => {
+                let kinds: Vec<String> = r.auc.iter().map(|(k, a)| format!("{k} {a:.3}")).collect();
+                let line = format!(
+                    "eval critic step {}: mean AUC {:.3}{}  ({})",
+                    r.step,
+                    r.mean_auc,
+                    if r.best { " (best)" } else { "" },
+                    kinds.join(", ")
                 );
                 match &self.bar {
                     Some(b) => b.println(line),

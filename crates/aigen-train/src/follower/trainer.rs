@@ -30,7 +30,6 @@ use aigen_metrics::nav::{NavEvaluator, NavSummary, ObjectViewpoints};
 use aigen_model::config::BertConfig;
 use aigen_model::follower::{Follower, FollowerConfig};
 use aigen_model::tokenize::TextTokenizer;
-use aigen_model::weights;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -445,7 +444,17 @@ pub struct FollowerTrainer {
 }
 
 /// The files of a follower checkpoint, each hashed in its manifest.
-const CHECKPOINT_FILES: [&str; 3] = ["follower.safetensors", "adam.safetensors", "state.json"];
+/// The follower's weights in a checkpoint (beside `adam.safetensors` and `state.json`).
+const FOLLOWER_WEIGHTS: &str = "follower.safetensors";
+
+impl crate::run::CheckpointState for FollowerState {
+    fn config_toml(&self) -> &str {
+        &self.config_toml
+    }
+    fn adam_step(&self) -> i64 {
+        self.adam_step
+    }
+}
 
 impl FollowerTrainer {
     /// Prepares a run in `run_dir`; with `resume`, continues from its newest checkpoint,
@@ -533,12 +542,7 @@ impl FollowerTrainer {
         match checkpoint {
             Some(dir) => t.load_checkpoint(&dir)?,
             None => {
-                t.run.start_log()?;
-                t.data.tokenizer.save(&tokenizer_path)?;
-                aigen_data::json::write_atomic(
-                    &t.run.root.join("config.toml"),
-                    t.state.config_toml.as_bytes(),
-                )?;
+                t.run.begin(&t.data.tokenizer, &t.state.config_toml)?;
             }
         }
         Ok(t)
@@ -791,61 +795,24 @@ impl FollowerTrainer {
     pub fn save_checkpoint(&mut self) -> Result<()> {
         self.state.adam_step = self.opt.step;
         let name = format!("follower-{:08}", self.state.step);
-        let tmp = self.run.checkpoints().join(format!("{name}.tmp"));
-        self.run.stage(
-            &tmp,
-            |tmp| {
-                weights::save(
-                    &tmp.join("follower.safetensors"),
-                    &weights::named_vars(&self.follower.vs),
-                )?;
-                weights::save(&tmp.join("adam.safetensors"), &self.opt.state())?;
-                let state = serde_json::to_string_pretty(&self.state).expect("state serialises");
-                aigen_data::json::write_atomic(&tmp.join("state.json"), state.as_bytes())?;
-                crate::run::write_manifest(tmp, &CHECKPOINT_FILES)
-            },
-            |tmp| self.run.publish_checkpoint(tmp, &name, 2),
-        )?;
-        Ok(())
+        self.run.save_one_model_checkpoint(
+            &name,
+            FOLLOWER_WEIGHTS,
+            &self.follower.vs,
+            &self.opt,
+            &self.state,
+        )
     }
 
     fn load_checkpoint(&mut self, dir: &Path) -> Result<()> {
-        crate::run::verify_manifest(dir, &CHECKPOINT_FILES)?;
-        let state_path = dir.join("state.json");
-        let state: FollowerState =
-            serde_json::from_value(aigen_data::json::read_json(&state_path)?).map_err(|e| {
-                TrainError::Checkpoint {
-                    path: state_path.clone(),
-                    message: e.to_string(),
-                }
-            })?;
-        if state.config_toml != self.state.config_toml {
-            let message = match crate::config::first_difference(&state.config_toml, &self.state.config_toml) {
-                Some((key, was, now)) => format!(
-                    "it was written with another configuration: `{key}` was {was}, the config given has {now}"
-                ),
-                None => "it was written with another configuration".into(),
-            };
-            return Err(TrainError::Checkpoint {
-                path: dir.to_owned(),
-                message,
-            });
-        }
-        let _guard = tch::no_grad_guard();
-        weights::load(
+        self.state = self.run.load_one_model_checkpoint(
+            dir,
+            FOLLOWER_WEIGHTS,
             &self.follower.vs,
-            &dir.join("follower.safetensors"),
-            |k| weights::KeyUse::Var(k.to_string()),
-            |_| false,
+            &mut self.opt,
+            &self.state.config_toml,
+            |s: &FollowerState| s.step,
         )?;
-        let path = dir.join("adam.safetensors");
-        self.opt.load_state(
-            &path,
-            state.adam_step,
-            &weights::read_all(&path, self.follower.device())?,
-        )?;
-        self.run.truncate_log_after(state.step)?;
-        self.state = state;
         Ok(())
     }
 }

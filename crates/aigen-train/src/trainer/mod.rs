@@ -53,6 +53,8 @@ pub enum Stage {
     Mle,
     Adversarial,
     Done,
+    /// `aigen critic train` (its own trainer, [`crate::critic`]).
+    Critic,
 }
 
 impl Stage {
@@ -61,6 +63,7 @@ impl Stage {
             Stage::Mle => 1,
             Stage::Adversarial => 2,
             Stage::Done => 3,
+            Stage::Critic => 4,
         }
     }
 
@@ -69,6 +72,7 @@ impl Stage {
             Stage::Mle => "mle",
             Stage::Adversarial => "adversarial",
             Stage::Done => "done",
+            Stage::Critic => "critic",
         }
     }
 }
@@ -164,7 +168,7 @@ fn generator_config(
     }
 }
 
-fn prefix_config(c: &TrainConfig, visual_width: i64) -> PrefixConfig {
+pub(crate) fn prefix_config(c: &TrainConfig, visual_width: i64) -> PrefixConfig {
     PrefixConfig {
         visual_width: visual_width.max(1),
         use_visual: c.prefix.use_visual,
@@ -173,7 +177,7 @@ fn prefix_config(c: &TrainConfig, visual_width: i64) -> PrefixConfig {
     }
 }
 
-fn discriminator_config(
+pub(crate) fn discriminator_config(
     c: &TrainConfig,
     vocab: i64,
     visual_width: i64,
@@ -199,6 +203,7 @@ fn discriminator_config(
         bos_token_id: bos,
         pooling: d.pooling,
         minibatch_features: d.minibatch_features,
+        match_cues: d.match_cues,
     })
 }
 
@@ -264,6 +269,15 @@ impl Trainer {
         // Everything that can be refused is checked before the run directory is made, so a
         // refused start leaves nothing behind that looks like a run.
         let device = config.tch_device()?;
+        if config.discriminator.match_cues && config.adversarial.enabled {
+            return Err(TrainError::Config {
+                path: "<configuration>".into(),
+                key: "discriminator.match_cues".into(),
+                message:
+                    "is for `aigen critic train`: the adversarial stage does not build cue sets yet"
+                        .into(),
+            });
+        }
         let init = checkpoint::InitModel::open(&config)?;
         let (hf_start, hf_tokenizer) = checkpoint::HfStart::open(&config)?.unzip();
         let run = RunDir::at(run_dir);
@@ -358,12 +372,7 @@ impl Trainer {
         match checkpoint {
             Some(dir) => t.load_checkpoint(&dir)?,
             None => {
-                t.run.start_log()?;
-                t.data.tokenizer.save(&tokenizer_path)?;
-                aigen_data::json::write_atomic(
-                    &t.run.root.join("config.toml"),
-                    t.state.config_toml.as_bytes(),
-                )?;
+                t.run.begin(&t.data.tokenizer, &t.state.config_toml)?;
                 if let Some(init) = &init {
                     t.start_from(init)?;
                 }
@@ -382,7 +391,7 @@ impl Trainer {
             match self.state.stage {
                 Stage::Mle => self.mle(observer, limits)?,
                 Stage::Adversarial => self.adversarial(observer, limits)?,
-                Stage::Done => return Ok(()),
+                Stage::Done | Stage::Critic => return Ok(()),
             }
         }
     }

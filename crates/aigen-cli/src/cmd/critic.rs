@@ -1,0 +1,311 @@
+//! `aigen critic`: the trajectory–instruction critic (issue #29). `train` fits the
+//! discriminator alone on labelled negatives; `eval` reports ROC-AUC per negative kind on a
+//! split beside two rules with no learning; `score` scores any instructions against a split's
+//! trajectories.
+
+use crate::Outcome;
+use aigen_data::annotations::load_episodes;
+use aigen_data::GraphSet;
+use aigen_infer::conditioning::{Conditioning, Setting};
+use aigen_metrics::grounding::Vocabulary;
+use aigen_train::config::DatasetKind;
+use aigen_train::critic::data::{critic_data, generated_by_item, read_instructions};
+use aigen_train::critic::eval::{eval_set, report};
+use aigen_train::critic::{Critic, NegativeKind, NegativePool, PoolIndex, Row};
+use aigen_train::{Limits, TrainConfig};
+use anyhow::{bail, Context};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Subcommand)]
+pub enum CriticCommand {
+    /// Train a critic: the discriminator alone, on real instructions against negatives of
+    /// several kinds; the best model by mean ROC-AUC on the validation items is `<out>/best`.
+    Train(TrainArgs),
+    /// ROC-AUC of a critic per kind of negative on a split (each item's first instruction
+    /// against one negative of each kind), beside two rules with no learning.
+    Eval(EvalArgs),
+    /// Score instructions against a split's trajectories: one `{"id", "instruction",
+    /// "score"}` line per instruction.
+    Score(ScoreArgs),
+}
+
+#[derive(clap::Args)]
+pub struct TrainArgs {
+    /// Run directory (config, tokenizer, log.jsonl, checkpoints, best/).
+    #[arg(long)]
+    out: PathBuf,
+    /// TOML configuration (`preset = "cpu"` plus `[critic]`, `[discriminator]`, `[prefix]`...).
+    #[arg(long, conflicts_with = "preset")]
+    config: Option<PathBuf>,
+    /// A named preset instead of a file: paper, cpu, demo.
+    #[arg(long)]
+    preset: Option<String>,
+    /// Continue from the run directory's newest checkpoint (same configuration required).
+    #[arg(long)]
+    resume: bool,
+    #[arg(long, value_enum)]
+    dataset: Option<DatasetKind>,
+    /// Data root laid out like `../shared/data`: over the file's `data.root`, which is over
+    /// `AIGEN_DATA`.
+    #[arg(long)]
+    data_root: Option<PathBuf>,
+    #[arg(long)]
+    seed: Option<u64>,
+    /// `cpu` or `cuda:N`.
+    #[arg(long)]
+    device: Option<String>,
+    /// Override `critic.steps`.
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Prompts in the `benchmark` or `known-goal` setting (the critic judges in the known-goal
+    /// one: the goal object is part of the trajectory it reads).
+    #[arg(long, value_enum)]
+    setting: Option<Setting>,
+    /// Tell each instruction token whether it is a token of the path's object names or of the
+    /// goal's name (`discriminator.match_cues`).
+    #[arg(long)]
+    match_cues: bool,
+    /// Stop (with a checkpoint) after this many steps, to be resumed later.
+    #[arg(long)]
+    stop_after: Option<u64>,
+}
+
+impl TrainArgs {
+    fn resolve(&self) -> anyhow::Result<TrainConfig> {
+        let mut c = super::train::base_config(
+            self.config.as_deref(),
+            self.preset.as_deref(),
+            &super::train::CommonFlags {
+                dataset: self.dataset,
+                data_root: self.data_root.clone(),
+                seed: self.seed,
+                device: self.device.clone(),
+            },
+        )?;
+        if let Some(s) = self.steps {
+            c.critic.steps = s;
+        }
+        if let Some(s) = self.setting {
+            c.prefix.setting = s;
+        }
+        c.discriminator.match_cues |= self.match_cues;
+        // The critic trains alone: the speaker's stages do not run.
+        c.adversarial.enabled = false;
+        let origin = match &self.config {
+            Some(p) if self.dataset.is_some() || self.steps.is_some() || self.match_cues => {
+                PathBuf::from(format!("{} with the command-line flags", p.display()))
+            }
+            Some(p) => p.clone(),
+            None => PathBuf::from("<command line>"),
+        };
+        c.validate(&origin)?;
+        Ok(c)
+    }
+}
+
+#[derive(clap::Args)]
+pub struct EvalArgs {
+    /// A critic directory (`<run>/best`); without one, only the two rules are reported.
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// The split to evaluate on (full paths with instructions), e.g. REVERIE/REVERIE_val_unseen.json.
+    #[arg(long)]
+    split: PathBuf,
+    /// Generated instructions for the split's items (`{"id", "instruction"}` records): the
+    /// `generated` kind.
+    #[arg(long)]
+    generated: Vec<PathBuf>,
+    /// Seed of the negatives drawn for each item (the same seed gives the same pairs).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Write the report (JSON) here as well as to standard output.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[arg(long, default_value_t = 64)]
+    batch_size: usize,
+    /// `cpu` or `cuda:N`.
+    #[arg(long, default_value = "cpu")]
+    device: String,
+    #[command(flatten)]
+    data: super::DataArgs,
+}
+
+#[derive(clap::Args)]
+pub struct ScoreArgs {
+    /// A critic directory (`<run>/best`).
+    #[arg(long)]
+    model: PathBuf,
+    /// The split whose trajectories the instructions are scored against.
+    #[arg(long)]
+    input: PathBuf,
+    /// Instructions: `[{"id", "instruction"}]` or JSON lines, ids of the split's items
+    /// (several instructions per id allowed).
+    #[arg(long)]
+    instructions: PathBuf,
+    /// Output JSON lines `{"id", "instruction", "score"}`, in the order of --instructions.
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, default_value_t = 64)]
+    batch_size: usize,
+    /// `cpu` or `cuda:N`.
+    #[arg(long, default_value = "cpu")]
+    device: String,
+    #[command(flatten)]
+    data: super::DataArgs,
+}
+
+pub fn run(c: CriticCommand) -> anyhow::Result<Outcome> {
+    match c {
+        CriticCommand::Train(a) => train(a),
+        CriticCommand::Eval(a) => eval(a),
+        CriticCommand::Score(a) => score(a),
+    }
+}
+
+fn train(a: TrainArgs) -> anyhow::Result<Outcome> {
+    super::tune_allocator_for_training();
+    let config = a.resolve()?;
+    let mut trainer = aigen_train::critic::CriticTrainer::new(config, &a.out, a.resume)?;
+    eprintln!(
+        "critic: {} validation rows; run directory {}",
+        trainer.validation_rows(),
+        a.out.display()
+    );
+    let mut progress = super::train::Progress::new();
+    trainer.run(
+        &mut progress,
+        Limits {
+            stop_at_global_step: a.stop_after,
+        },
+    )?;
+    println!(
+        "best mean ROC-AUC {:.4} at step {}; model {}",
+        trainer.state.best_mean_auc,
+        trainer.state.best_step,
+        a.out.join("best").display()
+    );
+    Ok(Outcome::Ok)
+}
+
+/// The split's conditioning for a critic (or, without one, for the rules alone).
+fn conditioning(
+    data: &super::DataArgs,
+    critic: Option<&Critic>,
+) -> anyhow::Result<(Conditioning, Vocabulary)> {
+    let objects = data
+        .objects()?
+        .context("the critic needs the object boxes: give --bboxes or --data-root")?;
+    let vocab = Vocabulary::from_table(&objects);
+    let options = match critic {
+        Some(c) => c.prefix.clone(),
+        None => TrainConfig::preset("cpu").expect("the cpu preset").prefix,
+    };
+    if options.use_visual {
+        bail!("this critic reads image features; `aigen critic` does not open a feature store yet");
+    }
+    Ok((
+        Conditioning {
+            graphs: GraphSet::new(data.connectivity_dir()?),
+            objects: Some(objects),
+            features: None,
+            options,
+        },
+        vocab,
+    ))
+}
+
+fn open_critic(dir: Option<&Path>, device: &str) -> anyhow::Result<Option<Critic>> {
+    dir.map(|d| {
+        let device = aigen_model::device::open_device(device)?;
+        Critic::load(d, device).with_context(|| format!("--model {}", d.display()))
+    })
+    .transpose()
+}
+
+fn eval(a: EvalArgs) -> anyhow::Result<Outcome> {
+    let critic = open_critic(a.model.as_deref(), &a.device)?;
+    let (mut cond, vocab) = conditioning(&a.data, critic.as_ref())?;
+    let episodes = load_episodes(&a.split)?;
+    let file = a.split.display().to_string();
+    let data = critic_data(
+        &mut cond,
+        critic.as_ref().map(|c| &c.tokenizer),
+        &vocab,
+        &episodes,
+        &file,
+    )?;
+    let generated = generated_by_item(&a.generated, &[&data])?
+        .pop()
+        .unwrap_or_default();
+    let index = PoolIndex::new(&data.items, generated);
+    let mut kinds: Vec<NegativeKind> = NegativeKind::ALL
+        .into_iter()
+        .filter(|k| *k != NegativeKind::Generated)
+        .collect();
+    if index.has_generated() {
+        kinds.push(NegativeKind::Generated);
+    }
+    let set = eval_set(
+        &NegativePool::new(&data.items, &vocab, &index),
+        data.items.len(),
+        &kinds,
+        a.seed,
+    );
+    let r = report(critic.as_ref(), &vocab, &data, &set, a.batch_size)?;
+    let text = serde_json::to_string_pretty(&r)?;
+    if let Some(out) = &a.out {
+        aigen_data::json::write_atomic(out, format!("{text}\n").as_bytes())?;
+    }
+    println!("{text}");
+    Ok(Outcome::Ok)
+}
+
+fn score(a: ScoreArgs) -> anyhow::Result<Outcome> {
+    let critic = open_critic(Some(&a.model), &a.device)?.expect("a model");
+    let (mut cond, vocab) = conditioning(&a.data, Some(&critic))?;
+    let episodes = load_episodes(&a.input)?;
+    let file = a.input.display().to_string();
+    let data = critic_data(&mut cond, Some(&critic.tokenizer), &vocab, &episodes, &file)?;
+    let index = data.index();
+    let pairs = read_instructions(&a.instructions, &index)?;
+    if pairs.is_empty() {
+        bail!("{}: no instructions to score", a.instructions.display());
+    }
+    let texts: Vec<&str> = pairs.iter().map(|(_, t)| t.as_str()).collect();
+    let tokens = aigen_metrics::tokenize::tokenize_call(&texts);
+    let rows: Vec<Row> = pairs
+        .iter()
+        .zip(&tokens)
+        .map(|((id, _), t)| {
+            let i = index[id.as_str()];
+            Row {
+                input: &data.inputs[i],
+                cues: &data.cues[i],
+                text: t,
+            }
+        })
+        .collect();
+    let (scores, cut) = critic.score(&rows, a.batch_size)?;
+    let mut out = Vec::new();
+    for ((id, text), s) in pairs.iter().zip(&scores) {
+        let line = serde_json::json!({"id": id, "instruction": text, "score": s});
+        writeln!(out, "{line}")?;
+    }
+    aigen_data::json::write_atomic(&a.out, &out)?;
+    let cut_note = if cut > 0 {
+        format!(
+            "; {cut} cut to critic.max_instruction_tokens = {}",
+            critic.max_tokens
+        )
+    } else {
+        String::new()
+    };
+    println!(
+        "scored {} instructions of {} items into {}{cut_note}",
+        scores.len(),
+        index.len(),
+        a.out.display()
+    );
+    Ok(Outcome::Ok)
+}

@@ -1,0 +1,259 @@
+//! `aigen critic train / eval / score` end to end on the demo world, and what they refuse.
+#![cfg(feature = "model")]
+
+mod common;
+use common::{aigen, text};
+use std::path::Path;
+
+fn demo(dir: &Path) {
+    let o = aigen(&["demo", "--out", dir.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+}
+
+#[test]
+fn critic_trains_evaluates_and_scores_on_the_demo_world() {
+    let dir = tempfile::tempdir().unwrap();
+    demo(dir.path());
+    let root = dir.path().to_str().unwrap().to_owned();
+    let run = dir.path().join("run");
+    let o = aigen(&[
+        "critic",
+        "train",
+        "--preset",
+        "demo",
+        "--steps",
+        "40",
+        "--match-cues",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stdout).contains("best mean ROC-AUC"),
+        "{}",
+        text(&o.stdout)
+    );
+    let model = run.join("best");
+    let split = format!("{root}/REVERIE/REVERIE_val_seen.json");
+
+    // eval: the critic's AUC per kind beside the rules; without a model, the rules alone.
+    let report = dir.path().join("report.json");
+    let o = aigen(&[
+        "critic",
+        "eval",
+        "--model",
+        model.to_str().unwrap(),
+        "--split",
+        &split,
+        "--data-root",
+        &root,
+        "--out",
+        report.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let kinds = r["kinds"].as_object().unwrap();
+    for kind in ["other_scan", "same_scan", "goal_swap"] {
+        let k = &kinds[kind];
+        let auc = k["auc"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&auc), "{kind}: {k}");
+        assert!(k["auc_rule_shown_share"].is_f64(), "{kind}: {k}");
+    }
+    // The rule "names the goal" sees every goal swap (the swap removes the goal's name).
+    assert_eq!(kinds["goal_swap"]["auc_rule_names_goal"], 1.0);
+    // Generated instructions are a kind of their own.
+    let items_json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&split).unwrap()).unwrap();
+    let first = items_json[0]["id"].as_str().unwrap().to_owned();
+    let generated = dir.path().join("generated.jsonl");
+    std::fs::write(
+        &generated,
+        format!(
+            "{}\n",
+            serde_json::json!({"id": first, "instruction": "walk to the kitchen"})
+        ),
+    )
+    .unwrap();
+    let o = aigen(&[
+        "critic",
+        "eval",
+        "--split",
+        &split,
+        "--data-root",
+        &root,
+        "--generated",
+        generated.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let with_generated: serde_json::Value = serde_json::from_str(&text(&o.stdout)).unwrap();
+    assert_eq!(with_generated["kinds"]["generated"]["negatives"], 1);
+    let o = aigen(&["critic", "eval", "--split", &split, "--data-root", &root]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let rules: serde_json::Value = serde_json::from_str(&text(&o.stdout)).unwrap();
+    assert!(rules["kinds"]["other_scan"].get("auc").is_none());
+    assert_eq!(
+        rules["kinds"]["other_scan"]["auc_rule_shown_share"],
+        kinds["other_scan"]["auc_rule_shown_share"]
+    );
+
+    // score: one line per instruction, in the file's order, several per id.
+    let items: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&split).unwrap()).unwrap();
+    let items = items.as_array().unwrap();
+    let (a, b) = (
+        items[0]["id"].as_str().unwrap(),
+        items[1]["id"].as_str().unwrap(),
+    );
+    let real = items[0]["instructions"][0].as_str().unwrap();
+    let instructions = dir.path().join("instr.json");
+    let records = serde_json::json!([
+        {"id": a, "instruction": real},
+        {"id": a, "instruction": "turn left and walk into the garage"},
+        {"id": b, "instruction": real},
+    ]);
+    std::fs::write(&instructions, records.to_string()).unwrap();
+    let scores = dir.path().join("scores.jsonl");
+    let score = |instr: &Path| {
+        aigen(&[
+            "critic",
+            "score",
+            "--model",
+            model.to_str().unwrap(),
+            "--input",
+            &split,
+            "--instructions",
+            instr.to_str().unwrap(),
+            "--out",
+            scores.to_str().unwrap(),
+            "--data-root",
+            &root,
+        ])
+    };
+    let o = score(&instructions);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&scores)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 3);
+    assert_eq!(lines[0]["id"], a);
+    assert_eq!(lines[2]["id"], b);
+    assert_eq!(
+        lines[1]["instruction"],
+        "turn left and walk into the garage"
+    );
+    for l in &lines {
+        let s = l["score"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&s), "{l}");
+    }
+    // The same text scored against two trajectories gets two scores.
+    assert_ne!(lines[0]["score"], lines[2]["score"]);
+
+    // Bad instruction files name the file, the record and the field.
+    for (body, want) in [
+        (
+            r#"[{"id": "nope", "instruction": "x"}]"#,
+            "`nope` is no item",
+        ),
+        (&format!(r#"[{{"id": "{a}"}}]"#) as &str, "instruction"),
+        (
+            &format!(r#"[{{"id": "{a}", "instruction": 3}}]"#),
+            "expected a string",
+        ),
+        (r#""hello""#, "expected a list"),
+    ] {
+        let f = dir.path().join("bad.json");
+        std::fs::write(&f, body).unwrap();
+        let o = score(&f);
+        assert!(!o.status.success(), "{body}");
+        let e = text(&o.stderr);
+        assert!(e.contains("bad.json") && e.contains(want), "{body}: {e}");
+    }
+    // A speaker directory is not a critic.
+    let o = aigen(&[
+        "critic",
+        "eval",
+        "--model",
+        dir.path().to_str().unwrap(),
+        "--split",
+        &split,
+        "--data-root",
+        &root,
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        text(&o.stderr).contains("not a critic directory"),
+        "{}",
+        text(&o.stderr)
+    );
+
+    // generate --critic: an MLE-only speaker (no discriminator) scores and reranks with the
+    // critic, and its scores are the ones `critic score` gives the same lines.
+    let speaker_run = dir.path().join("speaker");
+    let o = aigen(&[
+        "train",
+        "--preset",
+        "demo",
+        "--out",
+        speaker_run.to_str().unwrap(),
+        "--mle-steps",
+        "10",
+        "--no-adversarial",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let speaker = speaker_run.join("best");
+    let generated = dir.path().join("gen.jsonl");
+    let generate = |extra: &[&str]| {
+        let mut a = vec![
+            "generate",
+            "--model",
+            speaker.to_str().unwrap(),
+            "--input",
+            &split,
+            "--data-root",
+            &root,
+            "--out",
+            generated.to_str().unwrap(),
+        ];
+        a.extend_from_slice(extra);
+        aigen(&a)
+    };
+    let o = generate(&["--score"]);
+    assert!(!o.status.success());
+    assert!(
+        text(&o.stderr).contains("no discriminator"),
+        "{}",
+        text(&o.stderr)
+    );
+    let o = generate(&["--critic", model.to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(
+        text(&o.stderr).contains("--critic scores"),
+        "{}",
+        text(&o.stderr)
+    );
+    let _ = std::fs::remove_dir_all(dir.path().join("gen.jsonl.shards"));
+    let o = generate(&["--score", "--critic", model.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let prov = std::fs::read_to_string(dir.path().join("gen.jsonl.provenance.json")).unwrap();
+    assert!(prov.contains("\"critic\""), "{prov}");
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&generated)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let o = score(&generated);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let rescored: Vec<serde_json::Value> = std::fs::read_to_string(&scores)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), rescored.len());
+    for (g, r) in lines.iter().zip(&rescored) {
+        let (a, b) = (g["score"].as_f64().unwrap(), r["score"].as_f64().unwrap());
+        assert!((a - b).abs() < 1e-5, "{g} vs {r}");
+    }
+}
