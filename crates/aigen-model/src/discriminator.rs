@@ -337,6 +337,13 @@ impl Discriminator {
     /// the encoder's sizes (a config mismatch names the field); its word embeddings are over a
     /// different vocabulary and are skipped, as are poolers and heads.
     pub fn init_from_bert(&mut self, dir: &Path) -> Result<LoadReport> {
+        self.init_from_bert_with(dir, false)
+    }
+
+    /// [`Self::init_from_bert`], also loading the word embeddings when `words` (the caller has
+    /// checked that this discriminator reads the checkpoint's own tokenizer; the vocabulary
+    /// sizes must then agree).
+    pub fn init_from_bert_with(&mut self, dir: &Path, words: bool) -> Result<LoadReport> {
         let theirs: BertConfig = read_json(&dir.join("config.json"))?;
         let ours = &self.config.bert;
         for (field, a, b) in [
@@ -388,15 +395,26 @@ impl Discriminator {
                 ),
             ));
         }
+        if words && ours.vocab_size != theirs.vocab_size {
+            return Err(ModelError::config(
+                "vocab_size",
+                format!(
+                    "{}: checkpoint has {}, discriminator has {}",
+                    dir.display(),
+                    theirs.vocab_size,
+                    ours.vocab_size
+                ),
+            ));
+        }
         let word = "bert.embeddings.word_embeddings.weight";
         weights::load(
             &self.vs,
             &dir.join("model.safetensors"),
             |k| match bert::hf_key_use(k, "bert.") {
-                KeyUse::Var(n) if n == word => KeyUse::Unused,
+                KeyUse::Var(n) if n == word && !words => KeyUse::Unused,
                 other => other,
             },
-            |name| !name.starts_with("bert.") || name == word,
+            |name| !name.starts_with("bert.") || (name == word && !words),
         )
     }
 }
@@ -430,6 +448,53 @@ pub fn cue_sets(rows: &[(Vec<i64>, Vec<i64>)], vocab: i64, device: Device) -> Re
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// From a BERT checkpoint: the word embeddings are loaded only when asked (the critic reads
+    /// the checkpoint's own tokenizer), and then the vocabulary sizes must agree.
+    #[test]
+    fn bert_start_loads_word_embeddings_only_when_asked() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/bert_tiny");
+        let bert: BertConfig = read_json(&dir.join("config.json")).unwrap();
+        let config = |vocab: i64| DiscriminatorConfig {
+            bert: BertConfig {
+                vocab_size: vocab,
+                ..bert.clone()
+            },
+            prefix: PrefixConfig {
+                visual_width: 1,
+                use_visual: false,
+                use_objects: true,
+                use_geometry: true,
+            },
+            bos_token_id: 0,
+            pooling: Pooling::All,
+            minibatch_features: 0,
+            match_cues: true,
+        };
+        let theirs = weights::read_all(&dir.join("model.safetensors"), Device::Cpu).unwrap();
+        let want = &theirs["embeddings.word_embeddings.weight"];
+        for words in [false, true] {
+            let mut d = Discriminator::new(&config(bert.vocab_size), Device::Cpu).unwrap();
+            d.init_from_bert_with(&dir, words).unwrap();
+            let got = &d.bert.word_embeddings;
+            assert_eq!(got.equal(want), words, "words = {words}");
+            // The layers come from the checkpoint either way.
+            let q = &theirs["encoder.layer.0.attention.self.query.weight"];
+            let ours = weights::named_vars(&d.vs)
+                .into_iter()
+                .find(|(n, _)| n == "bert.encoder.layer.0.attention.self.query.weight")
+                .unwrap()
+                .1;
+            assert!(ours.equal(q));
+        }
+        let mut other = Discriminator::new(&config(50), Device::Cpu).unwrap();
+        let e = other
+            .init_from_bert_with(&dir, true)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("vocab_size"), "{e}");
+        assert!(other.init_from_bert_with(&dir, false).is_ok());
+    }
 
     /// A cue reaches only the marked tokens; a soft token gets its probability mass on the
     /// set, equal to the hard cue for a one-hot row.

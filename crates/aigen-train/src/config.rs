@@ -237,6 +237,9 @@ pub enum TokenizerConfig {
         vocab_size: usize,
         min_frequency: u64,
     },
+    /// A Hugging Face `tokenizer.json` as it is (e.g. MiniLM's WordPiece: a critic with
+    /// `discriminator.init_from` that directory then starts from its word embeddings too).
+    Pretrained { path: PathBuf },
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

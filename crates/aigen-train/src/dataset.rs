@@ -359,6 +359,7 @@ pub fn build_tokenizer(
                 &dir.join("merges.txt"),
             )?)
         }
+        TokenizerConfig::Pretrained { path } => Ok(TextTokenizer::from_json(path)?),
         TokenizerConfig::Bpe {
             vocab_size,
             min_frequency,

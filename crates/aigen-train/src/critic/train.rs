@@ -161,10 +161,12 @@ impl CriticTrainer {
             config.seed,
         );
         let vocab_size = tokenizer.vocab_size() as i64;
-        let bos = tokenizer
-            .token_id(aigen_model::tokenize::GPT2_END_OF_TEXT)
+        // The separator between prompt and text: GPT-2's end of text, or BERT's [SEP].
+        let bos = [aigen_model::tokenize::GPT2_END_OF_TEXT, "[SEP]"]
+            .into_iter()
+            .find_map(|t| tokenizer.token_id(t))
             .ok_or_else(|| {
-                TrainError::Dataset("the tokenizer has no <|endoftext|> token".into())
+                TrainError::Dataset("the tokenizer has neither <|endoftext|> nor [SEP]".into())
             })?;
         let vw = sources.conditioning.visual_width() as i64;
         let rng_guard = aigen_model::torch_rng_lock();
@@ -172,7 +174,24 @@ impl CriticTrainer {
         let mut discriminator =
             Discriminator::new(&discriminator_config(&config, vocab_size, vw, bos)?, device)?;
         if let (Some(dir), None) = (&config.discriminator.init_from, &checkpoint) {
-            discriminator.init_from_bert(dir)?;
+            // Its word embeddings too when the critic reads that checkpoint's own tokenizer.
+            let words = match &config.tokenizer {
+                crate::config::TokenizerConfig::Pretrained { path } => {
+                    std::fs::read(path).ok() == std::fs::read(dir.join("tokenizer.json")).ok()
+                }
+                _ => false,
+            };
+            let report = discriminator.init_from_bert_with(dir, words)?;
+            tracing::info!(
+                "discriminator.init_from {}: {} tensors loaded{}",
+                dir.display(),
+                report.loaded,
+                if words {
+                    " (word embeddings included)"
+                } else {
+                    ""
+                }
+            );
         }
         drop(rng_guard);
         let c = &config.critic;
