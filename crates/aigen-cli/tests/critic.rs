@@ -204,6 +204,8 @@ fn critic_trains_evaluates_and_scores_on_the_demo_world() {
     ]);
     assert!(o.status.success(), "{}", text(&o.stderr));
     let speaker = speaker_run.join("best");
+    // As the shipped speakers are: no discriminator beside the generator.
+    std::fs::remove_dir_all(speaker.join("discriminator")).unwrap();
     let generated = dir.path().join("gen.jsonl");
     let generate = |extra: &[&str]| {
         let mut a = vec![
