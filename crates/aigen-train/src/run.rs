@@ -84,6 +84,20 @@ impl RunDir {
         }
     }
 
+    /// The run directory at `root` and its newest checkpoint, creating nothing: a directory
+    /// that holds checkpoints is refused unless the run is resumed (every trainer's first check).
+    pub fn open(root: &Path, resume: bool) -> Result<(RunDir, Option<PathBuf>)> {
+        let run = RunDir::at(root);
+        let checkpoint = run.latest_checkpoint()?;
+        if checkpoint.is_some() && !resume {
+            return Err(TrainError::Checkpoint {
+                path: root.to_owned(),
+                message: "the run directory already holds checkpoints: pass --resume, or use a new directory".into(),
+            });
+        }
+        Ok((run, checkpoint))
+    }
+
     /// Creates the directory (and `checkpoints/`), once everything that can be refused has been.
     pub fn create(self) -> Result<RunDir> {
         std::fs::create_dir_all(self.checkpoints()).map_err(TrainError::io(&self.root))?;

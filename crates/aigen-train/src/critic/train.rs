@@ -91,14 +91,7 @@ impl CriticTrainer {
             tch::set_num_threads(config.threads as i32);
         }
         let device = config.tch_device()?;
-        let run = RunDir::at(run_dir);
-        let checkpoint = run.latest_checkpoint()?;
-        if checkpoint.is_some() && !resume {
-            return Err(TrainError::Checkpoint {
-                path: run_dir.to_owned(),
-                message: "the run directory already holds checkpoints: pass --resume, or use a new directory".into(),
-            });
-        }
+        let (run, checkpoint) = RunDir::open(run_dir, resume)?;
         let config_toml = config.to_toml();
         let mut sources = load_sources(&config)?;
         let objects = sources.conditioning.objects.as_ref().ok_or_else(|| {

@@ -469,14 +469,7 @@ impl FollowerTrainer {
         }
         // Everything that can be refused is checked before the run directory is made (as the
         // speaker's trainer does), so a refused start leaves nothing behind.
-        let run = RunDir::at(run_dir);
-        let checkpoint = run.latest_checkpoint()?;
-        if checkpoint.is_some() && !resume {
-            return Err(TrainError::Checkpoint {
-                path: run_dir.to_owned(),
-                message: "the run directory already holds checkpoints: pass --resume, or use a new directory".into(),
-            });
-        }
+        let (run, checkpoint) = RunDir::open(run_dir, resume)?;
         let config_toml = config.to_toml();
         let tokenizer_path = run.root.join("tokenizer.json");
         let tokenizer = match &checkpoint {

@@ -280,14 +280,7 @@ impl Trainer {
         }
         let init = checkpoint::InitModel::open(&config)?;
         let (hf_start, hf_tokenizer) = checkpoint::HfStart::open(&config)?.unzip();
-        let run = RunDir::at(run_dir);
-        let checkpoint = run.latest_checkpoint()?;
-        if checkpoint.is_some() && !resume {
-            return Err(TrainError::Checkpoint {
-                path: run_dir.to_owned(),
-                message: "the run directory already holds checkpoints: pass --resume, or use a new directory".into(),
-            });
-        }
+        let (run, checkpoint) = RunDir::open(run_dir, resume)?;
         let config_toml = config.to_toml();
         let tokenizer_path = run.root.join("tokenizer.json");
         let tokenizer = match (&checkpoint, tokenizer_path.exists(), &init) {
