@@ -8,12 +8,12 @@ use crate::conditioning::{Conditioning, PrefixOptions, Setting, TrajectoryRef};
 use crate::error::{InferError, Result};
 use crate::model::{read_prefix_options, TRAIN_CONFIG};
 use aigen_data::objects::display_name;
-use aigen_model::batch::{PrefixBatch, TrajectoryInput};
+use aigen_model::batch::{PrefixBatch, TextBatch, TrajectoryInput};
 use aigen_model::discriminator::{cue_sets, Discriminator, Instruction};
 use aigen_model::model_dir;
 use aigen_model::tokenize::TextTokenizer;
 use std::path::Path;
-use tch::{Device, Kind, Tensor};
+use tch::{Device, Tensor};
 
 /// A trajectory's critic prompt and cue sets, built with `conditioning`'s options (the caller
 /// sets the critic's): the goal channel holds the target's name where the prompt puts it
@@ -183,14 +183,12 @@ impl Critic {
         Ok(())
     }
 
-    /// An instruction's ids with EOS, cut to `critic.max_instruction_tokens` (the second value
-    /// says whether it was cut).
+    /// An instruction's ids (EOS not included), cut to leave room for EOS within
+    /// `critic.max_instruction_tokens` (the second value says whether it was cut).
     pub fn encode(&self, text: &str) -> Result<(Vec<i64>, bool)> {
-        let max = self.max_tokens;
         let mut ids = self.tokenizer.encode(text)?;
-        let cut = ids.len() + 1 > max;
-        ids.truncate(max - 1);
-        ids.push(self.discriminator.config.bos_token_id);
+        let cut = ids.len() + 1 > self.max_tokens;
+        ids.truncate(self.max_tokens - 1);
         Ok((ids, cut))
     }
 
@@ -207,21 +205,14 @@ impl Critic {
             cut += usize::from(was_cut);
             encoded.push(ids);
         }
-        let t = encoded.iter().map(Vec::len).max().unwrap_or(1);
-        let (mut ids, mut mask) = (Vec::new(), Vec::new());
-        for x in &encoded {
-            ids.extend_from_slice(x);
-            mask.extend(std::iter::repeat_n(1i64, x.len()));
-            ids.extend(std::iter::repeat_n(d.config.bos_token_id, t - x.len()));
-            mask.extend(std::iter::repeat_n(0i64, t - x.len()));
-        }
-        let b = rows.len() as i64;
-        let ids = Tensor::from_slice(&ids)
-            .view([b, t as i64])
-            .to_device(self.device);
-        let mask = Tensor::from_slice(&mask)
-            .view([b, t as i64])
-            .to_device(self.device);
+        // EOS is the separator id, as in the speaker's scores.
+        let text = TextBatch::new(
+            &encoded,
+            d.config.bos_token_id,
+            vocab,
+            self.max_tokens,
+            self.device,
+        )?;
         let sets = if d.config.match_cues {
             let cues: Vec<CueSets> = rows.iter().map(|r| r.cues.clone()).collect();
             Some(cue_sets(&cues, vocab, self.device)?)
@@ -231,8 +222,8 @@ impl Critic {
         let j = d.judge_with_cues(
             &prefix,
             Instruction::Ids {
-                ids: &ids,
-                mask: &mask,
+                ids: &text.targets,
+                mask: &text.mask,
             },
             sets.as_ref(),
             train,
@@ -249,15 +240,7 @@ impl Critic {
         for chunk in rows.chunks(batch.max(1)) {
             let (logits, c) = self.logits(chunk, false)?;
             cut += c;
-            let p = Vec::<f64>::try_from(
-                logits
-                    .sigmoid()
-                    .to_kind(Kind::Double)
-                    .to_device(Device::Cpu)
-                    .view([-1]),
-            )
-            .map_err(|e| InferError::Input(format!("critic scores: {e}")))?;
-            out.extend(p);
+            out.extend(crate::model::probabilities(&logits.sigmoid(), "critic")?);
         }
         Ok((out, cut))
     }

@@ -16,7 +16,7 @@ use crate::seed::mix;
 use aigen_data::digest::sha256_file;
 use aigen_data::export::GeneratedInstruction;
 use aigen_data::sample::Trajectory;
-use aigen_model::batch::{PrefixBatch, TrajectoryInput};
+use aigen_model::batch::{PrefixBatch, TextBatch, TrajectoryInput};
 use aigen_model::continuous::{Item, Request, Schedule};
 use aigen_model::decode::{DecodeOptions, Decoded, Strategy};
 use aigen_model::device::InferDtype;
@@ -53,6 +53,16 @@ pub struct Model {
     pub critic_dir: Option<std::path::PathBuf>,
     device: Device,
     dtype: InferDtype,
+}
+
+/// A `(B)` tensor of probabilities as numbers; `what` names the scorer in errors.
+pub(crate) fn probabilities(p: &Tensor, what: &str) -> Result<Vec<f64>> {
+    Vec::<f64>::try_from(
+        p.to_kind(tch::Kind::Double)
+            .to_device(Device::Cpu)
+            .view([-1]),
+    )
+    .map_err(|e| InferError::Input(format!("{what} scores: {e}")))
 }
 
 /// Who scores candidates: the speaker's discriminator on its own prompts, or the attached
@@ -402,38 +412,16 @@ impl Model {
         let vocab = self.generator.config.gpt2.vocab_size;
         let eos = self.generator.config.eos_token_id;
         let prefix = PrefixBatch::new(inputs, &d.config.prefix, vocab)?.to_device(self.device);
-        let t = tokens.iter().map(|x| x.len() + 1).max().unwrap_or(1);
-        let (mut ids, mut mask) = (Vec::new(), Vec::new());
-        for x in tokens {
-            ids.extend_from_slice(x);
-            ids.push(eos);
-            mask.extend(std::iter::repeat_n(1i64, x.len() + 1));
-            for _ in x.len() + 1..t {
-                ids.push(eos);
-                mask.push(0);
-            }
-        }
-        let b = tokens.len() as i64;
-        let ids = Tensor::from_slice(&ids)
-            .view([b, t as i64])
-            .to_device(self.device);
-        let mask = Tensor::from_slice(&mask)
-            .view([b, t as i64])
-            .to_device(self.device);
+        let text = TextBatch::new(tokens, eos, vocab, usize::MAX, self.device)?;
         let p = d.probability(
             &prefix,
             Instruction::Ids {
-                ids: &ids,
-                mask: &mask,
+                ids: &text.targets,
+                mask: &text.mask,
             },
             false,
         )?;
-        let scores = Vec::<f64>::try_from(
-            p.to_kind(tch::Kind::Double)
-                .to_device(Device::Cpu)
-                .view([-1]),
-        )
-        .map_err(|e| InferError::Input(format!("discriminator scores: {e}")))?;
+        let scores = probabilities(&p, "discriminator")?;
         if scores.len() != tokens.len() {
             return Err(InferError::Input(format!(
                 "the discriminator gave {} scores for {} instructions",

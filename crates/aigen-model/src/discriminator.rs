@@ -226,19 +226,8 @@ impl Discriminator {
     ) -> Result<Judgement> {
         let wte = &self.bert.word_embeddings;
         let v = self.config.bert.vocab_size;
-        let (mut te, tmask, cues) = match instruction {
-            Instruction::Ids { ids, mask } => {
-                let cues = cue_sets.map(|sets| {
-                    let (b, t) = (ids.size()[0], ids.size()[1]);
-                    sets.gather(
-                        2,
-                        &ids.unsqueeze(1).expand([b, MATCH_CUES, t], false),
-                        false,
-                    )
-                    .transpose(1, 2)
-                });
-                (self.prefix.embed_text(ids, wte), mask, cues)
-            }
+        let (mut te, tmask) = match &instruction {
+            Instruction::Ids { ids, mask } => (self.prefix.embed_text(ids, wte), *mask),
             Instruction::Soft { probs, mask } => {
                 if probs.size().len() != 3 || probs.size()[2] != v {
                     return Err(ModelError::input(
@@ -246,11 +235,10 @@ impl Discriminator {
                         format!("soft tokens {:?} are not (B, T, V={v})", probs.size()),
                     ));
                 }
-                let cues =
-                    cue_sets.map(|sets| probs.to_kind(sets.kind()).matmul(&sets.transpose(1, 2)));
-                (self.prefix.embed_soft_text(probs, wte), mask, cues)
+                (self.prefix.embed_soft_text(probs, wte), *mask)
             }
         };
+        let cues = cue_sets.map(|sets| token_cues(sets, &instruction));
         match (&self.cues, cues) {
             (Some(w), Some(c)) => {
                 let b = te.size()[0];
@@ -419,6 +407,23 @@ impl Discriminator {
     }
 }
 
+/// Each instruction token's cues `(B, T, MATCH_CUES)` from the rows' cue sets: a token id's
+/// membership, or a soft token's probability mass on each set.
+fn token_cues(sets: &Tensor, instruction: &Instruction) -> Tensor {
+    match instruction {
+        Instruction::Ids { ids, .. } => {
+            let (b, t) = (ids.size()[0], ids.size()[1]);
+            sets.gather(
+                2,
+                &ids.unsqueeze(1).expand([b, MATCH_CUES, t], false),
+                false,
+            )
+            .transpose(1, 2)
+        }
+        Instruction::Soft { probs, .. } => probs.to_kind(sets.kind()).matmul(&sets.transpose(1, 2)),
+    }
+}
+
 /// The cue sets of a batch: row `i` marks `rows[i].0` (object-name tokens) in channel 0 and
 /// `rows[i].1` (goal-name tokens) in channel 1; ids outside the vocabulary are an error.
 ///
@@ -502,24 +507,39 @@ mod tests {
     fn match_cues_mark_tokens_and_soft_tokens_alike() {
         let sets = cue_sets(&[(vec![2, 3], vec![3]), (vec![], vec![1])], 5, Device::Cpu).unwrap();
         let ids = Tensor::from_slice(&[3i64, 0, 2, 1, 1, 4]).view([2, 3]);
-        let hard = sets
-            .gather(
-                2,
-                &ids.unsqueeze(1).expand([2, MATCH_CUES, 3], false),
-                false,
-            )
-            .transpose(1, 2);
+        let mask = ids.ones_like();
+        let hard = token_cues(
+            &sets,
+            &Instruction::Ids {
+                ids: &ids,
+                mask: &mask,
+            },
+        );
         let want = Tensor::from_slice(&[
             1.0f32, 1.0, 0.0, 0.0, 1.0, 0.0, //
             0.0, 1.0, 0.0, 1.0, 0.0, 0.0,
         ])
         .view([2, 3, 2]);
         assert_eq!(hard, want);
-        let soft = ids
-            .one_hot(5)
-            .to_kind(Kind::Float)
-            .matmul(&sets.transpose(1, 2));
+        let one_hot = ids.one_hot(5).to_kind(Kind::Float);
+        let soft = token_cues(
+            &sets,
+            &Instruction::Soft {
+                probs: &one_hot,
+                mask: &mask,
+            },
+        );
         assert_eq!(soft, want);
+        // Half the mass on a goal-name token, half on an unmarked one: cues of one half.
+        let half = (one_hot.get(0).get(0) + one_hot.get(0).get(1)) / 2.0;
+        let mixed = token_cues(
+            &sets.narrow(0, 0, 1),
+            &Instruction::Soft {
+                probs: &half.view([1, 1, 5]),
+                mask: &mask,
+            },
+        );
+        assert_eq!(mixed, Tensor::from_slice(&[0.5f32, 0.5]).view([1, 1, 2]));
         assert!(cue_sets(&[(vec![5], vec![])], 5, Device::Cpu).is_err());
     }
 

@@ -130,8 +130,10 @@ impl CriticSettings {
             ("critic.weight_decay", self.weight_decay),
             ("critic.grad_clip", self.grad_clip),
         ] {
-            if !v.is_finite() || v < 0.0 || (key == "critic.lr" && v == 0.0) {
-                return bad(key, format!("{v} is not a finite value above 0"));
+            let positive = key == "critic.lr";
+            if !v.is_finite() || v < 0.0 || (positive && v == 0.0) {
+                let want = if positive { "above 0" } else { ">= 0" };
+                return bad(key, format!("{v} is not a finite value {want}"));
             }
         }
         if self.eval_every == 0 {

@@ -64,7 +64,6 @@ pub struct CriticTrainer {
     val: CriticData,
     vocab: Vocabulary,
     train_index: PoolIndex,
-    val_index: PoolIndex,
     val_set: EvalSet,
     weights: BTreeMap<NegativeKind, f64>,
     opt: Adam,
@@ -210,7 +209,6 @@ impl CriticTrainer {
             val,
             vocab,
             train_index,
-            val_index,
             val_set,
             weights,
             opt,
@@ -298,7 +296,15 @@ impl CriticTrainer {
         let half = c.batch_size / 2;
         let mut picks: Vec<(usize, String)> = Vec::with_capacity(c.batch_size);
         let mut negatives: Vec<(usize, String)> = Vec::with_capacity(half);
+        let mut draws = 0usize;
         while picks.len() < half {
+            draws += 1;
+            if draws > 1000 * half {
+                return Err(TrainError::Dataset(format!(
+                    "{}: no negative of the kinds critic.negatives weighs applies to its items (a single scan, no object mentions?)",
+                    self.train.file
+                )));
+            }
             let i = rng.gen_range(0..self.train.items.len());
             let k = rng.gen_range(0..self.train.items[i].instructions.len());
             let mut allowed: HashSet<NegativeKind> = self.weights.keys().copied().collect();
@@ -433,10 +439,5 @@ impl CriticTrainer {
     /// How many validation rows of each kind (for the CLI's summary).
     pub fn validation_rows(&self) -> usize {
         self.val_set.rows.len()
-    }
-
-    /// The validation split's index of generated instructions (whether it has any).
-    pub fn validation_has_generated(&self) -> bool {
-        self.val_index.has_generated()
     }
 }
