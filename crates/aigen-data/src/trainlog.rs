@@ -237,6 +237,19 @@ pub struct EvalRecord {
     pub val_bigrams: Option<usize>,
     /// The first three validation instructions, for reading progress in the log.
     pub samples: Vec<String>,
+    /// Adversarial stage: whether D separates, on the validation items, each item's first
+    /// human instruction from the generator's greedy one (ROC-AUC) and from another scan's
+    /// instruction, and its mean scores of the three.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub d_auc_generated: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub d_auc_mismatched: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub d_val_real: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub d_val_generated: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub d_val_mismatched: Option<f64>,
 }
 
 #[cfg(test)]

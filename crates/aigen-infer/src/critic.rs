@@ -23,6 +23,17 @@ pub fn prompt_and_cues(
     tokenizer: &TextTokenizer,
     t: &TrajectoryRef,
 ) -> Result<CriticPrompt> {
+    let (input, _, cues) = prompt_names_and_cues(conditioning, tokenizer, t)?;
+    Ok((input, cues))
+}
+
+/// [`prompt_and_cues`] with the prompt's object names (prompt order), for a trainer that
+/// rewrites them.
+pub fn prompt_names_and_cues(
+    conditioning: &mut Conditioning,
+    tokenizer: &TextTokenizer,
+    t: &TrajectoryRef,
+) -> Result<(TrajectoryInput, Vec<String>, CueSets)> {
     let (input, names) = conditioning.input_and_names(t, tokenizer)?;
     let target = t.obj_name.clone().or_else(|| {
         let objects = conditioning.objects.as_ref()?;
@@ -32,7 +43,8 @@ pub fn prompt_and_cues(
     });
     let goal_first = conditioning.options.setting == Setting::KnownGoal
         && target.is_some_and(|n| names.first().is_some_and(|f| f.eq_ignore_ascii_case(&n)));
-    Ok((input, cue_tokens(tokenizer, &names, goal_first)?))
+    let cues = cue_tokens(tokenizer, &names, goal_first)?;
+    Ok((input, names, cues))
 }
 
 /// A prompt's match-cue token sets: (tokens of its object names, tokens of its goal's name).

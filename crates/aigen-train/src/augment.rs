@@ -169,6 +169,7 @@ mod tests {
             target: vec![],
             names: names.iter().map(|s| s.to_string()).collect(),
             text: text.into(),
+            cues: Default::default(),
         }
     }
 

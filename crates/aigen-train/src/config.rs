@@ -210,6 +210,29 @@ pub struct DataConfig {
     /// What model selection (early stopping, the best checkpoint) is judged on.
     #[serde(default)]
     pub selection: Selection,
+    /// The form of the instructions the speaker learns to write. Left out of a written
+    /// configuration while it is `as_written`.
+    #[serde(default, skip_serializing_if = "InstructionText::is_as_written")]
+    pub text: InstructionText,
+}
+
+/// How training instructions are given to the speaker.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InstructionText {
+    /// As the annotators wrote them (line breaks and outer spaces cleaned).
+    #[default]
+    AsWritten,
+    /// As coco-caption tokens (lower case, no punctuation): the form a critic reads, so a
+    /// speaker trained on it can face that critic as its discriminator
+    /// (`adversarial.critic`). Metrics tokenize this way anyway.
+    Coco,
+}
+
+impl InstructionText {
+    fn is_as_written(&self) -> bool {
+        *self == InstructionText::AsWritten
+    }
 }
 
 /// Where a model is chosen.
@@ -405,6 +428,12 @@ pub struct AdversarialConfig {
     /// relaxation (below 1 sharpens toward the greedy decoder that is evaluated).
     #[serde(default = "one")]
     pub rollout_temperature: f64,
+    /// Start the discriminator from this critic directory (`aigen critic train`'s `best/`):
+    /// its encoder, head and match cues, reading this run's prompts and tokens (same
+    /// tokenizer, same `[prefix]`, `data.text = "coco"`). Left out of a written configuration
+    /// while unset.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub critic: Option<PathBuf>,
 }
 
 /// The adversarial objective.
@@ -487,6 +516,7 @@ impl TrainConfig {
                 features: None,
                 val_limit: 0,
                 selection: Selection::Val,
+                text: InstructionText::AsWritten,
             },
             tokenizer: TokenizerConfig::Gpt2 { dir: None },
             generator: GeneratorSize {
@@ -565,6 +595,7 @@ impl TrainConfig {
                 samples_per_item: 1,
                 loss: AdversarialLoss::Standard,
                 rollout_temperature: 1.0,
+                critic: None,
             },
             critic: CriticSettings::default(),
             eval: EvalConfig {
@@ -889,6 +920,29 @@ impl TrainConfig {
                 "needs adversarial.enabled = true and adversarial.steps > 0",
             );
         }
+        if let Some(dir) = &a.critic {
+            if !(a.enabled && a.steps > 0) {
+                return bad(
+                    "adversarial.critic",
+                    "is the adversarial stage's discriminator: needs adversarial.enabled = true and adversarial.steps > 0",
+                );
+            }
+            if self.discriminator.init_from.is_some() {
+                return bad(
+                    "adversarial.critic",
+                    "conflicts with discriminator.init_from: the critic brings its own encoder",
+                );
+            }
+            if self.data.text != InstructionText::Coco {
+                return bad(
+                    "adversarial.critic",
+                    &format!(
+                        "{} reads coco-caption tokens: the speaker facing it must write them (data.text = \"coco\")",
+                        dir.display()
+                    ),
+                );
+            }
+        }
         if self.mle.steps == 0 && a.init_from.is_none() {
             return bad(
                 "mle.steps",
@@ -1105,6 +1159,8 @@ mod tests {
             ),
             ("adversarial", "loss = \"wasserstein\"", "adversarial.loss"),
             ("adversarial", "init_from = \"m\"", "adversarial.init_from"),
+            ("adversarial", "critic = \"c\"", "adversarial.critic"),
+            ("data", "text = \"lower\"", "data.text"),
             (
                 "discriminator",
                 "minibatch_features = -2",

@@ -4,7 +4,7 @@
 //! The same [`Conditioning`] turns any trajectory (an annotated episode, a sampled path) into a
 //! [`TrajectoryInput`], so training and `aigen generate` see identical prompts.
 
-use crate::config::{DatasetKind, Selection, TokenizerConfig, TrainConfig};
+use crate::config::{DatasetKind, InstructionText, Selection, TokenizerConfig, TrainConfig};
 use crate::error::{Result, TrainError};
 use aigen_data::annotations::{episodes_from_value, load_episodes, Episode};
 use aigen_data::demo::{DemoConfig, DemoWorld};
@@ -14,6 +14,7 @@ pub use aigen_data::prompt::{PromptExplanation, StepExplanation};
 use aigen_data::selection;
 use aigen_data::GraphSet;
 pub use aigen_infer::conditioning::{Conditioning, TrajectoryRef};
+use aigen_infer::critic::{prompt_names_and_cues, CueSets};
 use aigen_metrics::protocol::clean_line_breaks;
 use aigen_model::batch::TrajectoryInput;
 use aigen_model::tokenize::TextTokenizer;
@@ -30,14 +31,19 @@ pub struct Example {
     /// `target` encode: what object substitution and dropout rewrite.
     pub names: Vec<String>,
     pub text: String,
+    /// The prompt's match-cue token sets (what a discriminator with `match_cues` reads beside
+    /// the instruction), of the names as loaded: stages that rewrite names do not read them.
+    pub cues: CueSets,
 }
 
 /// One validation item: a trajectory and all its reference instructions.
 #[derive(Clone, Debug)]
 pub struct EvalItem {
     pub key: String,
+    pub scan: String,
     pub input: TrajectoryInput,
     pub references: Vec<String>,
+    pub cues: CueSets,
 }
 
 /// The loaded training and validation data.
@@ -172,12 +178,23 @@ pub fn load(
     tokenizer_override: Option<TextTokenizer>,
 ) -> Result<TrainingData> {
     let Sources {
-        train_eps,
+        mut train_eps,
         val_eps,
         mut conditioning,
         train_file,
         val_file,
     } = load_sources(config)?;
+    if config.data.text == InstructionText::Coco {
+        // The references stay as written: the metrics tokenize them the same way.
+        for ep in &mut train_eps {
+            let cleaned: Vec<String> = ep
+                .instructions
+                .iter()
+                .map(|t| clean_instruction(t))
+                .collect();
+            ep.instructions = aigen_metrics::tokenize::tokenize_call(&cleaned);
+        }
+    }
     let train_sentences: Vec<String> = train_eps
         .iter()
         .flat_map(|e| e.instructions.iter().map(|t| clean_instruction(t)))
@@ -235,7 +252,8 @@ fn training_examples(
     let mut too_long = Vec::new();
     for ep in train_eps {
         let context = format!("{train_file} record {}", ep.item_id);
-        let (input, names) = conditioning.input_and_names(&episode_ref(ep, &context), tokenizer)?;
+        let (input, names, cues) =
+            prompt_names_and_cues(conditioning, tokenizer, &episode_ref(ep, &context))?;
         for (k, text) in ep.instructions.iter().enumerate() {
             let text = clean_instruction(text);
             let target = tokenizer.encode(&text)?;
@@ -249,6 +267,7 @@ fn training_examples(
                 target,
                 names: names.clone(),
                 text,
+                cues: cues.clone(),
             });
         }
     }
@@ -278,11 +297,14 @@ fn validation_items(
             )));
         }
         let context = format!("{val_file} record {}", ep.item_id);
-        let input = conditioning.input(&episode_ref(ep, &context), tokenizer)?;
+        let (input, _, cues) =
+            prompt_names_and_cues(conditioning, tokenizer, &episode_ref(ep, &context))?;
         val.push(EvalItem {
             key: ep.reference_key(ep.dataset.default_grouping()),
+            scan: ep.scan.0.clone(),
             input,
             references: ep.instructions.clone(),
+            cues,
         });
     }
     Ok(val)

@@ -7,6 +7,9 @@ use aigen_train::trainer::Silent;
 use aigen_train::{Limits, TrainConfig, TrainError};
 use std::path::Path;
 
+mod common;
+use common::log_without_timing;
+
 fn tiny(steps: u64, cues: bool) -> TrainConfig {
     let mut c = TrainConfig::preset("demo").unwrap();
     c.threads = 1;
@@ -32,16 +35,9 @@ fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
         }
     }
     // The log without its clock readings.
-    let log: String = std::fs::read_to_string(dir.join("log.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| {
-            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
-            let m = v.as_object_mut().unwrap();
-            m.remove("steps_per_s");
-            m.remove("seconds");
-            format!("{v}\n")
-        })
+    let log: String = log_without_timing(dir)
+        .iter()
+        .map(|v| format!("{v}\n"))
         .collect();
     out.push(("log.jsonl".into(), log.into_bytes()));
     out.sort();

@@ -8,6 +8,9 @@ use aigen_train::follower::{FollowerTrainer, SilentFollower};
 use aigen_train::TrainError;
 use std::path::Path;
 
+mod common;
+use common::log_without_timing;
+
 fn demo(extra: &str) -> FollowerTrainConfig {
     FollowerTrainConfig::from_toml_str(
         Path::new("demo.toml"),
@@ -98,20 +101,7 @@ fn follower_resume_is_bit_exact() {
         .run(&mut SilentFollower, None)
         .unwrap();
     // Every logged number but the timings is equal, and so are the final weights.
-    let strip = |dir: &Path| -> Vec<serde_json::Value> {
-        std::fs::read_to_string(dir.join("log.jsonl"))
-            .unwrap()
-            .lines()
-            .map(|l| {
-                let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
-                let m = v.as_object_mut().unwrap();
-                m.remove("steps_per_s");
-                m.remove("seconds");
-                v
-            })
-            .collect()
-    };
-    let (la, lb) = (strip(a.path()), strip(b.path()));
+    let (la, lb) = (log_without_timing(a.path()), log_without_timing(b.path()));
     assert_eq!(la.len(), lb.len());
     for (x, y) in la.iter().zip(&lb) {
         assert_eq!(x, y);
@@ -186,7 +176,7 @@ fn follower_resume_is_bit_exact() {
         .run(&mut SilentFollower, None)
         .unwrap();
     assert_eq!(
-        strip(e.path()),
+        log_without_timing(e.path()),
         la,
         "the rerun's log is an uninterrupted run's"
     );

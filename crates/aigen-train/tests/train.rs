@@ -6,6 +6,9 @@ use aigen_train::trainer::{Event, Observer, Silent, Stage};
 use aigen_train::{Limits, TrainConfig, TrainError, Trainer};
 use std::path::Path;
 
+mod common;
+use common::{log_without_timing, read};
+
 fn tiny(mle: u64, adv: u64) -> TrainConfig {
     let mut c = TrainConfig::preset("demo").unwrap();
     c.threads = 1;
@@ -64,25 +67,6 @@ fn mle_learns_and_the_adversarial_stage_moves_d() {
             .join("discriminator/model.safetensors")
             .exists());
     }
-}
-
-fn read(p: &Path) -> Vec<u8> {
-    std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-}
-
-/// Log lines without the wall-clock fields.
-fn log_without_timing(dir: &Path) -> Vec<serde_json::Value> {
-    std::fs::read_to_string(dir.join("log.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| {
-            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
-            let m = v.as_object_mut().unwrap();
-            m.remove("steps_per_s");
-            m.remove("eval_seconds");
-            v
-        })
-        .collect()
 }
 
 /// Every adversarial option away from its default, so the resume test covers them all.

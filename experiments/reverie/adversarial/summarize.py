@@ -26,7 +26,11 @@ def main(run):
     evals = [r for r in lines if r.get("event") == "eval" and r.get("stage") == "adversarial"]
     curve = [{"step": r["step"], "CIDEr": round(r["val_CIDEr"], 4),
               "length": round(r["val_mean_length"], 2), "unigrams": r.get("val_unigrams"),
-              "div2": round(r["val_div2"], 4)} for r in evals]
+              "div2": round(r["val_div2"], 4),
+              # D's separation on the validation items (logged since issue #29).
+              **{k: round(r[k], 4) for k in ("d_auc_generated", "d_auc_mismatched", "d_val_real",
+                                              "d_val_generated", "d_val_mismatched") if k in r}}
+             for r in evals]
     phases = {"first_50": steps[:50], "last_50": steps[-50:]}
     diag = {p: {k: mean(rows, k) for k in DIAG} for p, rows in phases.items()}
     timing = run / "train_time.json"

@@ -240,6 +240,15 @@ impl TextTokenizer {
     pub fn save(&self, path: &Path) -> Result<()> {
         self.inner.save(path, true).map_err(|e| tok_err(path, e))
     }
+
+    /// Whether both tokenize alike: the same vocabulary, merges, normalisation and specials
+    /// (their serialised forms are equal).
+    pub fn same_as(&self, other: &TextTokenizer) -> bool {
+        match (self.inner.to_string(false), other.inner.to_string(false)) {
+            (Ok(a), Ok(b)) => a == b,
+            _ => false,
+        }
+    }
 }
 
 fn path_str(p: &Path) -> Result<&str> {

@@ -11,8 +11,9 @@ use super::{seeding, Event, Limits, Observer, Stage, Trainer};
 use crate::config::AdversarialConfig;
 use crate::error::{Result, TrainError};
 use aigen_data::trainlog::{AdversarialStep, LogRecord, LENGTH_BUCKETS};
+use aigen_infer::critic::CueSets;
 use aigen_model::batch::{PrefixTensors, TextBatch, TrajectoryInput};
-use aigen_model::discriminator::Instruction;
+use aigen_model::discriminator::{cue_sets, Instruction, Judgement};
 use aigen_model::gumbel::GumbelSoftmax;
 use rand_chacha::ChaCha8Rng;
 use std::time::Instant;
@@ -33,12 +34,20 @@ struct AdvBatch {
     /// holds no other trajectory).
     mismatched: Option<(TextBatch, Tensor)>,
     real_lengths: Vec<usize>,
+    /// `(B, 2, V)` match-cue sets of the reals' trajectories (and `(B k, 2, V)` of the
+    /// rollouts' when `samples_per_item > 1`), for a discriminator with `match_cues`.
+    cues: Option<Tensor>,
+    cues_repeated: Option<Tensor>,
 }
 
 impl AdvBatch {
     /// The prefix of the fakes: one row per rollout.
     fn fakes(&self) -> &PrefixTensors {
         self.repeated.as_ref().unwrap_or(&self.prefix)
+    }
+
+    fn fake_cues(&self) -> Option<&Tensor> {
+        self.cues_repeated.as_ref().or(self.cues.as_ref())
     }
 }
 
@@ -169,6 +178,23 @@ impl Trainer {
                 Some(self.prefix(&inputs_k, &config)?)
             }
         };
+        let (cues, cues_repeated) = if self.discriminator.config.match_cues {
+            let v = self.generator.config.gpt2.vocab_size;
+            let rows: Vec<CueSets> = ex.iter().map(|e| e.cues.clone()).collect();
+            let k = cfg.samples_per_item;
+            let repeated = (k > 1)
+                .then(|| {
+                    let rows_k: Vec<CueSets> = rows
+                        .iter()
+                        .flat_map(|r| std::iter::repeat_n(r.clone(), k))
+                        .collect();
+                    cue_sets(&rows_k, v, self.device)
+                })
+                .transpose()?;
+            (Some(cue_sets(&rows, v, self.device)?), repeated)
+        } else {
+            (None, None)
+        };
         let targets: Vec<Vec<i64>> = ex.iter().map(|e| e.target.clone()).collect();
         let real = self.text_batch(&targets)?;
         let real_lengths: Vec<usize> = real.lengths.iter().map(|&l| l as usize).collect();
@@ -206,7 +232,23 @@ impl Trainer {
             real_weight: Tensor::from_slice(&real_weight).to_device(self.device),
             mismatched,
             real_lengths,
+            cues,
+            cues_repeated,
         })
+    }
+
+    /// D's judgement of `instruction` against `prefix`, with the rows' cue sets when D reads
+    /// match cues.
+    fn judge(
+        &self,
+        prefix: &PrefixTensors,
+        instruction: Instruction,
+        cues: Option<&Tensor>,
+        train: bool,
+    ) -> Result<Judgement> {
+        Ok(self
+            .discriminator
+            .judge_with_cues(prefix, instruction, cues, train)?)
     }
 
     fn rollout_options(
@@ -262,12 +304,16 @@ impl Trainer {
                 ids: &batch.real.targets,
                 mask: &batch.real.mask,
             };
-            let z_real = self.discriminator.logits(&batch.prefix, real_ids, true)?;
+            let z_real = self
+                .judge(&batch.prefix, real_ids, batch.cues.as_ref(), true)?
+                .logits;
             let soft = Instruction::Soft {
                 probs: &fake.tokens.detach(),
                 mask: &fake.mask,
             };
-            let z_fake = self.discriminator.logits(batch.fakes(), soft, true)?;
+            let z_fake = self
+                .judge(batch.fakes(), soft, batch.fake_cues(), true)?
+                .logits;
             let mut loss = discriminator_loss(
                 cfg.loss,
                 &z_real,
@@ -282,7 +328,9 @@ impl Trainer {
                     ids: &text.targets,
                     mask: &text.mask,
                 };
-                let z = self.discriminator.logits(&batch.prefix, ids, true)?;
+                let z = self
+                    .judge(&batch.prefix, ids, batch.cues.as_ref(), true)?
+                    .logits;
                 loss += weighted_mean(&bce(&z, 0.0), w) * cfg.mismatched_negatives;
                 z_mism = Some(z);
             }
@@ -326,30 +374,33 @@ impl Trainer {
         record: &mut AdversarialStep,
     ) -> Result<()> {
         let _guard = tch::no_grad_guard();
-        let d = &self.discriminator;
-        let soft = d
-            .logits(
+        let soft = self
+            .judge(
                 batch.fakes(),
                 Instruction::Soft {
                     probs: &fake.tokens,
                     mask: &fake.mask,
                 },
+                batch.fake_cues(),
                 false,
             )?
+            .logits
             .sigmoid();
         // Straight-through fakes are fed as their one-hot rows (to rounding): the hard-id pass
         // would repeat the soft one.
         let hard = if cfg.straight_through {
             soft.shallow_clone()
         } else {
-            d.logits(
+            self.judge(
                 batch.fakes(),
                 Instruction::Ids {
                     ids: &fake.hard,
                     mask: &fake.mask,
                 },
+                batch.fake_cues(),
                 false,
             )?
+            .logits
             .sigmoid()
         };
         record.d_fake_soft = mean_of(&soft);
@@ -425,22 +476,24 @@ impl Trainer {
             rng,
         )?;
         let w_fake = self.fake_weight(cfg, &fake);
-        let judged = self.discriminator.judge(
+        let judged = self.judge(
             batch.fakes(),
             Instruction::Soft {
                 probs: &fake.tokens,
                 mask: &fake.mask,
             },
+            batch.fake_cues(),
             false,
         )?;
         let real = {
             let _guard = tch::no_grad_guard();
-            self.discriminator.judge(
+            self.judge(
                 &batch.prefix,
                 Instruction::Ids {
                     ids: &batch.real.targets,
                     mask: &batch.real.mask,
                 },
+                batch.cues.as_ref(),
                 false,
             )?
         };

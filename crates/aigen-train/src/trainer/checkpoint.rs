@@ -89,6 +89,7 @@ impl InitModel {
         // Sizes are compared with the generator's own config in `start_from`.
         let differences = [
             section_difference("data.dataset", &theirs.data.dataset, &config.data.dataset),
+            section_difference("data.text", &theirs.data.text, &config.data.text),
             section_difference("prefix", &theirs.prefix, &config.prefix),
             section_difference("tokenizer", &theirs.tokenizer, &config.tokenizer),
         ];

@@ -207,6 +207,46 @@ pub(crate) fn discriminator_config(
     })
 }
 
+/// `adversarial.critic` must read what this run's generator writes and is prompted with: the
+/// same tokenizer, prompt options and prefix layout, EOS as its separator.
+fn check_critic(
+    config: &TrainConfig,
+    critic: &aigen_infer::critic::Critic,
+    tokenizer: &TextTokenizer,
+    generator: &GeneratorConfig,
+    eos: i64,
+) -> Result<()> {
+    let dir = config
+        .adversarial
+        .critic
+        .as_deref()
+        .unwrap_or(Path::new(""));
+    let bad = |message: String| TrainError::Config {
+        path: "<configuration>".into(),
+        key: "adversarial.critic".into(),
+        message: format!("{}: {message}", dir.display()),
+    };
+    if !critic.tokenizer.same_as(tokenizer) {
+        return Err(bad(
+            "its tokenizer.json is not this run's tokenizer (train the speaker with tokenizer.kind = \"pretrained\" on it)".into(),
+        ));
+    }
+    if critic.prefix != config.prefix {
+        return Err(bad(format!(
+            "it was trained on other prompts ([prefix] {:?}, this run's {:?})",
+            critic.prefix, config.prefix
+        )));
+    }
+    let d = &critic.discriminator.config;
+    if d.prefix != generator.prefix || d.bos_token_id != eos {
+        return Err(bad(format!(
+            "its prefix layout {:?} / separator {} differ from the generator's {:?} / EOS {eos}",
+            d.prefix, d.bos_token_id, generator.prefix
+        )));
+    }
+    Ok(())
+}
+
 /// Every training example (prompt + instruction + EOS) and every validation prompt (+
 /// `eval.max_new_tokens`) must fit the generator's positions: found here, before the run
 /// directory exists, instead of at the first batch or evaluation that holds a long one.
@@ -269,15 +309,10 @@ impl Trainer {
         // Everything that can be refused is checked before the run directory is made, so a
         // refused start leaves nothing behind that looks like a run.
         let device = config.tch_device()?;
-        if config.discriminator.match_cues && config.adversarial.enabled {
-            return Err(TrainError::Config {
-                path: "<configuration>".into(),
-                key: "discriminator.match_cues".into(),
-                message:
-                    "is for `aigen critic train`: the adversarial stage does not build cue sets yet"
-                        .into(),
-            });
-        }
+        let critic = match &config.adversarial.critic {
+            Some(dir) => Some(aigen_infer::critic::Critic::load(dir, device)?),
+            None => None,
+        };
         let init = checkpoint::InitModel::open(&config)?;
         let (hf_start, hf_tokenizer) = checkpoint::HfStart::open(&config)?.unzip();
         let (run, checkpoint) = RunDir::open(run_dir, resume)?;
@@ -318,11 +353,20 @@ impl Trainer {
                 report.unused.len()
             );
         }
-        let mut discriminator =
-            Discriminator::new(&discriminator_config(&config, vocab, vw, eos)?, device)?;
-        if let Some(dir) = &config.discriminator.init_from {
-            discriminator.init_from_bert(dir)?;
-        }
+        let discriminator = match critic {
+            Some(critic) => {
+                check_critic(&config, &critic, &data.tokenizer, &gen_config, eos)?;
+                critic.discriminator
+            }
+            None => {
+                let mut d =
+                    Discriminator::new(&discriminator_config(&config, vocab, vw, eos)?, device)?;
+                if let Some(dir) = &config.discriminator.init_from {
+                    d.init_from_bert(dir)?;
+                }
+                d
+            }
+        };
         drop(rng_guard);
         let positions = generator.config.gpt2.n_positions as usize;
         check_positions(&config, &data, &generator.config.prefix, vocab, positions)?;
