@@ -1430,6 +1430,121 @@ fn follower_trains_walks_and_scores_instructions_on_the_demo_world() {
         .next_back()
         .unwrap();
     assert_eq!(nav["summary"]["SPL"].as_f64().unwrap(), best_spl);
+    // SRDF's filter, on R2R paths as generated records (instruction 1 of each: another
+    // path's), so that `nav-eval` can score the same walks: the filter's nDTW is its nDTW.
+    let r2r = world.join("R2R/R2R_val_seen.json");
+    let episodes: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&r2r).unwrap()).unwrap();
+    let eps = episodes.as_array().unwrap();
+    let mut lines = Vec::new();
+    for (i, e) in eps.iter().enumerate() {
+        let other = &eps[(i + eps.len() / 2) % eps.len()];
+        for k in 0..e["instructions"].as_array().unwrap().len() {
+            let text = if k == 1 {
+                &other["instructions"][1]
+            } else {
+                &e["instructions"][k]
+            };
+            let rec = serde_json::json!({
+                "id": format!("{}_{k}", e["path_id"]),
+                "scan": e["scan"], "path": e["path"], "heading": e["heading"],
+                "instruction": text,
+            });
+            lines.push(rec.to_string());
+        }
+    }
+    let generated = dir.path().join("generated.jsonl");
+    std::fs::write(&generated, lines.join("\n") + "\n").unwrap();
+    let kept = dir.path().join("kept.jsonl");
+    let checks = dir.path().join("checks.jsonl");
+    let filter = |min: &str| {
+        aigen(&[
+            "follower",
+            "filter",
+            "--model",
+            model.to_str().unwrap(),
+            "--input",
+            generated.to_str().unwrap(),
+            "--data-root",
+            root,
+            "--out",
+            kept.to_str().unwrap(),
+            "--scores",
+            checks.to_str().unwrap(),
+            "--min-ndtw",
+            min,
+        ])
+    };
+    let out = filter("0.3");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let checks: Vec<serde_json::Value> = std::fs::read_to_string(&checks)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(checks.len(), lines.len());
+    let kept_lines: Vec<String> = std::fs::read_to_string(&kept)
+        .unwrap()
+        .lines()
+        .map(String::from)
+        .collect();
+    // Kept: the records at or over the threshold, verbatim and in order.
+    let want: Vec<String> = checks
+        .iter()
+        .zip(&lines)
+        .filter(|(c, _)| c["ndtw"].as_f64().unwrap() >= 0.3)
+        .map(|(_, l)| l.clone())
+        .collect();
+    assert_eq!(kept_lines, want);
+    // The same walks through `follower run` and `nav-eval --per-item`.
+    let walks = dir.path().join("walks.json");
+    let out = aigen(&[
+        "follower",
+        "run",
+        "--model",
+        model.to_str().unwrap(),
+        "--input",
+        generated.to_str().unwrap(),
+        "--data-root",
+        root,
+        "--out",
+        walks.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let nav_json = dir.path().join("walks_nav.json");
+    let out = aigen(&[
+        "nav-eval",
+        walks.to_str().unwrap(),
+        "--split",
+        r2r.to_str().unwrap(),
+        "--data-root",
+        root,
+        "--per-item",
+        "--json",
+        nav_json.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let nav: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&nav_json).unwrap()).unwrap();
+    let by_id: std::collections::HashMap<&str, &serde_json::Value> = nav["per_item"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| (i["instr_id"].as_str().unwrap(), i))
+        .collect();
+    for c in &checks {
+        let item = by_id[c["id"].as_str().unwrap()];
+        assert_eq!(c["ndtw"], item["nDTW"], "{c} / {item}");
+        assert_eq!(c["success"], item["success"], "{c} / {item}");
+        assert_eq!(c["kept"], c["ndtw"].as_f64().unwrap() >= 0.3, "{c}");
+    }
+    let out = filter("1.5");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("--min-ndtw"),
+        "{}",
+        text(&out.stderr)
+    );
     // Navigation-grounded score of "generated" instructions: each item's first human one.
     let episodes: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&split).unwrap()).unwrap();

@@ -16,8 +16,8 @@ main() {
     local run=$runs/adv-$name out=$here/$name
     mkdir -p "$runs" "$out"
     (while sleep 30; do echo "$(date +%s) $(cat /proc/loadavg)"; done) >> "$out/loadavg.txt" &
-    local sampler=$!
-    trap 'kill $sampler 2>/dev/null || true' EXIT
+    sampler=$!
+    trap 'kill ${sampler:-} 2>/dev/null || true' EXIT
     if [ ! -f "$run/trained" ]; then
         local resume=()
         [ -f "$run/config.toml" ] && resume=(--resume)

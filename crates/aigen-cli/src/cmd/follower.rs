@@ -5,7 +5,7 @@ use crate::Outcome;
 use aigen_data::trainlog::LogRecord;
 use aigen_train::follower::config::{FollowerDataset, FollowerTrainConfig};
 use aigen_train::follower::data::{items_from_episodes, items_from_generated};
-use aigen_train::follower::infer::{predict, predictions_json, FollowerModelDir};
+use aigen_train::follower::infer::{predictions_json, FollowerModelDir};
 use aigen_train::follower::{FollowerObserver, FollowerTrainer};
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -18,6 +18,9 @@ pub enum FollowerCommand {
     Train(TrainArgs),
     /// Walk every instruction of a split (or of generated JSON lines) with a trained follower.
     Run(RunArgs),
+    /// Keep the generated instructions a trained follower retraces (SRDF's filter: the walk's
+    /// nDTW against the record's path at least `--min-ndtw`).
+    Filter(FilterArgs),
 }
 
 #[derive(clap::Args)]
@@ -191,6 +194,7 @@ pub fn run(command: FollowerCommand) -> anyhow::Result<Outcome> {
     match command {
         FollowerCommand::Train(args) => train(args),
         FollowerCommand::Run(args) => walk(args),
+        FollowerCommand::Filter(args) => filter(args),
     }
 }
 
@@ -232,17 +236,12 @@ fn train(args: TrainArgs) -> anyhow::Result<Outcome> {
     Ok(Outcome::Ok)
 }
 
+/// What walking with a trained follower needs, whatever is walked.
 #[derive(clap::Args)]
-pub struct RunArgs {
+pub struct WalkerArgs {
     /// A follower model directory (`<run>/best`).
     #[arg(long)]
     model: PathBuf,
-    /// An R2R/REVERIE annotation file (test splits too), or generated JSON lines (`.jsonl`).
-    #[arg(long)]
-    input: PathBuf,
-    /// Where to write the trajectories (R2R results format, which `aigen nav-eval` reads).
-    #[arg(long)]
-    out: PathBuf,
     #[command(flatten)]
     data: crate::cmd::DataArgs,
     /// Image features, for a follower trained with them.
@@ -256,21 +255,104 @@ pub struct RunArgs {
     device: String,
 }
 
-fn walk(args: RunArgs) -> anyhow::Result<Outcome> {
-    let device = aigen_model::device::open_device(&args.device)?;
-    let model = FollowerModelDir::load(&args.model, device)?;
-    let connectivity = args.data.connectivity_dir()?;
-    let objects = match args.data.bboxes_path() {
-        Some(p) => Some(crate::cmd::load_objects(&p, &args.data.detections)?),
-        None if model.task.grounding => {
-            bail!("this follower points at REVERIE objects: give --bboxes or --data-root")
+impl WalkerArgs {
+    /// The model and its environment over `scans`: graphs, objects where it grounds,
+    /// features where it reads them.
+    fn open(
+        &self,
+        scans: &BTreeSet<String>,
+    ) -> anyhow::Result<(FollowerModelDir, aigen_train::follower::env::NavEnv)> {
+        let device = aigen_model::device::open_device(&self.device)?;
+        let model = FollowerModelDir::load(&self.model, device)?;
+        let connectivity = self.data.connectivity_dir()?;
+        let objects = match self.data.bboxes_path() {
+            Some(p) => Some(crate::cmd::load_objects(&p, &self.data.detections)?),
+            None if model.task.grounding => {
+                bail!("this follower points at REVERIE objects: give --bboxes or --data-root")
+            }
+            None => None,
+        };
+        let features = match &self.features {
+            Some(p) => Some(aigen_data::features::open_store(p, &Default::default())?),
+            None => None,
+        };
+        let env = model.env(&connectivity, scans, objects.as_ref(), features)?;
+        Ok((model, env))
+    }
+}
+
+#[derive(clap::Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    walker: WalkerArgs,
+    /// An R2R/REVERIE annotation file (test splits too), or generated JSON lines (`.jsonl`).
+    #[arg(long)]
+    input: PathBuf,
+    /// Where to write the trajectories (R2R results format, which `aigen nav-eval` reads).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(clap::Args)]
+pub struct FilterArgs {
+    #[command(flatten)]
+    walker: WalkerArgs,
+    /// Generated instructions (`aigen generate` JSON lines).
+    #[arg(long)]
+    input: PathBuf,
+    /// The kept records, verbatim (JSON lines, as `follower train --augment` reads them).
+    #[arg(long)]
+    out: PathBuf,
+    /// Keep a record when the walk's nDTW against its path is at least this (SRDF: 0.9).
+    #[arg(long, default_value_t = 0.9)]
+    min_ndtw: f64,
+    /// Also write every record's check (`{"id", "ndtw", "success", "kept"}` lines) here.
+    #[arg(long)]
+    scores: Option<PathBuf>,
+}
+
+fn filter(args: FilterArgs) -> anyhow::Result<Outcome> {
+    if !(0.0..=1.0).contains(&args.min_ndtw) {
+        bail!("--min-ndtw {}: nDTW lies in [0, 1]", args.min_ndtw);
+    }
+    let scans = aigen_train::follower::data::generated_scans(&args.input, 0)?;
+    let (model, env) = args.walker.open(&scans)?;
+    let (checks, kept) = aigen_train::follower::filter::filter_generated(
+        &model,
+        &env,
+        &args.input,
+        args.min_ndtw,
+        args.walker.batch_size as usize,
+    )?;
+    let mut text = kept.join("\n");
+    if !text.is_empty() {
+        text.push('\n');
+    }
+    aigen_data::json::write_atomic(&args.out, text.as_bytes())?;
+    if let Some(path) = &args.scores {
+        let mut lines = String::new();
+        for c in &checks {
+            lines.push_str(&serde_json::to_string(c)?);
+            lines.push('\n');
         }
-        None => None,
-    };
-    let features = match &args.features {
-        Some(p) => Some(aigen_data::features::open_store(p, &Default::default())?),
-        None => None,
-    };
+        aigen_data::json::write_atomic(path, lines.as_bytes())?;
+    }
+    let n = checks.len().max(1) as f64;
+    let mean_ndtw = checks.iter().map(|c| c.ndtw).sum::<f64>() / n;
+    let sr = checks.iter().filter(|c| c.success).count() as f64 / n;
+    eprintln!(
+        "{} walked: mean nDTW {:.3}, SR {:.1}%; {} kept (nDTW >= {}) in {}",
+        checks.len(),
+        mean_ndtw,
+        100.0 * sr,
+        kept.len(),
+        args.min_ndtw,
+        args.out.display()
+    );
+    Ok(Outcome::Ok)
+}
+
+fn walk(args: RunArgs) -> anyhow::Result<Outcome> {
     // Generated instructions (JSON lines) or an annotation file, told apart by content.
     let generated = matches!(
         aigen_data::json::json_shape(&args.input)?,
@@ -286,7 +368,7 @@ fn walk(args: RunArgs) -> anyhow::Result<Outcome> {
     } else {
         episodes.iter().map(|e| e.scan.0.clone()).collect()
     };
-    let env = model.env(&connectivity, &scans, objects.as_ref(), features)?;
+    let (model, env) = args.walker.open(&scans)?;
     // Walking, an over-long instruction is cut (and counted), not a stop for the whole file.
     let limit = aigen_train::follower::data::TokenLimit::Cut(model.max_tokens());
     let items = if generated {
@@ -294,13 +376,7 @@ fn walk(args: RunArgs) -> anyhow::Result<Outcome> {
     } else {
         items_from_episodes(&args.input, &episodes, &env, &model.tokenizer, limit, false)?
     };
-    let paths = predict(
-        &model.follower,
-        &env,
-        &items,
-        args.batch_size as usize,
-        model.task.grounding,
-    )?;
+    let paths = model.walk(&env, &items, args.walker.batch_size as usize)?;
     let text = serde_json::to_string(&predictions_json(&paths, model.task.grounding))?;
     aigen_data::json::write_atomic(&args.out, text.as_bytes())?;
     eprintln!(

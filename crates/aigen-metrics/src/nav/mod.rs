@@ -648,7 +648,7 @@ impl Walk {
 }
 
 /// The path with consecutive repeats removed.
-fn collapse_repeats(nodes: &[usize]) -> Vec<usize> {
+pub fn collapse_repeats(nodes: &[usize]) -> Vec<usize> {
     let mut out: Vec<usize> = Vec::with_capacity(nodes.len());
     for &n in nodes {
         if out.last() != Some(&n) {

@@ -43,6 +43,16 @@ pub struct FollowerModelDir {
 }
 
 impl FollowerModelDir {
+    /// Greedy walks of `items` with this model (its grounding head where it has one).
+    pub fn walk(
+        &self,
+        env: &NavEnv,
+        items: &[FollowItem],
+        batch_size: usize,
+    ) -> Result<Vec<PredictedPath>> {
+        predict(&self.follower, env, items, batch_size, self.task.grounding)
+    }
+
     pub fn save(
         dir: &Path,
         follower: &Follower,
@@ -263,13 +273,7 @@ pub fn grounded_score(
             TokenLimit::Cut(model.max_tokens()),
             true,
         )?;
-        let paths = predict(
-            &model.follower,
-            env,
-            &items,
-            batch_size,
-            model.task.grounding,
-        )?;
+        let paths = model.walk(env, &items, batch_size)?;
         let evaluator = NavEvaluator::new(split, eps, Some(obj2vps))
             .map_err(|e| TrainError::Dataset(e.to_string()))?;
         Ok(evaluator

@@ -9,10 +9,13 @@
 //!   metrics, best model by SPL, resumable bit for bit.
 //! - [`infer`]: a model directory, predictions in the R2R results format, and the
 //!   navigation-grounded score of generated instructions.
+//! - [`filter`]: SRDF's filter, generated instructions kept when the follower retraces their
+//!   paths.
 
 pub mod config;
 pub mod data;
 pub mod env;
+pub mod filter;
 pub mod infer;
 pub mod rollout;
 pub mod trainer;
