@@ -63,6 +63,16 @@ pub fn clean_instruction(text: &str) -> String {
     clean_line_breaks(text).trim().to_owned()
 }
 
+/// Instructions as the speaker learns them under `data.text`: cleaned, and as coco-caption
+/// tokens for `coco`.
+pub fn in_training_form(texts: &[String], form: InstructionText) -> Vec<String> {
+    let cleaned: Vec<String> = texts.iter().map(|t| clean_instruction(t)).collect();
+    match form {
+        InstructionText::AsWritten => cleaned,
+        InstructionText::Coco => aigen_metrics::tokenize::tokenize_call(&cleaned),
+    }
+}
+
 fn data_root(config: &TrainConfig) -> Result<PathBuf> {
     root_or_env(config.data.root.as_deref())
 }
@@ -187,12 +197,7 @@ pub fn load(
     if config.data.text == InstructionText::Coco {
         // The references stay as written: the metrics tokenize them the same way.
         for ep in &mut train_eps {
-            let cleaned: Vec<String> = ep
-                .instructions
-                .iter()
-                .map(|t| clean_instruction(t))
-                .collect();
-            ep.instructions = aigen_metrics::tokenize::tokenize_call(&cleaned);
+            ep.instructions = in_training_form(&ep.instructions, config.data.text);
         }
     }
     let train_sentences: Vec<String> = train_eps

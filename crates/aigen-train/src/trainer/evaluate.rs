@@ -3,9 +3,7 @@
 //! the metrics crate; the record is what the best-model choice and the curves read.
 
 use super::{Observer, Stage, Trainer};
-use crate::config::InstructionText;
-use crate::dataset::clean_instruction;
-use crate::dataset::EvalItem;
+use crate::dataset::{in_training_form, EvalItem};
 use crate::error::Result;
 use crate::error::TrainError;
 use aigen_data::trainlog::{EvalRecord, LogRecord};
@@ -63,7 +61,7 @@ impl Trainer {
             },
         );
         let d = &report.diversity;
-        let record = EvalRecord {
+        let mut record = EvalRecord {
             order: self.state.global_step,
             stage: self.state.stage.name().into(),
             step: self.state.step,
@@ -84,7 +82,6 @@ impl Trainer {
             samples: candidates.iter().take(3).cloned().collect(),
             ..EvalRecord::default()
         };
-        let mut record = record;
         if self.state.stage == Stage::Adversarial {
             let v = self.judge_validation(&candidates)?;
             record.d_auc_generated = Some(v.auc_generated);
@@ -169,14 +166,8 @@ impl Trainer {
     /// generator's greedy output for it and against its partner's first reference.
     fn judge_validation(&self, candidates: &[String]) -> Result<DValidation> {
         let items = &self.data.val;
-        let cleaned: Vec<String> = items
-            .iter()
-            .map(|i| clean_instruction(&i.references[0]))
-            .collect();
-        let firsts = match self.config.data.text {
-            InstructionText::AsWritten => cleaned,
-            InstructionText::Coco => aigen_metrics::tokenize::tokenize_call(&cleaned),
-        };
+        let firsts: Vec<String> = items.iter().map(|i| i.references[0].clone()).collect();
+        let firsts = in_training_form(&firsts, self.config.data.text);
         let all: Vec<&EvalItem> = items.iter().collect();
         let real = self.judge_texts(&all, &firsts)?;
         let generated = self.judge_texts(&all, candidates)?;

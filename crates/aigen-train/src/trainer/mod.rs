@@ -210,17 +210,13 @@ pub(crate) fn discriminator_config(
 /// `adversarial.critic` must read what this run's generator writes and is prompted with: the
 /// same tokenizer, prompt options and prefix layout, EOS as its separator.
 fn check_critic(
+    dir: &Path,
     config: &TrainConfig,
     critic: &aigen_infer::critic::Critic,
     tokenizer: &TextTokenizer,
     generator: &GeneratorConfig,
     eos: i64,
 ) -> Result<()> {
-    let dir = config
-        .adversarial
-        .critic
-        .as_deref()
-        .unwrap_or(Path::new(""));
     let bad = |message: String| TrainError::Config {
         path: "<configuration>".into(),
         key: "adversarial.critic".into(),
@@ -310,7 +306,7 @@ impl Trainer {
         // refused start leaves nothing behind that looks like a run.
         let device = config.tch_device()?;
         let critic = match &config.adversarial.critic {
-            Some(dir) => Some(aigen_infer::critic::Critic::load(dir, device)?),
+            Some(dir) => Some((dir.clone(), aigen_infer::critic::Critic::load(dir, device)?)),
             None => None,
         };
         let init = checkpoint::InitModel::open(&config)?;
@@ -354,8 +350,8 @@ impl Trainer {
             );
         }
         let discriminator = match critic {
-            Some(critic) => {
-                check_critic(&config, &critic, &data.tokenizer, &gen_config, eos)?;
+            Some((dir, critic)) => {
+                check_critic(&dir, &config, &critic, &data.tokenizer, &gen_config, eos)?;
                 critic.discriminator
             }
             None => {
