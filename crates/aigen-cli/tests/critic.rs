@@ -259,3 +259,178 @@ fn critic_trains_evaluates_and_scores_on_the_demo_world() {
         assert!((a - b).abs() < 1e-5, "{g} vs {r}");
     }
 }
+
+/// A WordPiece `tokenizer.json` with a few whole words, two of which the demo world never
+/// writes (`zebra`, `piano`).
+fn wordpiece_tokenizer(path: &Path) {
+    let words = [
+        "walk", "to", "the", "kitchen", "go", "and", "zebra", "piano",
+    ];
+    std::fs::write(path, aigen_testutil::wordpiece_json(&words).to_string()).unwrap();
+}
+
+fn scores_of(path: &Path) -> Vec<f64> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["score"]
+                .as_f64()
+                .unwrap()
+        })
+        .collect()
+}
+
+/// `critic shrink` keeps the training texts' word pieces: the same scores for texts made of
+/// them (exactly in float, to half precision's rounding in half), fewer tokens, a smaller
+/// file; it refuses an existing output and a BPE critic.
+#[test]
+fn critic_shrink_keeps_scores_of_kept_pieces() {
+    let dir = tempfile::tempdir().unwrap();
+    demo(dir.path());
+    let root = dir.path().to_str().unwrap().to_owned();
+    let tok = dir.path().join("wordpiece.json");
+    wordpiece_tokenizer(&tok);
+    let config = dir.path().join("critic.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "preset = \"demo\"\n[data]\nroot = \"{root}\"\n[tokenizer]\nkind = \"pretrained\"\npath = \"{}\"\n[discriminator]\nmatch_cues = true\n[critic]\nsteps = 20\neval_every = 10\n",
+            tok.display()
+        ),
+    )
+    .unwrap();
+    let run = dir.path().join("run");
+    let o = aigen(&[
+        "critic",
+        "train",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let model = run.join("best");
+    let train = format!("{root}/REVERIE/data_v2/REVERIE_train.json");
+    let shrink = |out: &Path, half: bool| {
+        let mut args = vec![
+            "critic",
+            "shrink",
+            "--model",
+            model.to_str().unwrap(),
+            "--texts",
+            &train,
+            "--data-root",
+            &root,
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        if half {
+            args.push("--half");
+        }
+        aigen(&args)
+    };
+    let (f32_dir, f16_dir) = (dir.path().join("small32"), dir.path().join("small16"));
+    for (out, half) in [(&f32_dir, false), (&f16_dir, true)] {
+        let o = shrink(out, half);
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        assert!(text(&o.stdout).contains("tokens"), "{}", text(&o.stdout));
+    }
+    let marker: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(f16_dir.join("aigen_critic.json")).unwrap())
+            .unwrap();
+    let (before, after) = (
+        marker["shrunk"]["vocab_before"].as_u64().unwrap(),
+        marker["shrunk"]["vocab_after"].as_u64().unwrap(),
+    );
+    assert!(after < before, "{marker}");
+    let small_tok = std::fs::read_to_string(f16_dir.join("tokenizer.json")).unwrap();
+    assert!(!small_tok.contains("zebra") && !small_tok.contains("piano"));
+    let size = |d: &Path| {
+        std::fs::metadata(d.join("model.safetensors"))
+            .unwrap()
+            .len()
+    };
+    assert!(
+        size(&f16_dir) * 10 < size(&model) * 6,
+        "{} vs {}",
+        size(&f16_dir),
+        size(&model)
+    );
+
+    // Score the split's own first instructions and a text of kept pieces, with all three.
+    let split = format!("{root}/REVERIE/data_v2/REVERIE_train.json");
+    let items: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&split).unwrap()).unwrap();
+    let items = items.as_array().unwrap();
+    let mut records = Vec::new();
+    for (item, other) in items.iter().zip(items.iter().skip(1)).take(6) {
+        let id = item["id"].as_str().unwrap();
+        records.push(serde_json::json!({"id": id, "instruction": item["instructions"][0]}));
+        records.push(serde_json::json!({"id": id, "instruction": other["instructions"][0]}));
+    }
+    // A word none of them uses is spelled in letters: another score.
+    records.push(serde_json::json!({"id": items[0]["id"], "instruction": "find the zebra piano"}));
+    let instructions = dir.path().join("instr.json");
+    std::fs::write(&instructions, serde_json::Value::from(records).to_string()).unwrap();
+    let score = |m: &Path, name: &str| {
+        let out = dir.path().join(name);
+        let o = aigen(&[
+            "critic",
+            "score",
+            "--model",
+            m.to_str().unwrap(),
+            "--input",
+            &split,
+            "--instructions",
+            instructions.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--data-root",
+            &root,
+        ]);
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        scores_of(&out)
+    };
+    let mut full = score(&model, "full.jsonl");
+    let mut small = score(&f32_dir, "f32.jsonl");
+    assert_ne!(small.pop(), full.pop());
+    assert_eq!(small, full);
+    for (a, b) in score(&f16_dir, "f16.jsonl").iter().zip(&full) {
+        assert!((a - b).abs() < 5e-3, "{a} vs {b}");
+    }
+
+    let o = shrink(&f32_dir, false);
+    assert!(!o.status.success());
+    assert!(text(&o.stderr).contains("exists"), "{}", text(&o.stderr));
+    // The demo critic's own BPE cannot be pruned this way.
+    let bpe_run = dir.path().join("bpe");
+    let o = aigen(&[
+        "critic",
+        "train",
+        "--preset",
+        "demo",
+        "--data-root",
+        &root,
+        "--steps",
+        "2",
+        "--out",
+        bpe_run.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let o = aigen(&[
+        "critic",
+        "shrink",
+        "--model",
+        bpe_run.join("best").to_str().unwrap(),
+        "--texts",
+        &train,
+        "--data-root",
+        &root,
+        "--out",
+        dir.path().join("never").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(text(&o.stderr).contains("WordPiece"), "{}", text(&o.stderr));
+    assert!(!dir.path().join("never").exists());
+}

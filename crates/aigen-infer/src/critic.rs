@@ -52,6 +52,9 @@ pub type CueSets = (Vec<i64>, Vec<i64>);
 /// A trajectory as the critic reads it: its prompt and cue sets.
 pub type CriticPrompt = (TrajectoryInput, CueSets);
 
+/// The encoder's word-embedding table, the only variable sized by the vocabulary.
+const WORD_EMBEDDINGS: &str = "bert.embeddings.word_embeddings.weight";
+
 /// The file that marks a critic directory.
 pub const CRITIC_MARKER: &str = "aigen_critic.json";
 /// `[critic] max_instruction_tokens` when the configuration does not say.
@@ -187,12 +190,75 @@ impl Critic {
 
     /// Writes the directory's files into `dir` (which the caller stages and publishes).
     pub fn save(&self, dir: &Path, config_toml: &str, summary: &serde_json::Value) -> Result<()> {
-        model_dir::save_discriminator(&self.discriminator, dir)?;
+        self.save_as(dir, config_toml, summary, tch::Kind::Float)
+    }
+
+    /// [`Critic::save`] with the weights stored as `kind` (`Half` for a shipped critic).
+    pub fn save_as(
+        &self,
+        dir: &Path,
+        config_toml: &str,
+        summary: &serde_json::Value,
+        kind: tch::Kind,
+    ) -> Result<()> {
+        model_dir::save_discriminator_as(&self.discriminator, dir, kind)?;
         self.tokenizer.save(&dir.join(model_dir::TOKENIZER))?;
         aigen_data::json::write_atomic(&dir.join(TRAIN_CONFIG), config_toml.as_bytes())?;
         let marker = serde_json::to_string_pretty(summary).expect("summary serialises");
         aigen_data::json::write_atomic(&dir.join(CRITIC_MARKER), marker.as_bytes())?;
         Ok(())
+    }
+
+    /// This critic reading only the word pieces of `texts` (coco tokens, as it reads them) and
+    /// of `object_names` (as prompts spell them), plus its tokenizer's specials and one-letter
+    /// pieces ([`TextTokenizer::pruned`]): the same weights with a smaller word-embedding
+    /// table. Any text made of kept pieces scores exactly as before; a word with a piece that
+    /// was dropped is spelled in smaller pieces instead. WordPiece tokenizers only.
+    pub fn shrunk(&self, texts: &[String], object_names: &[String]) -> Result<Critic> {
+        let mut keep = Vec::new();
+        for t in texts {
+            keep.extend(self.tokenizer.encode(t)?);
+        }
+        for n in object_names {
+            keep.extend(self.tokenizer.object_tokens(&[n.as_str()])?);
+        }
+        let (tokenizer, old_ids) = self.tokenizer.pruned(&keep)?;
+        let old = &self.discriminator;
+        let new_id = |id: i64, field: &str| {
+            old_ids
+                .binary_search(&id)
+                .map(|i| i as i64)
+                .map_err(|_| InferError::ModelDir {
+                    path: "<shrunk critic>".into(),
+                    message: format!("{field} {id} is not a kept token"),
+                })
+        };
+        let mut config = old.config.clone();
+        config.bert.vocab_size = old_ids.len() as i64;
+        if let Some(pad) = old.config.bert.pad_token_id {
+            config.bert.pad_token_id = Some(new_id(pad, "pad_token_id")?);
+        }
+        config.bos_token_id = new_id(old.config.bos_token_id, "bos_token_id")?;
+        let discriminator = Discriminator::new(&config, self.device)?;
+        let theirs = old.vs.variables();
+        let rows = Tensor::from_slice(&old_ids).to_device(self.device);
+        let _guard = tch::no_grad_guard();
+        for (name, mut var) in discriminator.vs.variables() {
+            let src = &theirs[&name];
+            let src = if name == WORD_EMBEDDINGS {
+                src.index_select(0, &rows)
+            } else {
+                src.shallow_clone()
+            };
+            var.copy_(&src);
+        }
+        Ok(Critic {
+            discriminator,
+            tokenizer,
+            prefix: self.prefix.clone(),
+            max_tokens: self.max_tokens,
+            device: self.device,
+        })
     }
 
     /// An instruction's ids (EOS not included), cut to leave room for EOS within

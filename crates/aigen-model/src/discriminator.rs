@@ -334,13 +334,22 @@ impl Discriminator {
     pub fn init_from_bert_with(&mut self, dir: &Path, words: bool) -> Result<LoadReport> {
         let theirs: BertConfig = read_json(&dir.join("config.json"))?;
         let ours = &self.config.bert;
+        // Fewer layers than the checkpoint keeps its first ones (a smaller encoder that still
+        // starts pretrained); more would leave layers random.
+        if ours.num_hidden_layers > theirs.num_hidden_layers || ours.num_hidden_layers < 1 {
+            return Err(ModelError::config(
+                "num_hidden_layers",
+                format!(
+                    "{}: checkpoint has {}, discriminator has {} (it may keep fewer, not more)",
+                    dir.display(),
+                    theirs.num_hidden_layers,
+                    ours.num_hidden_layers
+                ),
+            ));
+        }
+        let kept = ours.num_hidden_layers;
         for (field, a, b) in [
             ("hidden_size", ours.hidden_size, theirs.hidden_size),
-            (
-                "num_hidden_layers",
-                ours.num_hidden_layers,
-                theirs.num_hidden_layers,
-            ),
             (
                 "num_attention_heads",
                 ours.num_attention_heads,
@@ -400,11 +409,21 @@ impl Discriminator {
             &dir.join("model.safetensors"),
             |k| match bert::hf_key_use(k, "bert.") {
                 KeyUse::Var(n) if n == word && !words => KeyUse::Unused,
+                KeyUse::Var(n) if layer_of(&n).is_some_and(|l| l >= kept) => KeyUse::Unused,
                 other => other,
             },
             |name| !name.starts_with("bert.") || (name == word && !words),
         )
     }
+}
+
+/// The encoder layer a variable belongs to (`bert.encoder.layer.K.…`).
+fn layer_of(name: &str) -> Option<i64> {
+    name.strip_prefix("bert.encoder.layer.")?
+        .split('.')
+        .next()?
+        .parse()
+        .ok()
 }
 
 /// Each instruction token's cues `(B, T, MATCH_CUES)` from the rows' cue sets: a token id's
@@ -454,17 +473,10 @@ pub fn cue_sets(rows: &[(Vec<i64>, Vec<i64>)], vocab: i64, device: Device) -> Re
 mod tests {
     use super::*;
 
-    /// From a BERT checkpoint: the word embeddings are loaded only when asked (the critic reads
-    /// the checkpoint's own tokenizer), and then the vocabulary sizes must agree.
-    #[test]
-    fn bert_start_loads_word_embeddings_only_when_asked() {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/bert_tiny");
-        let bert: BertConfig = read_json(&dir.join("config.json")).unwrap();
-        let config = |vocab: i64| DiscriminatorConfig {
-            bert: BertConfig {
-                vocab_size: vocab,
-                ..bert.clone()
-            },
+    /// A discriminator of `bert` reading object names only, with match cues.
+    fn tiny(bert: BertConfig) -> DiscriminatorConfig {
+        DiscriminatorConfig {
+            bert,
             prefix: PrefixConfig {
                 visual_width: 1,
                 use_visual: false,
@@ -475,6 +487,20 @@ mod tests {
             pooling: Pooling::All,
             minibatch_features: 0,
             match_cues: true,
+        }
+    }
+
+    /// From a BERT checkpoint: the word embeddings are loaded only when asked (the critic reads
+    /// the checkpoint's own tokenizer), and then the vocabulary sizes must agree.
+    #[test]
+    fn bert_start_loads_word_embeddings_only_when_asked() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/bert_tiny");
+        let bert: BertConfig = read_json(&dir.join("config.json")).unwrap();
+        let config = |vocab: i64| {
+            tiny(BertConfig {
+                vocab_size: vocab,
+                ..bert.clone()
+            })
         };
         let theirs = weights::read_all(&dir.join("model.safetensors"), Device::Cpu).unwrap();
         let want = &theirs["embeddings.word_embeddings.weight"];
@@ -499,6 +525,52 @@ mod tests {
             .to_string();
         assert!(e.contains("vocab_size"), "{e}");
         assert!(other.init_from_bert_with(&dir, false).is_ok());
+    }
+
+    /// An encoder with fewer layers keeps the checkpoint's first ones, tensor for tensor, and
+    /// reports the rest unused; one with more layers is refused.
+    #[test]
+    fn bert_start_keeps_the_first_layers() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/bert_tiny");
+        let bert: BertConfig = read_json(&dir.join("config.json")).unwrap();
+        let config = |layers: i64| {
+            tiny(BertConfig {
+                num_hidden_layers: layers,
+                ..bert.clone()
+            })
+        };
+        let theirs = weights::read_all(&dir.join("model.safetensors"), Device::Cpu).unwrap();
+        let mut d = Discriminator::new(&config(1), Device::Cpu).unwrap();
+        let report = d.init_from_bert_with(&dir, true).unwrap();
+        let ours = weights::named_vars(&d.vs);
+        for (name, t) in &ours {
+            if let Some(key) = name.strip_prefix("bert.") {
+                assert!(t.equal(&theirs[key]), "{name}");
+            }
+        }
+        assert!(ours.iter().all(|(n, _)| layer_of(n).is_none_or(|l| l == 0)));
+        let layer1 = theirs
+            .keys()
+            .filter(|k| k.starts_with("encoder.layer.1."))
+            .count();
+        assert!(layer1 > 0);
+        assert_eq!(
+            report
+                .unused
+                .iter()
+                .filter(|k| k.starts_with("encoder.layer.1."))
+                .count(),
+            layer1
+        );
+        let e = Discriminator::new(&config(3), Device::Cpu)
+            .unwrap()
+            .init_from_bert_with(&dir, true)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("num_hidden_layers") && e.contains("has 2"),
+            "{e}"
+        );
     }
 
     /// A cue reaches only the marked tokens; a soft token gets its probability mass on the

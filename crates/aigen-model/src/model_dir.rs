@@ -60,9 +60,23 @@ pub fn load_generator(dir: &Path, device: Device) -> Result<Generator> {
 }
 
 pub fn save_discriminator(discriminator: &Discriminator, dir: &Path) -> Result<()> {
+    save_discriminator_as(discriminator, dir, tch::Kind::Float)
+}
+
+/// [`save_discriminator`] with the weights stored as `kind` (half precision halves a shipped
+/// critic; loading casts back to the model's float).
+pub fn save_discriminator_as(
+    discriminator: &Discriminator,
+    dir: &Path,
+    kind: tch::Kind,
+) -> Result<()> {
     prepare(dir)?;
     write_json(&dir.join(DISCRIMINATOR_CONFIG), &discriminator.config)?;
-    weights::save(&dir.join(WEIGHTS), &weights::named_vars(&discriminator.vs))
+    let vars: Vec<(String, tch::Tensor)> = weights::named_vars(&discriminator.vs)
+        .into_iter()
+        .map(|(n, t)| (n, t.to_kind(kind)))
+        .collect();
+    weights::save(&dir.join(WEIGHTS), &vars)
 }
 
 pub fn load_discriminator(dir: &Path, device: Device) -> Result<Discriminator> {

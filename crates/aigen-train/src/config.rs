@@ -300,6 +300,10 @@ pub struct DiscriminatorSize {
     /// then replace the ones above.
     #[serde(default)]
     pub init_from: Option<PathBuf>,
+    /// With `init_from`: keep only the checkpoint's first N encoder layers (a smaller critic
+    /// that still starts pretrained); absent keeps them all.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init_layers: Option<i64>,
     /// Mean pooling over `all` positions (prefix + instruction, the original) or `text` only,
     /// so that a short fake's few positions are not averaged with the prefix.
     #[serde(default)]
@@ -536,6 +540,7 @@ impl TrainConfig {
                 positions: 512,
                 dropout: 0.1,
                 init_from: None,
+                init_layers: None,
                 pooling: Pooling::All,
                 minibatch_features: 0,
                 match_cues: false,
@@ -895,6 +900,17 @@ impl TrainConfig {
         if self.discriminator.minibatch_features < 0 {
             return bad("discriminator.minibatch_features", "must be >= 0");
         }
+        if let Some(n) = self.discriminator.init_layers {
+            if n < 1 {
+                return bad("discriminator.init_layers", "must be >= 1");
+            }
+            if self.discriminator.init_from.is_none() {
+                return bad(
+                    "discriminator.init_layers",
+                    "keeps the first layers of discriminator.init_from: give that too",
+                );
+            }
+        }
         self.critic.validate(path)
     }
 
@@ -1170,6 +1186,16 @@ mod tests {
                 "discriminator",
                 "pooling = \"max\"",
                 "discriminator.pooling",
+            ),
+            (
+                "discriminator",
+                "init_layers = 0",
+                "discriminator.init_layers",
+            ),
+            (
+                "discriminator",
+                "init_layers = 2",
+                "discriminator.init_layers",
             ),
             ("mle", "steps = 0", "mle.steps"),
             ("generator", "positions = 8", "generator.positions"),

@@ -28,6 +28,9 @@ pub enum CriticCommand {
     /// Score instructions against a split's trajectories: one `{"id", "instruction",
     /// "score"}` line per instruction.
     Score(ScoreArgs),
+    /// A smaller copy of a critic: only the word pieces of the given texts and of the object
+    /// table's names, optionally in half precision (how `models/` ships one under 16 MB).
+    Shrink(ShrinkArgs),
 }
 
 #[derive(clap::Args)]
@@ -155,11 +158,31 @@ pub struct ScoreArgs {
     data: super::DataArgs,
 }
 
+#[derive(clap::Args)]
+pub struct ShrinkArgs {
+    /// A critic directory (`<run>/best`) with a WordPiece tokenizer.
+    #[arg(long)]
+    model: PathBuf,
+    /// Splits whose instructions' word pieces are kept (its training split, e.g.
+    /// REVERIE/data_v2/REVERIE_train.json); repeatable.
+    #[arg(long, required = true)]
+    texts: Vec<PathBuf>,
+    /// The new critic directory (must not exist).
+    #[arg(long)]
+    out: PathBuf,
+    /// Store the weights in half precision (read back as float; half the size).
+    #[arg(long)]
+    half: bool,
+    #[command(flatten)]
+    data: super::DataArgs,
+}
+
 pub fn run(c: CriticCommand) -> anyhow::Result<Outcome> {
     match c {
         CriticCommand::Train(a) => train(a),
         CriticCommand::Eval(a) => eval(a),
         CriticCommand::Score(a) => score(a),
+        CriticCommand::Shrink(a) => shrink(a),
     }
 }
 
@@ -306,6 +329,80 @@ fn score(a: ScoreArgs) -> anyhow::Result<Outcome> {
         scores.len(),
         index.len(),
         a.out.display()
+    );
+    Ok(Outcome::Ok)
+}
+
+fn shrink(a: ShrinkArgs) -> anyhow::Result<Outcome> {
+    if a.out.exists() {
+        bail!("--out {} exists: give a new directory", a.out.display());
+    }
+    let critic = open_critic(Some(&a.model), "cpu")?.expect("a model");
+    let objects = a
+        .data
+        .objects()?
+        .context("shrink keeps the object table's names: give --bboxes or --data-root")?;
+    let mut names: Vec<String> = objects
+        .iter()
+        .flat_map(|(_, objs)| objs.iter().map(|o| o.display_name()))
+        .collect();
+    names.sort();
+    names.dedup();
+    let mut raw = Vec::new();
+    for path in &a.texts {
+        for e in load_episodes(path)? {
+            raw.extend(
+                e.instructions
+                    .iter()
+                    .map(|t| aigen_train::dataset::clean_instruction(t)),
+            );
+        }
+    }
+    // The critic reads coco-caption tokens; keep the pieces of that form.
+    let texts = aigen_metrics::tokenize::tokenize_call(&raw);
+    let small = critic
+        .shrunk(&texts, &names)
+        .with_context(|| format!("--model {}", a.model.display()))?;
+    let read = |f: &str| {
+        std::fs::read_to_string(a.model.join(f))
+            .with_context(|| format!("--model {}: reading {f}", a.model.display()))
+    };
+    let mut summary: serde_json::Value =
+        serde_json::from_str(&read(aigen_train::critic::CRITIC_MARKER)?)?;
+    let (before, after) = (critic.tokenizer.vocab_size(), small.tokenizer.vocab_size());
+    summary["shrunk"] = serde_json::json!({
+        "from": a.model.display().to_string(),
+        "texts": a.texts.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+        "instructions": texts.len(),
+        "object_names": names.len(),
+        "vocab_before": before,
+        "vocab_after": after,
+        "weights": if a.half { "f16" } else { "f32" },
+    });
+    let tmp = PathBuf::from(format!("{}.tmp", a.out.display()));
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).with_context(|| format!("removing {}", tmp.display()))?;
+    }
+    std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+    let kind = if a.half {
+        tch::Kind::Half
+    } else {
+        tch::Kind::Float
+    };
+    small.save_as(
+        &tmp,
+        &read(aigen_infer::model::TRAIN_CONFIG)?,
+        &summary,
+        kind,
+    )?;
+    std::fs::rename(&tmp, &a.out)
+        .with_context(|| format!("renaming {} to {}", tmp.display(), a.out.display()))?;
+    println!(
+        "{}: {before} -> {after} tokens ({} instructions, {} object names){}",
+        a.out.display(),
+        texts.len(),
+        names.len(),
+        if a.half { ", half precision" } else { "" }
     );
     Ok(Outcome::Ok)
 }

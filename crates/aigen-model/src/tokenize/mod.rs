@@ -241,6 +241,90 @@ impl TextTokenizer {
         self.inner.save(path, true).map_err(|e| tok_err(path, e))
     }
 
+    /// This WordPiece tokenizer reduced to the tokens `keep`, its special tokens and every
+    /// one-character ASCII piece (with and without the continuation prefix, so any ASCII word
+    /// still splits into pieces instead of becoming the unknown token); also, per new id, the
+    /// old id it came from. Greedy longest-match WordPiece on a subset of the vocabulary splits
+    /// a word the same way whenever all of its pieces were kept, so texts made of kept tokens
+    /// get the same ids, renumbered: a smaller embedding table for a model that never reads the
+    /// rest (`aigen critic shrink`).
+    pub fn pruned(&self, keep: &[i64]) -> Result<(TextTokenizer, Vec<i64>)> {
+        let text = self
+            .inner
+            .to_string(false)
+            .map_err(|e| tok_err(&self.source, e))?;
+        let mut value: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| tok_err(&self.source, e))?;
+        let model = &value["model"];
+        if model["type"] != "WordPiece" {
+            return Err(tok_err(
+                &self.source,
+                format!(
+                    "pruning keeps WordPiece vocabularies only (this model is {})",
+                    model["type"]
+                ),
+            ));
+        }
+        let prefix = model["continuing_subword_prefix"]
+            .as_str()
+            .unwrap_or("##")
+            .to_owned();
+        let vocab = model["vocab"].as_object().cloned().unwrap_or_default();
+        let mut kept: std::collections::BTreeSet<i64> = keep.iter().copied().collect();
+        for added in value["added_tokens"].as_array().into_iter().flatten() {
+            kept.extend(added["id"].as_i64());
+        }
+        if let Some(unk) = model["unk_token"].as_str().and_then(|u| self.token_id(u)) {
+            kept.insert(unk);
+        }
+        for (token, id) in &vocab {
+            let bare = token.strip_prefix(prefix.as_str()).unwrap_or(token);
+            let mut chars = bare.chars();
+            if let (Some(c), None) = (chars.next(), chars.next()) {
+                if c.is_ascii() {
+                    kept.extend(id.as_i64());
+                }
+            }
+        }
+        let n = self.vocab_size() as i64;
+        if let Some(bad) = kept.iter().find(|&&i| i < 0 || i >= n) {
+            return Err(tok_err(
+                &self.source,
+                format!("token id {bad} to keep is outside the vocabulary of {n}"),
+            ));
+        }
+        let old_ids: Vec<i64> = kept.into_iter().collect();
+        let new_id = |old: i64| old_ids.binary_search(&old).ok().map(|i| i as i64);
+        let renumber = |v: &mut serde_json::Value| {
+            let old = v.as_i64().expect("ids are integers");
+            *v = new_id(old).expect("specials are kept").into();
+        };
+        let mut pruned = serde_json::Map::new();
+        for (token, id) in vocab {
+            if let Some(new) = id.as_i64().and_then(new_id) {
+                pruned.insert(token, new.into());
+            }
+        }
+        value["model"]["vocab"] = pruned.into();
+        let added_tokens = value.get_mut("added_tokens").and_then(|a| a.as_array_mut());
+        for added in added_tokens.into_iter().flatten() {
+            renumber(&mut added["id"]);
+        }
+        let specials = value
+            .get_mut("post_processor")
+            .and_then(|p| p.get_mut("special_tokens"))
+            .and_then(|s| s.as_object_mut());
+        for special in specials.into_iter().flat_map(|m| m.values_mut()) {
+            for id in special["ids"].as_array_mut().into_iter().flatten() {
+                renumber(id);
+            }
+        }
+        let inner = Tokenizer::from_bytes(value.to_string().as_bytes())
+            .map_err(|e| tok_err(&self.source, format!("pruned tokenizer: {e}")))?;
+        let source = PathBuf::from(format!("{} (pruned)", self.source.display()));
+        Ok((TextTokenizer { inner, source }, old_ids))
+    }
+
     /// Whether both tokenize alike: the same vocabulary, merges, normalisation and specials
     /// (their serialised forms are equal).
     pub fn same_as(&self, other: &TextTokenizer) -> bool {
@@ -265,6 +349,59 @@ fn tok_err(path: &Path, e: impl std::fmt::Display) -> ModelError {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A small WordPiece tokenizer with one piece of another script (`ж`).
+    fn wordpiece(dir: &Path) -> TextTokenizer {
+        let words = [
+            "walk", "to", "the", "kitchen", "kit", "##chen", "table", "ж", "##ing",
+        ];
+        let path = dir.join("tokenizer.json");
+        std::fs::write(&path, aigen_testutil::wordpiece_json(&words).to_string()).unwrap();
+        TextTokenizer::from_json(&path).unwrap()
+    }
+
+    /// Pruning keeps what was asked, the specials and the one-letter pieces: texts of kept
+    /// tokens get the same ids renumbered, other words split into letters, and a BPE is
+    /// refused.
+    #[test]
+    fn pruned_wordpiece_renumbers_kept_tokens_and_spells_the_rest() {
+        let d = tempfile::tempdir().unwrap();
+        let full = wordpiece(d.path());
+        let keep: Vec<i64> = ["walk", "to", "the", "kitchen", "##ing"]
+            .iter()
+            .map(|t| full.token_id(t).unwrap())
+            .collect();
+        let (small, old_ids) = full.pruned(&keep).unwrap();
+        // 5 specials, 5 kept, 2 x 39 characters; "kit", "##chen", "table" and "ж" are gone.
+        assert_eq!(small.vocab_size(), 5 + 5 + 78);
+        assert_eq!(old_ids.len(), small.vocab_size());
+        for gone in ["kit", "##chen", "table", "ж"] {
+            assert_eq!(small.token_id(gone), None, "{gone}");
+        }
+        let back =
+            |ids: Vec<i64>| -> Vec<i64> { ids.iter().map(|&i| old_ids[i as usize]).collect() };
+        for text in ["walk to the kitchen", "Walking to the KITCHEN"] {
+            assert_eq!(
+                back(small.encode(text).unwrap()),
+                full.encode(text).unwrap(),
+                "{text}"
+            );
+            assert_eq!(
+                back(small.encode_with_specials(text).unwrap()),
+                full.encode_with_specials(text).unwrap()
+            );
+        }
+        assert_eq!(small.token_id("[SEP]"), Some(3));
+        // A word whose piece is gone is spelled; it does not become [UNK].
+        let spelled = small.decode(&small.encode("the table").unwrap()).unwrap();
+        assert_eq!(spelled, "the table");
+        assert_eq!(small.encode("table").unwrap().len(), 5);
+        let e = full.pruned(&[99]).err().unwrap().to_string();
+        assert!(e.contains("token id 99"), "{e}");
+        let bpe = TextTokenizer::train_bpe(["a b"].into_iter(), 300, 1).unwrap();
+        let e = bpe.pruned(&[]).err().unwrap().to_string();
+        assert!(e.contains("WordPiece"), "{e}");
+    }
 
     #[test]
     fn wrong_files_say_what_is_wrong() {

@@ -188,6 +188,20 @@ pub(crate) fn discriminator_config(
         Some(dir) => {
             let mut b: BertConfig = aigen_model::config::read_json(&dir.join("config.json"))?;
             b.vocab_size = vocab;
+            if let Some(n) = d.init_layers {
+                if n > b.num_hidden_layers {
+                    return Err(TrainError::Config {
+                        path: "<configuration>".into(),
+                        key: "discriminator.init_layers".into(),
+                        message: format!(
+                            "{n}, but {} has {} layers",
+                            dir.display(),
+                            b.num_hidden_layers
+                        ),
+                    });
+                }
+                b.num_hidden_layers = n;
+            }
             b
         }
         None => BertConfig::sized(vocab, d.hidden, d.layers, d.heads, d.intermediate),
