@@ -243,13 +243,18 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
     out
 }
 
-/// The shipped critic: complete, within the size limit, weights matching its card, and (with
-/// `AIGEN_DATA`) its card's ROC-AUC per kind on REVERIE v1 val_unseen regenerated (to 0.002:
-/// a rank statistic, which another CPU's last-bit rounding of near-equal scores can move).
+/// The shipped critics: complete, within the size limit, weights matching their cards, and
+/// (with `AIGEN_DATA`) each card's ROC-AUC per kind on REVERIE v1 val_unseen regenerated (to
+/// 0.002: a rank statistic, which another CPU's last-bit rounding of near-equal scores can move).
 #[test]
-fn the_shipped_critic_is_complete_and_reproduces_its_card() {
-    const CRITIC: &str = "reverie-critic";
-    let dir = model_dir(CRITIC);
+fn the_shipped_critics_are_complete_and_reproduce_their_cards() {
+    for critic in ["reverie-critic", "reverie-critic-minilm"] {
+        shipped_critic_reproduces_its_card(critic);
+    }
+}
+
+fn shipped_critic_reproduces_its_card(critic: &str) {
+    let dir = model_dir(critic);
     for f in [
         "model.safetensors",
         "aigen_discriminator.json",
@@ -259,12 +264,12 @@ fn the_shipped_critic_is_complete_and_reproduces_its_card() {
         "README.md",
         "card.json",
     ] {
-        assert!(dir.join(f).is_file(), "{CRITIC}: {f} missing");
+        assert!(dir.join(f).is_file(), "{critic}: {f} missing");
     }
     let weights = dir.join("model.safetensors");
     assert!(std::fs::metadata(&weights).unwrap().len() <= 16 * 1024 * 1024);
     let sha = sha256_hex(&weights);
-    let card = card(CRITIC);
+    let card = card(critic);
     assert_eq!(card["weights_sha256"], sha.as_str());
     assert!(std::fs::read_to_string(dir.join("README.md"))
         .unwrap()
@@ -274,7 +279,7 @@ fn the_shipped_critic_is_complete_and_reproduces_its_card() {
         !config.contains("root ="),
         "a machine's data root in the shipped config"
     );
-    let Some(data) = aigen_testutil::real_data("the shipped critic on real data") else {
+    let Some(data) = aigen_testutil::real_data("the shipped critics on real data") else {
         return;
     };
     let check = &card["check"];
@@ -298,7 +303,7 @@ fn the_shipped_critic_is_complete_and_reproduces_its_card() {
         let want = want.as_f64().unwrap();
         assert!(
             (got - want).abs() < 0.002,
-            "{kind}: {got} vs the card's {want}"
+            "{critic} {kind}: {got} vs the card's {want}"
         );
     }
 }

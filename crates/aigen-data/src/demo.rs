@@ -13,6 +13,7 @@
 //! REVERIE-style templated instructions ("Go to the bathroom on level 2 and clean the mirror")
 //! and R2R-style step-by-step ones built from the path's geometry.
 
+use crate::annotations::Dataset;
 use crate::error::Result;
 use crate::graph::{heading_elevation, wrap_angle, NavGraph};
 use crate::ids::{scan_viewpoint_key, ScanId};
@@ -226,7 +227,8 @@ impl DemoWorld {
     /// `Matterport3D/connectivity/`, `REVERIE/` (and `REVERIE/data_v2/`), `R2R/`, plus
     /// `README.txt`.
     pub fn write(&self, dir: &Path) -> Result<()> {
-        let conn_dir = dir.join("Matterport3D/connectivity");
+        let root = crate::layout::DataRoot::new(dir);
+        let conn_dir = root.connectivity();
         for (scan, v) in &self.connectivity {
             write_atomic(
                 &conn_dir.join(format!("{scan}_connectivity.json")),
@@ -239,24 +241,18 @@ impl DemoWorld {
             format!("{}\n", scans.join("\n")).as_bytes(),
         )?;
         write_atomic(
-            &dir.join("REVERIE/BBoxes.json"),
+            &root.reverie_boxes(),
             self.objects.to_reverie_merged_json().to_string().as_bytes(),
         )?;
         // Both REVERIE layouts of the real data: the v1 files and `data_v2/`, which is what
         // `--dataset reverie` trains on (the demo's splits are the same in both).
         for (split, v) in &self.reverie {
-            for sub in ["", "data_v2/"] {
-                write_atomic(
-                    &dir.join(format!("REVERIE/{sub}REVERIE_{split}.json")),
-                    pretty(v).as_bytes(),
-                )?;
+            for path in [root.reverie_v1(split), root.split(Dataset::Reverie, split)] {
+                write_atomic(&path, pretty(v).as_bytes())?;
             }
         }
         for (split, v) in &self.r2r {
-            write_atomic(
-                &dir.join(format!("R2R/R2R_{split}.json")),
-                pretty(v).as_bytes(),
-            )?;
+            write_atomic(&root.split(Dataset::R2r, split), pretty(v).as_bytes())?;
         }
         let readme = format!(
             "SYNTHETIC DATA. This directory is aigen's demo world, generated with seed {}: \

@@ -187,6 +187,17 @@ pub enum DatasetKind {
     Reverie,
 }
 
+impl DatasetKind {
+    /// The annotation files' dataset; `None` for the demo world, which reads none.
+    pub fn annotations(self) -> Option<aigen_data::Dataset> {
+        match self {
+            DatasetKind::Demo => None,
+            DatasetKind::R2r => Some(aigen_data::Dataset::R2r),
+            DatasetKind::Reverie => Some(aigen_data::Dataset::Reverie),
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DataConfig {

@@ -12,7 +12,7 @@ use aigen_data::features::{open_store, OpenOptions};
 use aigen_data::objects::ObjectTable;
 pub use aigen_data::prompt::{PromptExplanation, StepExplanation};
 use aigen_data::selection;
-use aigen_data::GraphSet;
+use aigen_data::{layout, DataRoot, GraphSet};
 pub use aigen_infer::conditioning::{Conditioning, TrajectoryRef};
 use aigen_infer::critic::{prompt_names_and_cues, CueSets};
 use aigen_metrics::protocol::clean_line_breaks;
@@ -124,17 +124,13 @@ pub fn load_sources(config: &TrainConfig) -> Result<Sources> {
             )
         }
         kind => {
-            let root = data_root(config)?;
-            let (dt, dv) = match kind {
-                DatasetKind::Reverie => (
-                    "REVERIE/data_v2/REVERIE_train.json",
-                    "REVERIE/data_v2/REVERIE_val_seen.json",
-                ),
-                _ => ("R2R/R2R_train.json", "R2R/R2R_val_seen.json"),
-            };
-            let train_file = config.data.train.clone().unwrap_or_else(|| dt.into());
-            let val_file = config.data.val.clone().unwrap_or_else(|| dv.into());
-            let boxes = root.join("REVERIE/BBoxes.json");
+            let root = DataRoot::new(data_root(config)?);
+            let dataset = kind.annotations().expect("a file dataset");
+            let train_file =
+                (config.data.train.clone()).unwrap_or_else(|| layout::split_file(dataset, "train"));
+            let val_file = (config.data.val.clone())
+                .unwrap_or_else(|| layout::split_file(dataset, "val_seen"));
+            let boxes = root.reverie_boxes();
             let objects = if boxes.exists() {
                 Some(ObjectTable::load_reverie_merged(&boxes)?)
             } else {
@@ -147,7 +143,7 @@ pub fn load_sources(config: &TrainConfig) -> Result<Sources> {
             (
                 load_episodes(&root.join(&train_file))?,
                 val_eps,
-                GraphSet::new(root.join("Matterport3D/connectivity")),
+                GraphSet::new(root.connectivity()),
                 objects,
                 train_file,
                 val_file,

@@ -222,7 +222,7 @@ fn grounding_inputs(args: &Args) -> anyhow::Result<Option<LoadedGrounding>> {
     let grouping = args.grouping.unwrap_or(first.dataset.default_grouping());
     let objects_path = match (&args.bboxes, &args.data_root) {
         (Some(p), _) => p.clone(),
-        (None, Some(root)) => root.join("REVERIE/BBoxes.json"),
+        (None, Some(root)) => aigen_data::DataRoot::new(root).reverie_boxes(),
         (None, None) => anyhow::bail!(
             "--grounding needs an object table: give --bboxes <BBoxes.json> or --data-root <dir> (or set AIGEN_DATA)"
         ),

@@ -105,7 +105,7 @@ pub fn connectivity_dir(
 ) -> anyhow::Result<PathBuf> {
     let dir = match (explicit, data_root) {
         (Some(d), _) => d.to_owned(),
-        (None, Some(root)) => root.join("Matterport3D/connectivity"),
+        (None, Some(root)) => aigen_data::DataRoot::new(root).connectivity(),
         (None, None) => bail!("no connectivity graphs: give --connectivity <dir> or --data-root <dir> (or set AIGEN_DATA)"),
     };
     if !dir.is_dir() {
@@ -134,7 +134,7 @@ pub fn connectivity_dir(
 pub fn bboxes_path(explicit: Option<&Path>, data_root: Option<&Path>) -> Option<PathBuf> {
     explicit.map(Path::to_owned).or_else(|| {
         data_root
-            .map(|r| r.join("REVERIE/BBoxes.json"))
+            .map(|r| aigen_data::DataRoot::new(r).reverie_boxes())
             .filter(|p| p.exists())
     })
 }

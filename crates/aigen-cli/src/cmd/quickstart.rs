@@ -10,7 +10,7 @@ use aigen_data::demo::DemoWorld;
 use aigen_data::objects::ObjectTable;
 use aigen_data::stats::file_stats;
 use aigen_data::validate::validate_episodes;
-use aigen_data::GraphSet;
+use aigen_data::{DataRoot, GraphSet};
 use anyhow::{bail, Context};
 use std::path::PathBuf;
 
@@ -36,8 +36,8 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         data.display()
     );
 
-    let mut graphs = GraphSet::new(data.join("Matterport3D/connectivity"));
-    let objects = ObjectTable::load_reverie_merged(&data.join("REVERIE/BBoxes.json"))?;
+    let mut graphs = GraphSet::new(DataRoot::new(&data).connectivity());
+    let objects = ObjectTable::load_reverie_merged(&DataRoot::new(&data).reverie_boxes())?;
     let mut problems = 0;
     println!(
         "{:<34} {:>6} {:>8} {:>7} {:>9} {:>8}",
@@ -107,14 +107,14 @@ fn train_generate_score(args: &Args, data: &std::path::Path) -> anyhow::Result<(
     );
 
     let model = Model::load(&run_dir.join("best"), tch::Device::Cpu, true)?;
-    let val = data.join("REVERIE/REVERIE_val_unseen.json");
+    let val = DataRoot::new(data).reverie_v1("val_unseen");
     let episodes = load_episodes(&val)?;
     let items: Vec<Trajectory> = episodes
         .iter()
         .map(|e| Trajectory::from_episode(e, None))
         .collect();
     let mut conditioning = Conditioning {
-        graphs: GraphSet::new(data.join("Matterport3D/connectivity")),
+        graphs: GraphSet::new(DataRoot::new(data).connectivity()),
         objects: Some(objects_of(data)?),
         features: None,
         options: model.prefix.clone(),
@@ -177,6 +177,6 @@ fn train_generate_score(args: &Args, data: &std::path::Path) -> anyhow::Result<(
 #[cfg(feature = "model")]
 fn objects_of(data: &std::path::Path) -> anyhow::Result<ObjectTable> {
     Ok(ObjectTable::load_reverie_merged(
-        &data.join("REVERIE/BBoxes.json"),
+        &DataRoot::new(data).reverie_boxes(),
     )?)
 }

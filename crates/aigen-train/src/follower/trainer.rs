@@ -25,7 +25,7 @@ use aigen_data::demo::{DemoConfig, DemoWorld};
 use aigen_data::features::{open_store, OpenOptions};
 use aigen_data::objects::{display_name, ObjectTable};
 use aigen_data::trainlog::{FollowerEval, FollowerStep, LogRecord};
-use aigen_data::{Episode, GraphSet, NavGraph, ScanId};
+use aigen_data::{layout, DataRoot, Episode, GraphSet, NavGraph, ScanId};
 use aigen_metrics::nav::{NavEvaluator, NavSummary, ObjectViewpoints};
 use aigen_model::config::BertConfig;
 use aigen_model::follower::{Follower, FollowerConfig};
@@ -184,24 +184,16 @@ fn demo_sources(config: &FollowerTrainConfig) -> Result<Sources> {
 
 /// R2R or REVERIE files under the data root (or the ones `config.data` names).
 fn file_sources(config: &FollowerTrainConfig, kind: FollowerDataset) -> Result<Sources> {
-    let root = data_root(config)?;
-    let (dt, dv): (&[&str], &[&str]) = match kind {
-        FollowerDataset::Reverie => (
-            &["REVERIE/data_v2/REVERIE_train.json"],
-            &[
-                "REVERIE/data_v2/REVERIE_val_seen.json",
-                "REVERIE/data_v2/REVERIE_val_unseen.json",
-            ],
-        ),
-        _ => (
-            &["R2R/R2R_train.json"],
-            &["R2R/R2R_val_seen.json", "R2R/R2R_val_unseen.json"],
-        ),
-    };
+    let root = DataRoot::new(data_root(config)?);
+    let dataset = kind.annotations().expect("a file dataset");
+    let (dt, dv): (&[&str], &[&str]) = (&["train"], &["val_seen", "val_unseen"]);
     let names = |given: &Option<Vec<String>>, default: &[&str]| -> Vec<String> {
-        given
-            .clone()
-            .unwrap_or_else(|| default.iter().map(|s| s.to_string()).collect())
+        given.clone().unwrap_or_else(|| {
+            default
+                .iter()
+                .map(|s| layout::split_file(dataset, s))
+                .collect()
+        })
     };
     let load = |name: &String| -> Result<Split> {
         let path = root.join(name);
@@ -223,10 +215,10 @@ fn file_sources(config: &FollowerTrainConfig, kind: FollowerDataset) -> Result<S
         .data
         .objects
         .clone()
-        .unwrap_or_else(|| root.join("REVERIE/BBoxes.json"));
+        .unwrap_or_else(|| root.reverie_boxes());
     let objects = if boxes.exists() {
         Some(ObjectTable::load(&boxes)?)
-    } else if kind == FollowerDataset::Reverie || config.data.objects.is_some() {
+    } else if dataset == aigen_data::Dataset::Reverie || config.data.objects.is_some() {
         return Err(TrainError::Dataset(format!(
             "{}: object boxes not found (the follower reads object names, and REVERIE scores need them)",
             boxes.display()
@@ -238,12 +230,8 @@ fn file_sources(config: &FollowerTrainConfig, kind: FollowerDataset) -> Result<S
         train,
         val,
         objects,
-        graphs: Err(root.join("Matterport3D/connectivity")),
-        dataset: if kind == FollowerDataset::Reverie {
-            aigen_data::Dataset::Reverie
-        } else {
-            aigen_data::Dataset::R2r
-        },
+        graphs: Err(root.connectivity()),
+        dataset,
     })
 }
 
