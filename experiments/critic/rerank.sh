@@ -5,7 +5,7 @@
 # its n-best list; CIDEr-D and the grounding measures (`aigen eval --grounding`).
 #   AIGEN_DATA=../shared/data bash experiments/critic/rerank.sh
 # Optional: SPEAKER (default models/reverie-speaker-known-goal), CRITIC (models/reverie-critic),
-# K (5), AIGEN (target/release/aigen).
+# K (5), OUT (experiments/critic/rerank), AIGEN (target/release/aigen).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 : "${AIGEN_DATA:?set AIGEN_DATA}"
@@ -13,7 +13,7 @@ AIGEN=${AIGEN:-target/release/aigen}
 SPEAKER=${SPEAKER:-models/reverie-speaker-known-goal}
 CRITIC=${CRITIC:-models/reverie-critic}
 K=${K:-5}
-out=experiments/critic/rerank
+out=${OUT:-experiments/critic/rerank}
 mkdir -p "$out"
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT

@@ -2101,3 +2101,64 @@ fn follower_flags_complete_the_config_file() {
         "{e}"
     );
 }
+
+/// Both trainers take the data root with one precedence: `--data-root` over the file's
+/// `data.root` over `AIGEN_DATA`.
+#[cfg(feature = "model")]
+#[test]
+fn data_root_precedence_is_the_same_for_both_trainers() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = dir.path().join("data");
+    let o = aigen(&["demo", "--out", good.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let nowhere = dir.path().join("nowhere");
+    let file = dir.path().join("config.toml");
+    let with_root = |root: &std::path::Path| {
+        std::fs::write(
+            &file,
+            format!(
+                "preset = \"demo\"\n[data]\ndataset = \"reverie\"\nroot = \"{}\"\n",
+                root.display()
+            ),
+        )
+        .unwrap();
+    };
+    for trainer in [&["train"][..], &["follower", "train"][..]] {
+        let name = trainer.join("-");
+        let run = |flags: &[&str], env: Option<&std::path::Path>, out: &str| {
+            let out = dir.path().join(format!("{name}-{out}"));
+            let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_aigen"));
+            c.args(trainer)
+                .args(["--config", file.to_str().unwrap(), "--stop-after", "1"])
+                .args(["--out", out.to_str().unwrap()])
+                .args(flags)
+                .env_remove("AIGEN_DATA");
+            if let Some(e) = env {
+                c.env("AIGEN_DATA", e);
+            }
+            c.output().unwrap()
+        };
+        // The flag over the file.
+        with_root(&nowhere);
+        let o = run(&["--data-root", good.to_str().unwrap()], None, "flag");
+        assert!(o.status.success(), "{name}: {}", text(&o.stderr));
+        let o = run(&[], None, "file");
+        assert!(!o.status.success(), "{name}");
+        assert!(
+            text(&o.stderr).contains("nowhere"),
+            "{name}: {}",
+            text(&o.stderr)
+        );
+        // The file over the environment.
+        let o = run(&[], Some(&good), "file-over-env");
+        assert!(!o.status.success(), "{name}");
+        assert!(
+            text(&o.stderr).contains("nowhere"),
+            "{name}: {}",
+            text(&o.stderr)
+        );
+        with_root(&good);
+        let o = run(&[], Some(&nowhere), "env");
+        assert!(o.status.success(), "{name}: {}", text(&o.stderr));
+    }
+}

@@ -500,6 +500,64 @@ fn default_no_repeat_ngram() -> usize {
     3
 }
 
+/// A configuration that TOML files layer over named presets (the speaker's and the follower's
+/// trainers, `aigen critic train`).
+pub trait Layered: Serialize + serde::de::DeserializeOwned {
+    const NAMES: &'static [&'static str];
+    fn named(name: &str) -> Option<Self>;
+}
+
+/// The one loader of every trainer's configuration: `preset = "..."` (optional) gives the
+/// starting values and every other key of `text` (the file at `path`) overrides them; `check`
+/// sees the file's own table first (retired keys). One error format: a TOML syntax error gives
+/// its line and column, unknown keys and wrong types name the key.
+pub fn parse_layered<T: Layered>(
+    path: &Path,
+    text: &str,
+    check: impl FnOnce(&toml::Table) -> Result<()>,
+) -> Result<T> {
+    let cfg_err = |key: String, message: String| TrainError::Config {
+        path: path.to_owned(),
+        key,
+        message,
+    };
+    let user: toml::Table = toml::from_str(text).map_err(|e| {
+        let at = e.span().map_or(String::new(), |span| {
+            let before = &text[..span.start.min(text.len())];
+            let line = before.matches('\n').count() + 1;
+            let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+            format!("line {line}, column {column}: ")
+        });
+        cfg_err("<file>".into(), format!("{at}{}", e.message()))
+    })?;
+    check(&user)?;
+    let merged = match user.get("preset") {
+        Some(toml::Value::String(name)) => {
+            let preset = T::named(name).ok_or_else(|| {
+                cfg_err(
+                    "preset".into(),
+                    format!("unknown preset `{name}` (one of {})", T::NAMES.join(", ")),
+                )
+            })?;
+            let mut base = toml::Table::try_from(&preset)
+                .map_err(|e| cfg_err("preset".into(), e.to_string()))?;
+            merge(&mut base, user);
+            base
+        }
+        Some(_) => return Err(cfg_err("preset".into(), "expected a string".into())),
+        None => user,
+    };
+    serde_path_to_error::deserialize(toml::Value::Table(merged))
+        .map_err(|e| cfg_err(e.path().to_string(), e.into_inner().to_string()))
+}
+
+impl Layered for TrainConfig {
+    const NAMES: &'static [&'static str] = &TrainConfig::PRESETS;
+    fn named(name: &str) -> Option<Self> {
+        Self::preset(name)
+    }
+}
+
 impl TrainConfig {
     /// The named preset.
     pub fn preset(name: &str) -> Option<TrainConfig> {
@@ -752,51 +810,17 @@ impl TrainConfig {
     }
 
     pub fn from_toml_str(path: &Path, text: &str) -> Result<TrainConfig> {
-        let cfg_err = |key: String, message: String| TrainError::Config {
-            path: path.to_owned(),
-            key,
-            message,
-        };
-        let user: toml::Table = toml::from_str(text).map_err(|e| {
-            let at = e.span().map_or(String::new(), |span| {
-                let before = &text[..span.start.min(text.len())];
-                let line = before.matches('\n').count() + 1;
-                let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
-                format!("line {line}, column {column}: ")
-            });
-            cfg_err("<file>".into(), format!("{at}{}", e.message()))
-        })?;
-        if let Some(toml::Value::Table(prefix)) = user.get("prefix") {
-            if prefix.contains_key("target_first") {
-                return Err(cfg_err(
-                    "prefix.target_first".into(),
-                    "replaced by prefix.setting: \"known_goal\" (target_first = true) or \"benchmark\" (target_first = false)".into(),
-                ));
+        let config: TrainConfig = parse_layered(path, text, |user| {
+            if let Some(toml::Value::Table(prefix)) = user.get("prefix") {
+                if prefix.contains_key("target_first") {
+                    return config_error(
+                        path,
+                        "prefix.target_first",
+                        "replaced by prefix.setting: \"known_goal\" (target_first = true) or \"benchmark\" (target_first = false)",
+                    );
+                }
             }
-        }
-        let merged = match user.get("preset") {
-            Some(toml::Value::String(name)) => {
-                let preset = Self::preset(name).ok_or_else(|| {
-                    cfg_err(
-                        "preset".into(),
-                        format!(
-                            "unknown preset `{name}` (one of {})",
-                            Self::PRESETS.join(", ")
-                        ),
-                    )
-                })?;
-                let mut base = toml::Table::try_from(&preset)
-                    .map_err(|e| cfg_err("preset".into(), e.to_string()))?;
-                merge(&mut base, user);
-                base
-            }
-            Some(_) => return Err(cfg_err("preset".into(), "expected a string".into())),
-            None => user,
-        };
-        let de = toml::Value::Table(merged);
-        let config: TrainConfig = serde_path_to_error::deserialize(de).map_err(|e| {
-            let key = e.path().to_string();
-            cfg_err(key, e.into_inner().to_string())
+            Ok(())
         })?;
         config.validate(path)?;
         Ok(config)

@@ -14,4 +14,4 @@ pub mod trainer;
 
 pub use config::TrainConfig;
 pub use error::{Result, TrainError};
-pub use trainer::{Limits, Observer, Trainer};
+pub use trainer::{Limits, Observer, Silent, Trainer};

@@ -4,8 +4,9 @@
 use aigen_train::follower::config::FollowerTrainConfig;
 use aigen_train::follower::infer::{predict, predictions_json, FollowerModelDir};
 use aigen_train::follower::trainer::score_items;
-use aigen_train::follower::{FollowerTrainer, SilentFollower};
+use aigen_train::follower::FollowerTrainer;
 use aigen_train::TrainError;
+use aigen_train::{Limits, Silent};
 use std::path::Path;
 
 mod common;
@@ -43,7 +44,7 @@ fn follower_learns_the_demo_world() {
         )
         .unwrap()
     };
-    t.run(&mut SilentFollower, None).unwrap();
+    t.run(&mut Silent, Limits::default()).unwrap();
     let model = FollowerModelDir::load(&tmp.path().join("best"), tch::Device::Cpu).unwrap();
     let s = &t.data.val[0];
     let trained = score_items(
@@ -88,17 +89,22 @@ fn follower_resume_is_bit_exact() {
     let a = tempfile::tempdir().unwrap();
     FollowerTrainer::new(demo(cfg), a.path(), false)
         .unwrap()
-        .run(&mut SilentFollower, None)
+        .run(&mut Silent, Limits::default())
         .unwrap();
     let b = tempfile::tempdir().unwrap();
     FollowerTrainer::new(demo(cfg), b.path(), false)
         .unwrap()
-        .run(&mut SilentFollower, Some(17))
+        .run(
+            &mut Silent,
+            Limits {
+                stop_at_global_step: Some(17),
+            },
+        )
         .unwrap();
     assert!(!b.path().join("final").exists());
     FollowerTrainer::new(demo(cfg), b.path(), true)
         .unwrap()
-        .run(&mut SilentFollower, None)
+        .run(&mut Silent, Limits::default())
         .unwrap();
     // Every logged number but the timings is equal, and so are the final weights.
     let (la, lb) = (log_without_timing(a.path()), log_without_timing(b.path()));
@@ -128,7 +134,12 @@ fn follower_resume_is_bit_exact() {
     let c = tempfile::tempdir().unwrap();
     FollowerTrainer::new(demo(cfg), c.path(), false)
         .unwrap()
-        .run(&mut SilentFollower, Some(17))
+        .run(
+            &mut Silent,
+            Limits {
+                stop_at_global_step: Some(17),
+            },
+        )
         .unwrap();
     let latest: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(c.path().join("checkpoints/latest.json")).unwrap(),
@@ -173,7 +184,7 @@ fn follower_resume_is_bit_exact() {
     .unwrap();
     FollowerTrainer::new(demo(cfg), e.path(), false)
         .unwrap()
-        .run(&mut SilentFollower, None)
+        .run(&mut Silent, Limits::default())
         .unwrap();
     assert_eq!(
         log_without_timing(e.path()),
@@ -200,7 +211,7 @@ fn follower_model_dir_refuses_mismatches() {
         false,
     )
     .unwrap();
-    t.run(&mut SilentFollower, None).unwrap();
+    t.run(&mut Silent, Limits::default()).unwrap();
     let dir = tmp.path().join("final");
     assert!(FollowerModelDir::load(&dir, tch::Device::Cpu).is_ok());
     // Another architecture file: the mismatched tensor is named.
@@ -334,7 +345,7 @@ fn generated_instructions_are_checked() {
     let cfg = demo(&format!("[data]\naugment = [\"{}\"]\naugment_ratio = 0.5\n[train]\nteacher_steps = 3\nstudent_steps = 0\n", file.display()));
     let mut t = FollowerTrainer::new(cfg, &tmp.path().join("run-good"), false).unwrap();
     assert_eq!(t.data.generated.len(), 1);
-    t.run(&mut SilentFollower, None).unwrap();
+    t.run(&mut Silent, Limits::default()).unwrap();
     let log = std::fs::read_to_string(tmp.path().join("run-good/log.jsonl")).unwrap();
     assert!(log.contains("\"augmented_share\":0.5"), "{log}");
 }
@@ -377,7 +388,7 @@ fn follower_reads_image_features_when_asked() {
     let run = tmp.path().join("run");
     let mut t = FollowerTrainer::new(cfg, &run, false).unwrap();
     assert_eq!(t.follower.config.image_width, 8);
-    t.run(&mut SilentFollower, None).unwrap();
+    t.run(&mut Silent, Limits::default()).unwrap();
     let model = FollowerModelDir::load(&run.join("final"), tch::Device::Cpu).unwrap();
     assert!(model.task.use_images);
     // Without the feature file such a follower cannot be used.
@@ -410,7 +421,7 @@ fn follower_starts_from_a_pretrained_bert_encoder() {
         assert!(mine.equal(&tensor), "{name} was not loaded");
     }
     assert_eq!(t.data.tokenizer.vocab_size(), 30522);
-    t.run(&mut SilentFollower, None).unwrap();
+    t.run(&mut Silent, Limits::default()).unwrap();
     let model = FollowerModelDir::load(&run.join("final"), tch::Device::Cpu).unwrap();
     assert_eq!(model.follower.config.encoder.hidden_size, 384);
 }

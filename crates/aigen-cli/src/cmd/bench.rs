@@ -182,7 +182,7 @@ fn decode(a: DecodeArgs) -> anyhow::Result<Outcome> {
 fn train(a: TrainArgs) -> anyhow::Result<Outcome> {
     super::tune_allocator_for_training();
     use aigen_train::optim::Adam;
-    use aigen_train::trainer::masked_cross_entropy;
+    use aigen_train::trainer::{masked_cross_entropy, mle_update};
     let device = a.m.setup()?;
     if a.steps == 0 || a.text < 1 || a.prefix < 1 {
         bail!("--steps, --prefix and --text must be at least 1");
@@ -220,10 +220,8 @@ fn train(a: TrainArgs) -> anyhow::Result<Outcome> {
         )?;
         let logits = lm.model.logits(&hidden.narrow(1, a.prefix - 1, a.text));
         let loss = masked_cross_entropy(&logits, &targets, &mask, 0.0);
-        loss.backward();
-        opt.clip_grad_norm(1.0);
-        opt.step(2e-4);
         let _ = loss.double_value(&[]);
+        mle_update(&mut opt, &loss, 1.0, 2e-4);
         if let Device::Cuda(_) = device {
             tch::Cuda::synchronize(0);
         }

@@ -2,13 +2,11 @@
 //! and/or generated instructions, and its trajectories in the R2R results format.
 
 use crate::Outcome;
-use aigen_data::trainlog::LogRecord;
 use aigen_train::follower::config::{FollowerDataset, FollowerTrainConfig};
 use aigen_train::follower::data::{items_from_episodes, items_from_generated};
 use aigen_train::follower::infer::{predictions_json, FollowerModelDir};
-use aigen_train::follower::{FollowerObserver, FollowerTrainer};
+use aigen_train::follower::FollowerTrainer;
 use anyhow::{bail, Context};
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::collections::BTreeSet;
 use std::path::PathBuf;
 
@@ -118,77 +116,6 @@ impl TrainArgs {
     }
 }
 
-/// A progress bar over the steps; evaluations printed above it.
-struct Progress {
-    bar: Option<ProgressBar>,
-}
-
-impl FollowerObserver for Progress {
-    fn start(&mut self, total: u64, done: u64) {
-        let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
-        bar.set_style(
-            ProgressStyle::with_template(
-                "{prefix:>8} {bar:30} {pos}/{len} {msg} [{elapsed} < {eta}, {per_sec}]",
-            )
-            .expect("valid template"),
-        );
-        bar.set_prefix("follower");
-        bar.set_position(done);
-        self.bar = Some(bar);
-    }
-
-    fn record(&mut self, record: &LogRecord) {
-        match record {
-            LogRecord::FollowerStep(r) => {
-                if let Some(b) = &self.bar {
-                    b.set_position(r.step);
-                    b.set_message(format!(
-                        "{} loss {:.3} acc {:.2}",
-                        r.stage, r.loss, r.accuracy
-                    ));
-                }
-            }
-            LogRecord::FollowerEval(r) => {
-                let mut line = format!(
-                    "eval step {} {}: SR {:.2} SPL {:.2} OSR {:.2} TL {:.2}",
-                    r.step,
-                    r.split,
-                    100.0 * r.sr,
-                    100.0 * r.spl,
-                    100.0 * r.osr,
-                    r.tl
-                );
-                if let (Some(g), Some(gp)) = (r.rgs, r.rgspl) {
-                    line.push_str(&format!(" RGS {:.2} RGSPL {:.2}", 100.0 * g, 100.0 * gp));
-                }
-                if r.best {
-                    line.push_str(" (best)");
-                }
-                match &self.bar {
-                    Some(b) => b.println(line),
-                    None => eprintln!("{line}"),
-                }
-            }
-            _ => {}
-        }
-    }
-
-    fn message(&mut self, message: &str) {
-        match &self.bar {
-            Some(b) => b.println(message),
-            None => eprintln!("{message}"),
-        }
-    }
-}
-
-impl Drop for Progress {
-    fn drop(&mut self) {
-        if let Some(b) = self.bar.take() {
-            b.finish_and_clear();
-        }
-    }
-}
-
 pub fn run(command: FollowerCommand) -> anyhow::Result<Outcome> {
     super::tune_allocator_for_training();
     match command {
@@ -215,8 +142,13 @@ fn train(args: TrainArgs) -> anyhow::Result<Outcome> {
             .join(", "),
         args.out.display()
     );
-    let mut progress = Progress { bar: None };
-    trainer.run(&mut progress, args.stop_after)?;
+    let mut progress = super::train::Progress::new();
+    trainer.run(
+        &mut progress,
+        aigen_train::Limits {
+            stop_at_global_step: args.stop_after,
+        },
+    )?;
     drop(progress);
     if args.out.join("final").exists() {
         eprintln!(

@@ -135,7 +135,7 @@ pub(crate) fn base_config(
     Ok(c)
 }
 
-/// Draws one progress bar per stage (loss, steps/s, ETA) on a terminal; logs evaluations.
+/// Draws one progress bar per stage (loss, steps/s, ETA) on a terminal, for every trainer (speaker, critic, follower); logs evaluations.
 pub struct Progress {
     bar: Option<ProgressBar>,
 }
@@ -143,6 +143,14 @@ pub struct Progress {
 impl Progress {
     pub fn new() -> Progress {
         Progress { bar: None }
+    }
+
+    /// A line above the bar (or on stderr before there is one).
+    fn say(&self, line: &str) {
+        match &self.bar {
+            Some(b) => b.println(line),
+            None => eprintln!("{line}"),
+        }
     }
 }
 
@@ -191,10 +199,7 @@ impl Observer for Progress {
                     r.val_mean_length,
                     r.samples.first().map_or("", String::as_str)
                 );
-                match &self.bar {
-                    Some(b) => b.println(line),
-                    None => eprintln!("{line}"),
-                }
+                self.say(&line);
             }
             Event::Record(LogRecord::CriticStep(r)) => {
                 if let Some(b) = &self.bar {
@@ -211,13 +216,36 @@ impl Observer for Progress {
                     if r.best { " (best)" } else { "" },
                     kinds.join(", ")
                 );
-                match &self.bar {
-                    Some(b) => b.println(line),
-                    None => eprintln!("{line}"),
+                self.say(&line);
+            }
+            Event::Record(LogRecord::FollowerStep(r)) => {
+                if let Some(b) = &self.bar {
+                    b.set_position(r.step);
+                    b.set_message(format!(
+                        "{} loss {:.3} acc {:.2}",
+                        r.stage, r.loss, r.accuracy
+                    ));
                 }
             }
-            Event::Record(LogRecord::FollowerStep(_) | LogRecord::FollowerEval(_)) => {}
-            Event::Message(m) => eprintln!("{m}"),
+            Event::Record(LogRecord::FollowerEval(r)) => {
+                let mut line = format!(
+                    "eval step {} {}: SR {:.2} SPL {:.2} OSR {:.2} TL {:.2}",
+                    r.step,
+                    r.split,
+                    100.0 * r.sr,
+                    100.0 * r.spl,
+                    100.0 * r.osr,
+                    r.tl
+                );
+                if let (Some(g), Some(gp)) = (r.rgs, r.rgspl) {
+                    line.push_str(&format!(" RGS {:.2} RGSPL {:.2}", 100.0 * g, 100.0 * gp));
+                }
+                if r.best {
+                    line.push_str(" (best)");
+                }
+                self.say(&line);
+            }
+            Event::Message(m) => self.say(m),
         }
     }
 }

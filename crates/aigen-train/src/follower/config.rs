@@ -152,6 +152,13 @@ pub struct FollowerEvalConfig {
     pub batch_size: usize,
 }
 
+impl crate::config::Layered for FollowerTrainConfig {
+    const NAMES: &'static [&'static str] = &FollowerTrainConfig::PRESETS;
+    fn named(name: &str) -> Option<Self> {
+        Self::preset(name)
+    }
+}
+
 impl FollowerTrainConfig {
     pub const PRESETS: [&'static str; 2] = ["cpu", "demo"];
 
@@ -286,36 +293,7 @@ impl FollowerTrainConfig {
     }
 
     fn parse(path: &Path, text: &str) -> Result<FollowerTrainConfig> {
-        let cfg_err = |key: String, message: String| TrainError::Config {
-            path: path.to_owned(),
-            key,
-            message,
-        };
-        let user: toml::Table = toml::from_str(text)
-            .map_err(|e| cfg_err("<file>".into(), e.to_string().trim().to_owned()))?;
-        let merged = match user.get("preset") {
-            Some(toml::Value::String(name)) => {
-                let preset = Self::preset(name).ok_or_else(|| {
-                    cfg_err(
-                        "preset".into(),
-                        format!(
-                            "unknown preset `{name}` (one of {})",
-                            Self::PRESETS.join(", ")
-                        ),
-                    )
-                })?;
-                let mut base = toml::Table::try_from(&preset)
-                    .map_err(|e| cfg_err("preset".into(), e.to_string()))?;
-                crate::config::merge(&mut base, user);
-                base
-            }
-            Some(_) => return Err(cfg_err("preset".into(), "expected a string".into())),
-            None => user,
-        };
-        let config: FollowerTrainConfig =
-            serde_path_to_error::deserialize(toml::Value::Table(merged))
-                .map_err(|e| cfg_err(e.path().to_string(), e.into_inner().to_string()))?;
-        Ok(config)
+        crate::config::parse_layered(path, text, |_| Ok(()))
     }
 
     /// Range checks serde cannot express, each naming its key.
@@ -556,8 +534,9 @@ mod tests {
             "model.hidden"
         );
         assert_eq!(key("preset = \"nope\""), "preset");
+        // The speaker's loader and error format: where, then what.
         let msg = parse("preset = \"cpu\"\n[train\n").unwrap_err().to_string();
-        assert!(msg.contains("line 2"), "{msg}");
+        assert!(msg.contains("config key `<file>`: line 2, column"), "{msg}");
         let a = FollowerTrainConfig::preset("cpu").unwrap();
         let mut b = a.clone();
         b.train.lr = 5e-4;

@@ -22,4 +22,4 @@ pub mod trainer;
 
 pub use config::FollowerTrainConfig;
 pub use infer::{FollowerModelDir, PredictedPath};
-pub use trainer::{FollowerObserver, FollowerTrainer, SilentFollower};
+pub use trainer::FollowerTrainer;

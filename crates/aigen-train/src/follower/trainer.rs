@@ -19,7 +19,7 @@ use super::rollout::{rollout, Policy, RolloutOptions};
 use crate::error::{Result, TrainError};
 use crate::optim::{learning_rate, Adam};
 use crate::run::RunDir;
-use crate::trainer::mix;
+use crate::trainer::{mix, Event, Limits, Observer, Stage};
 use aigen_data::annotations::{episodes_from_value, load_episodes};
 use aigen_data::demo::{DemoConfig, DemoWorld};
 use aigen_data::features::{open_store, OpenOptions};
@@ -406,20 +406,6 @@ pub struct FollowerState {
     pub config_toml: String,
 }
 
-/// What the trainer tells its observer (the CLI draws a progress bar from it).
-pub trait FollowerObserver {
-    fn start(&mut self, total: u64, done: u64);
-    fn record(&mut self, record: &LogRecord);
-    fn message(&mut self, message: &str);
-}
-
-pub struct SilentFollower;
-impl FollowerObserver for SilentFollower {
-    fn start(&mut self, _: u64, _: u64) {}
-    fn record(&mut self, _: &LogRecord) {}
-    fn message(&mut self, _: &str) {}
-}
-
 pub struct FollowerTrainer {
     pub config: FollowerTrainConfig,
     pub data: FollowerData,
@@ -529,10 +515,15 @@ impl FollowerTrainer {
         Ok(t)
     }
 
-    /// Trains to the end (or to `stop_at` steps, leaving a checkpoint to resume from).
-    pub fn run(&mut self, observer: &mut dyn FollowerObserver, stop_at: Option<u64>) -> Result<()> {
+    /// Trains to the end (or to `limits`' step, leaving a checkpoint to resume from).
+    pub fn run(&mut self, observer: &mut dyn Observer, limits: Limits) -> Result<()> {
+        let stop_at = limits.stop_at_global_step;
         let total = self.config.total_steps();
-        observer.start(total, self.state.step);
+        observer.event(Event::StageStart {
+            stage: Stage::Follower,
+            total,
+            done: self.state.step,
+        });
         self.window = (Instant::now(), self.state.step);
         while self.state.step < total && !self.state.stopped_early {
             if stop_at.is_some_and(|s| self.state.step >= s) {
@@ -599,7 +590,7 @@ impl FollowerTrainer {
         out
     }
 
-    fn train_step(&mut self, observer: &mut dyn FollowerObserver) -> Result<()> {
+    fn train_step(&mut self, observer: &mut dyn Observer) -> Result<()> {
         let step = self.state.step;
         let cfg = &self.config;
         let teacher = step < cfg.train.teacher_steps;
@@ -696,14 +687,14 @@ impl FollowerTrainer {
                 steps_per_s: (done - s0) as f64 / secs,
             });
             self.run.log(&record)?;
-            observer.record(&record);
+            observer.event(Event::Record(&record));
             self.window = (Instant::now(), done);
         }
         Ok(())
     }
 
     /// Greedy trajectories on every validation split, scored as `aigen nav-eval` scores them.
-    pub fn evaluate(&mut self, observer: &mut dyn FollowerObserver) -> Result<()> {
+    pub fn evaluate(&mut self, observer: &mut dyn Observer) -> Result<()> {
         let step = self.state.step;
         for i in 0..self.data.val.len() {
             let t0 = Instant::now();
@@ -731,7 +722,7 @@ impl FollowerTrainer {
                 t0.elapsed().as_secs_f64(),
             )));
             self.run.log(&record)?;
-            observer.record(&record);
+            observer.event(Event::Record(&record));
             if selects {
                 if best {
                     self.state.best_spl = summary.spl;
@@ -743,10 +734,10 @@ impl FollowerTrainer {
                     let p = self.config.eval.patience;
                     if p > 0 && self.state.evals_since_best >= p {
                         self.state.stopped_early = true;
-                        observer.message(&format!(
+                        observer.event(Event::Message(&format!(
                             "no better {name} SPL in {p} evaluations: stopping at step {step} (best {:.4} at step {})",
                             self.state.best_spl, self.state.best_step
-                        ));
+                        )));
                     }
                 }
             }

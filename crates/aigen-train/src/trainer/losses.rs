@@ -6,6 +6,16 @@
 use crate::config::AdversarialLoss;
 use tch::{Kind, Reduction, Tensor};
 
+/// A teacher-forced update once the loss is known (and checked finite): backward, the global
+/// gradient norm clipped at `grad_clip`, an Adam step at `lr`; returns the norm before
+/// clipping. The MLE stage and `aigen bench train` (which times it) share it.
+pub fn mle_update(opt: &mut crate::optim::Adam, loss: &Tensor, grad_clip: f64, lr: f64) -> f64 {
+    loss.backward();
+    let grad_norm = opt.clip_grad_norm(grad_clip);
+    opt.step(lr);
+    grad_norm
+}
+
 /// Masked mean cross-entropy of `logits (B, T, V)` against `targets (B, T)` where `mask` is 1,
 /// with `label_smoothing` of the targets (0 = none; libtorch's definition).
 pub fn masked_cross_entropy(

@@ -3,7 +3,7 @@
 use super::{seeding, Event, Limits, Observer, Stage, Trainer};
 use crate::error::Result;
 use crate::optim::learning_rate;
-use crate::trainer::losses::masked_cross_entropy;
+use crate::trainer::losses::{masked_cross_entropy, mle_update};
 use aigen_data::trainlog::{LogRecord, MleStep};
 use aigen_model::batch::TrajectoryInput;
 use std::time::Instant;
@@ -45,8 +45,6 @@ impl Trainer {
                 masked_cross_entropy(&logits, &text.targets, &text.mask, cfg.label_smoothing);
             let loss_value = loss.double_value(&[]);
             self.check_finite("MLE loss", loss_value)?;
-            loss.backward();
-            let grad_norm = self.opt_g.clip_grad_norm(cfg.grad_clip);
             let lr = learning_rate(
                 step,
                 cfg.lr,
@@ -55,7 +53,7 @@ impl Trainer {
                 cfg.decay,
                 cfg.min_lr_ratio,
             );
-            self.opt_g.step(lr);
+            let grad_norm = mle_update(&mut self.opt_g, &loss, cfg.grad_clip, lr);
             self.state.step += 1;
             self.state.global_step += 1;
             since += 1;

@@ -37,7 +37,7 @@ use aigen_model::generator::{Generator, GeneratorConfig};
 use aigen_model::prefix::PrefixConfig;
 use aigen_model::tokenize::TextTokenizer;
 pub use checkpoint::verify_checkpoint;
-pub use losses::masked_cross_entropy;
+pub use losses::{masked_cross_entropy, mle_update};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -55,6 +55,8 @@ pub enum Stage {
     Done,
     /// `aigen critic train` (its own trainer, [`crate::critic`]).
     Critic,
+    /// `aigen follower train` (its own trainer, [`crate::follower`]).
+    Follower,
 }
 
 impl Stage {
@@ -64,6 +66,7 @@ impl Stage {
             Stage::Adversarial => 2,
             Stage::Done => 3,
             Stage::Critic => 4,
+            Stage::Follower => 5,
         }
     }
 
@@ -73,6 +76,7 @@ impl Stage {
             Stage::Adversarial => "adversarial",
             Stage::Done => "done",
             Stage::Critic => "critic",
+            Stage::Follower => "follower",
         }
     }
 }
@@ -438,7 +442,7 @@ impl Trainer {
             match self.state.stage {
                 Stage::Mle => self.mle(observer, limits)?,
                 Stage::Adversarial => self.adversarial(observer, limits)?,
-                Stage::Done | Stage::Critic => return Ok(()),
+                Stage::Done | Stage::Critic | Stage::Follower => return Ok(()),
             }
         }
     }
