@@ -258,6 +258,25 @@ fn critic_trains_evaluates_and_scores_on_the_demo_world() {
         let (a, b) = (g["score"].as_f64().unwrap(), r["score"].as_f64().unwrap());
         assert!((a - b).abs() < 1e-5, "{g} vs {r}");
     }
+    // Sampled candidates, scored an item's group at a time: the chosen one's score is the
+    // critic's for that line too.
+    let _ = std::fs::remove_dir_all(dir.path().join("gen.jsonl.shards"));
+    let critic = model.to_str().unwrap();
+    let o = generate(&[
+        "--strategy",
+        "sample",
+        "--candidates",
+        "3",
+        "--critic",
+        critic,
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let sampled: Vec<f64> = scores_of(&generated);
+    let o = score(&generated);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    for (a, b) in sampled.iter().zip(scores_of(&scores)) {
+        assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+    }
 }
 
 /// A WordPiece `tokenizer.json` with a few whole words, two of which the demo world never

@@ -473,15 +473,18 @@ impl Model {
         }
         let critic = options.candidates > 1 || options.score;
         for (i, cands) in decoded.chunks(per_item).enumerate() {
+            // An item's candidates are scored in one call (the same group whatever the batch
+            // size, so the choice does not depend on it).
+            let cand_tokens: Vec<Vec<i64>> = cands.iter().map(|c| c.tokens.clone()).collect();
+            let cand_scores = if critic {
+                scorer.score(&vec![i; cands.len()], &cand_tokens)?
+            } else {
+                vec![0.0; cands.len()]
+            };
             let mut best: Option<(f64, &Vec<i64>)> = None;
-            for cand in cands {
-                let s = if critic {
-                    scorer.score(&[i], std::slice::from_ref(&cand.tokens))?[0]
-                } else {
-                    0.0
-                };
+            for (cand, &s) in cand_tokens.iter().zip(&cand_scores) {
                 if best.is_none_or(|b| s > b.0) {
-                    best = Some((s, &cand.tokens));
+                    best = Some((s, cand));
                 }
             }
             let (s, t) = best.expect("at least one candidate");
