@@ -170,6 +170,58 @@ pub fn sample_scan(
     out
 }
 
+/// Trajectories to describe from an annotation file (full paths needed) or a JSON-lines file
+/// ([`load_trajectories_jsonl`]), told apart by their content. With `objects`, a JSON-lines
+/// record whose `objid` names the target (no `obj_name` beside it) but which the table does not
+/// list at the goal is an error: the file and the table disagree. With an `obj_name` the name
+/// is what the prompt uses (a follower checks the id where it grounds on it).
+pub fn load_trajectories(
+    path: &Path,
+    objects: Option<&crate::objects::ObjectTable>,
+) -> Result<Vec<Trajectory>> {
+    let field = |record: &str, field: &str, message: String| crate::DataError::Field {
+        path: path.to_owned(),
+        record: record.to_owned(),
+        field: field.to_owned(),
+        message,
+    };
+    if let json::JsonShape::Lines { .. } = json::json_shape(path)? {
+        let trajectories = load_trajectories_jsonl(path)?;
+        for t in trajectories.iter().filter(|_| objects.is_some()) {
+            let (Some(objid), Some(goal), None) = (&t.objid, t.path.last(), &t.obj_name) else {
+                continue;
+            };
+            if objects
+                .and_then(|o| o.object_name(&t.scan, goal, objid))
+                .is_none()
+            {
+                return Err(field(
+                    &t.id,
+                    "objid",
+                    format!(
+                        "no object `{objid}` at the path's last viewpoint `{}` of scan `{}` in the object table",
+                        goal.0, t.scan.0
+                    ),
+                ));
+            }
+        }
+        return Ok(trajectories);
+    }
+    let obj2vps = objects.map(|o| o.object_viewpoints());
+    let mut out = Vec::new();
+    for ep in crate::annotations::load_episodes(path)? {
+        if ep.is_start_only() {
+            return Err(field(
+                &ep.item_id,
+                "path",
+                "only the start viewpoint is given (a test split?): there is no trajectory to describe".into(),
+            ));
+        }
+        out.push(Trajectory::from_episode(&ep, obj2vps.as_ref()));
+    }
+    Ok(out)
+}
+
 /// Reads trajectories from a JSON-lines file in the sampler's format or HM3D-AutoVLN's
 /// augmentation format (`instr_id`, `scan`, `path`, `pos_vps`, `objid`; `heading` optional).
 /// Ids must be unique.
@@ -241,6 +293,28 @@ pub fn write_trajectories_jsonl(path: &Path, trajectories: &[Trajectory]) -> Res
 mod tests {
     use super::*;
     use crate::demo::{DemoConfig, DemoWorld};
+
+    /// Annotation files give one trajectory per record; a test split's start-only records are
+    /// refused naming the record and the field.
+    #[test]
+    fn trajectories_load_from_annotation_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let world = DemoWorld::generate(DemoConfig::default());
+        world.write(dir.path()).unwrap();
+        let root = crate::DataRoot::new(dir.path());
+        let val = root.reverie_v1("val_seen");
+        let t = load_trajectories(&val, Some(&world.objects)).unwrap();
+        let episodes = crate::annotations::load_episodes(&val).unwrap();
+        assert_eq!(t.len(), episodes.len());
+        assert_eq!(t[0].path, episodes[0].path);
+        let e = load_trajectories(&root.reverie_v1("test"), None)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("REVERIE_test.json: record ") && e.contains("field `path`: only the start"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn sampling_is_seeded_valid_and_deduplicated() {

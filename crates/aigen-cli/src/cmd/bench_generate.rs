@@ -99,7 +99,7 @@ pub fn run(a: GenerateBenchArgs) -> anyhow::Result<Outcome> {
     if model.prefix.use_visual {
         bail!("this model reads visual features, which the benchmark does not load: use a model without them");
     }
-    let base = super::generate::load_trajectories(&a.input, objects.as_ref())?;
+    let base = aigen_data::sample::load_trajectories(&a.input, objects.as_ref())?;
     if base.is_empty() {
         bail!("{}: no trajectories", a.input.display());
     }

@@ -7,11 +7,9 @@
 //! The work itself is [`aigen_infer::Job`]; this module maps arguments onto it and prints.
 
 use crate::Outcome;
-use aigen_data::annotations::load_episodes;
 use aigen_data::features::{open_store, OpenOptions};
 use aigen_data::json::write_atomic;
-use aigen_data::objects::ObjectTable;
-use aigen_data::sample::{load_trajectories_jsonl, Trajectory};
+use aigen_data::sample::load_trajectories;
 use aigen_data::shard::ShardSpec;
 use aigen_data::GraphSet;
 use aigen_infer::conditioning::Conditioning;
@@ -119,47 +117,6 @@ pub enum StrategyKind {
     Greedy,
     Beam,
     Sample,
-}
-
-/// Trajectories of an annotation file (full paths needed) or of a JSON-lines file, told apart
-/// by their content.
-pub(crate) fn load_trajectories(
-    path: &Path,
-    objects: Option<&ObjectTable>,
-) -> anyhow::Result<Vec<Trajectory>> {
-    if let aigen_data::json::JsonShape::Lines { .. } = aigen_data::json::json_shape(path)? {
-        let trajectories = load_trajectories_jsonl(path)?;
-        // An `objid` that names the target (no `obj_name` beside it) but that the table does
-        // not list at the goal: the file and the table disagree. With an `obj_name` the name
-        // is what the prompt uses; the follower checks the id where it grounds on it.
-        if let Some(objects) = objects {
-            for t in &trajectories {
-                let (Some(objid), Some(goal), None) = (&t.objid, t.path.last(), &t.obj_name) else {
-                    continue;
-                };
-                if objects.object_name(&t.scan, goal, objid).is_none() {
-                    bail!(
-                        "{}: record {}: field `objid`: no object `{objid}` at the path's last \
-                         viewpoint `{}` of scan `{}` in the object table",
-                        path.display(),
-                        t.id,
-                        goal.0,
-                        t.scan.0
-                    );
-                }
-            }
-        }
-        return Ok(trajectories);
-    }
-    let obj2vps = objects.map(|o| o.object_viewpoints());
-    let mut out = Vec::new();
-    for ep in load_episodes(path)? {
-        if ep.is_start_only() {
-            bail!("{}: record {}: field `path`: only the start viewpoint is given (a test split?): there is no trajectory to describe", path.display(), ep.item_id);
-        }
-        out.push(Trajectory::from_episode(&ep, obj2vps.as_ref()));
-    }
-    Ok(out)
 }
 
 /// Flags that hold a number are checked even when the strategy ignores them: a NaN typed for
