@@ -17,7 +17,7 @@ pub mod generator;
 pub mod gpt2;
 pub mod gumbel;
 pub mod hf;
-pub mod jpeg;
+pub use aigen_pixels::jpeg;
 mod layers;
 pub mod model_dir;
 pub mod prefix;

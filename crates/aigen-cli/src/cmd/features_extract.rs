@@ -16,7 +16,9 @@ use crate::Outcome;
 use aigen_data::features::write::{parse_tsv_line, tsv_line, FeatureWriter, ViewGeometry};
 use aigen_data::features::{FeatureFormat, FeatureKey, ViewFeatures, VIEWS_PER_PANORAMA};
 use aigen_data::shard::{ShardDir, ShardPlan};
-use aigen_model::resnet::{load_image, Arch, ImageEncoder, Preprocess, ResNetConfig, RgbImage};
+use aigen_model::resnet::{
+    load_image, Arch, ImageEncoder, Preprocess, ResNetConfig, RgbImage, ToTensor,
+};
 use anyhow::{bail, Context};
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
