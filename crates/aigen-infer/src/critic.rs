@@ -9,7 +9,7 @@ use crate::error::{InferError, Result};
 use crate::model::{read_prefix_options, TRAIN_CONFIG};
 use aigen_data::objects::display_name;
 use aigen_model::batch::{PrefixBatch, TextBatch, TrajectoryInput};
-use aigen_model::discriminator::{cue_sets, Discriminator, Instruction};
+use aigen_model::discriminator::{Discriminator, Instruction};
 use aigen_model::model_dir;
 use aigen_model::tokenize::TextTokenizer;
 use std::path::Path;
@@ -291,12 +291,8 @@ impl Critic {
             self.max_tokens,
             self.device,
         )?;
-        let sets = if d.config.match_cues {
-            let cues: Vec<CueSets> = rows.iter().map(|r| r.cues.clone()).collect();
-            Some(cue_sets(&cues, vocab, self.device)?)
-        } else {
-            None
-        };
+        let cues: Vec<CueSets> = rows.iter().map(|r| r.cues.clone()).collect();
+        let sets = d.cues_for(&cues)?;
         let j = d.judge_with_cues(
             &prefix,
             Instruction::Ids {

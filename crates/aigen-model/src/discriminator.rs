@@ -417,6 +417,17 @@ impl Discriminator {
     }
 }
 
+impl Discriminator {
+    /// The cue sets of `rows` ([`cue_sets`], one `(object-name tokens, goal-name tokens)` per
+    /// row) when this discriminator reads match cues; `None` when it does not.
+    pub fn cues_for(&self, rows: &[(Vec<i64>, Vec<i64>)]) -> Result<Option<Tensor>> {
+        if !self.config.match_cues {
+            return Ok(None);
+        }
+        cue_sets(rows, self.config.bert.vocab_size, self.vs.device()).map(Some)
+    }
+}
+
 /// The encoder layer a variable belongs to (`bert.encoder.layer.K.…`).
 fn layer_of(name: &str) -> Option<i64> {
     name.strip_prefix("bert.encoder.layer.")?

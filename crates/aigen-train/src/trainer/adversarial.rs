@@ -13,7 +13,7 @@ use crate::error::{Result, TrainError};
 use aigen_data::trainlog::{AdversarialStep, LogRecord, LENGTH_BUCKETS};
 use aigen_infer::critic::CueSets;
 use aigen_model::batch::{PrefixTensors, TextBatch, TrajectoryInput};
-use aigen_model::discriminator::{cue_sets, Instruction, Judgement};
+use aigen_model::discriminator::{Instruction, Judgement};
 use aigen_model::gumbel::GumbelSoftmax;
 use rand_chacha::ChaCha8Rng;
 use std::time::Instant;
@@ -178,23 +178,14 @@ impl Trainer {
                 Some(self.prefix(&inputs_k, &config)?)
             }
         };
-        let (cues, cues_repeated) = if self.discriminator.config.match_cues {
-            let v = self.generator.config.gpt2.vocab_size;
-            let rows: Vec<CueSets> = ex.iter().map(|e| e.cues.clone()).collect();
-            let k = cfg.samples_per_item;
-            let repeated = (k > 1)
-                .then(|| {
-                    let rows_k: Vec<CueSets> = rows
-                        .iter()
-                        .flat_map(|r| std::iter::repeat_n(r.clone(), k))
-                        .collect();
-                    cue_sets(&rows_k, v, self.device)
-                })
-                .transpose()?;
-            (Some(cue_sets(&rows, v, self.device)?), repeated)
-        } else {
-            (None, None)
-        };
+        let rows: Vec<CueSets> = ex.iter().map(|e| e.cues.clone()).collect();
+        let cues = self.discriminator.cues_for(&rows)?;
+        // Each item's rollouts beside its own cue sets.
+        let k = cfg.samples_per_item as i64;
+        let cues_repeated = cues
+            .as_ref()
+            .filter(|_| k > 1)
+            .map(|c| c.repeat_interleave_self_int(k, Some(0), None));
         let targets: Vec<Vec<i64>> = ex.iter().map(|e| e.target.clone()).collect();
         let real = self.text_batch(&targets)?;
         let real_lengths: Vec<usize> = real.lengths.iter().map(|&l| l as usize).collect();

@@ -12,7 +12,7 @@ use aigen_metrics::evaluate::{evaluate, Metric, Options, Score};
 use aigen_metrics::protocol::MatchedSet;
 use aigen_model::batch::TrajectoryInput;
 use aigen_model::decode::DecodeOptions;
-use aigen_model::discriminator::{cue_sets, Instruction};
+use aigen_model::discriminator::Instruction;
 use std::time::Instant;
 
 impl Trainer {
@@ -127,7 +127,6 @@ impl Trainer {
     fn judge_texts(&self, items: &[&EvalItem], texts: &[String]) -> Result<Vec<f64>> {
         let _guard = tch::no_grad_guard();
         let cap = self.config.mle.max_instruction_tokens;
-        let vocab = self.generator.config.gpt2.vocab_size;
         let mut out = Vec::with_capacity(items.len());
         let batch = self.config.eval.batch_size.max(1);
         for (rows, chunk) in items.chunks(batch).zip(texts.chunks(batch)) {
@@ -140,12 +139,8 @@ impl Trainer {
             let text = self.text_batch(&ids)?;
             let inputs: Vec<_> = rows.iter().map(|i| i.input.clone()).collect();
             let prefix = self.prefix(&inputs, &self.generator.config.prefix)?;
-            let cues = if self.discriminator.config.match_cues {
-                let sets: Vec<_> = rows.iter().map(|i| i.cues.clone()).collect();
-                Some(cue_sets(&sets, vocab, self.device)?)
-            } else {
-                None
-            };
+            let sets: Vec<_> = rows.iter().map(|i| i.cues.clone()).collect();
+            let cues = self.discriminator.cues_for(&sets)?;
             let j = self.discriminator.judge_with_cues(
                 &prefix,
                 Instruction::Ids {
