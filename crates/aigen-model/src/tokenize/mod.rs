@@ -277,6 +277,23 @@ impl TextTokenizer {
         if let Some(unk) = model["unk_token"].as_str().and_then(|u| self.token_id(u)) {
             kept.insert(unk);
         }
+        // The post-processor's specials too, so renumbering them below cannot miss.
+        let processor = value
+            .get("post_processor")
+            .and_then(|p| p.get("special_tokens"));
+        for special in processor
+            .and_then(|s| s.as_object())
+            .into_iter()
+            .flat_map(|m| m.values())
+        {
+            kept.extend(
+                special["ids"]
+                    .as_array()
+                    .into_iter()
+                    .flatten()
+                    .filter_map(|i| i.as_i64()),
+            );
+        }
         for (token, id) in &vocab {
             let bare = token.strip_prefix(prefix.as_str()).unwrap_or(token);
             let mut chars = bare.chars();
