@@ -187,14 +187,14 @@ pub fn load_trajectories(
     };
     if let json::JsonShape::Lines { .. } = json::json_shape(path)? {
         let trajectories = load_trajectories_jsonl(path)?;
-        for t in trajectories.iter().filter(|_| objects.is_some()) {
+        let Some(objects) = objects else {
+            return Ok(trajectories);
+        };
+        for t in &trajectories {
             let (Some(objid), Some(goal), None) = (&t.objid, t.path.last(), &t.obj_name) else {
                 continue;
             };
-            if objects
-                .and_then(|o| o.object_name(&t.scan, goal, objid))
-                .is_none()
-            {
+            if objects.object_name(&t.scan, goal, objid).is_none() {
                 return Err(field(
                     &t.id,
                     "objid",

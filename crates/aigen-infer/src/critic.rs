@@ -52,9 +52,6 @@ pub type CueSets = (Vec<i64>, Vec<i64>);
 /// A trajectory as the critic reads it: its prompt and cue sets.
 pub type CriticPrompt = (TrajectoryInput, CueSets);
 
-/// The encoder's word-embedding table, the only variable sized by the vocabulary.
-const WORD_EMBEDDINGS: &str = "bert.embeddings.word_embeddings.weight";
-
 /// The file that marks a critic directory.
 pub const CRITIC_MARKER: &str = "aigen_critic.json";
 /// `[critic] max_instruction_tokens` when the configuration does not say.
@@ -223,35 +220,7 @@ impl Critic {
             keep.extend(self.tokenizer.object_tokens(&[n.as_str()])?);
         }
         let (tokenizer, old_ids) = self.tokenizer.pruned(&keep)?;
-        let old = &self.discriminator;
-        let new_id = |id: i64, field: &str| {
-            old_ids
-                .binary_search(&id)
-                .map(|i| i as i64)
-                .map_err(|_| InferError::ModelDir {
-                    path: "<shrunk critic>".into(),
-                    message: format!("{field} {id} is not a kept token"),
-                })
-        };
-        let mut config = old.config.clone();
-        config.bert.vocab_size = old_ids.len() as i64;
-        if let Some(pad) = old.config.bert.pad_token_id {
-            config.bert.pad_token_id = Some(new_id(pad, "pad_token_id")?);
-        }
-        config.bos_token_id = new_id(old.config.bos_token_id, "bos_token_id")?;
-        let discriminator = Discriminator::new(&config, self.device)?;
-        let theirs = old.vs.variables();
-        let rows = Tensor::from_slice(&old_ids).to_device(self.device);
-        let _guard = tch::no_grad_guard();
-        for (name, mut var) in discriminator.vs.variables() {
-            let src = &theirs[&name];
-            let src = if name == WORD_EMBEDDINGS {
-                src.index_select(0, &rows)
-            } else {
-                src.shallow_clone()
-            };
-            var.copy_(&src);
-        }
+        let discriminator = self.discriminator.with_tokens(&old_ids)?;
         Ok(Critic {
             discriminator,
             tokenizer,

@@ -403,7 +403,7 @@ impl Discriminator {
                 ),
             ));
         }
-        let word = "bert.embeddings.word_embeddings.weight";
+        let word = WORD_EMBEDDINGS;
         weights::load(
             &self.vs,
             &dir.join("model.safetensors"),
@@ -417,7 +417,43 @@ impl Discriminator {
     }
 }
 
+/// The encoder's word-embedding table, the only variable sized by the vocabulary.
+const WORD_EMBEDDINGS: &str = "bert.embeddings.word_embeddings.weight";
+
 impl Discriminator {
+    /// This discriminator over a sub-vocabulary: new token `i` is old token `old_ids[i]`
+    /// (ascending, as [`crate::tokenize::TextTokenizer::pruned`] gives them). The same weights,
+    /// the word-embedding rows gathered, the pad and separator ids renumbered (both must be
+    /// kept): texts of kept tokens judge exactly as before.
+    pub fn with_tokens(&self, old_ids: &[i64]) -> Result<Discriminator> {
+        let new_id = |id: i64, field: &str| {
+            old_ids
+                .binary_search(&id)
+                .map(|i| i as i64)
+                .map_err(|_| ModelError::config(field, format!("token {id} is not kept")))
+        };
+        let mut config = self.config.clone();
+        config.bert.vocab_size = old_ids.len() as i64;
+        if let Some(pad) = self.config.bert.pad_token_id {
+            config.bert.pad_token_id = Some(new_id(pad, "pad_token_id")?);
+        }
+        config.bos_token_id = new_id(self.config.bos_token_id, "bos_token_id")?;
+        let device = self.vs.device();
+        let small = Discriminator::new(&config, device)?;
+        let theirs = self.vs.variables();
+        let rows = Tensor::from_slice(old_ids).to_device(device);
+        let _guard = tch::no_grad_guard();
+        for (name, mut var) in small.vs.variables() {
+            let src = &theirs[&name];
+            if name == WORD_EMBEDDINGS {
+                var.copy_(&src.index_select(0, &rows));
+            } else {
+                var.copy_(src);
+            }
+        }
+        Ok(small)
+    }
+
     /// The cue sets of `rows` ([`cue_sets`], one `(object-name tokens, goal-name tokens)` per
     /// row) when this discriminator reads match cues; `None` when it does not.
     pub fn cues_for(&self, rows: &[(Vec<i64>, Vec<i64>)]) -> Result<Option<Tensor>> {

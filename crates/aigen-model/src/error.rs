@@ -54,8 +54,6 @@ pub enum ModelError {
     /// Inputs whose shapes or values do not fit the model (batch construction, decoding options).
     #[error("input `{field}`: {message}")]
     Input { field: String, message: String },
-    #[error("{path}: cannot decode image: {message}")]
-    Image { path: PathBuf, message: String },
     #[error("tokenizer {path}: {message}")]
     Tokenizer { path: PathBuf, message: String },
     #[error("libtorch error in {context}: {source}")]

@@ -8,7 +8,7 @@ use aigen_data::annotations::load_episodes;
 use aigen_data::GraphSet;
 use aigen_infer::conditioning::{Conditioning, Setting};
 use aigen_metrics::grounding::Vocabulary;
-use aigen_train::config::DatasetKind;
+use aigen_train::config::{DatasetKind, InstructionText};
 use aigen_train::critic::data::{critic_data, generated_by_item, read_instructions};
 use aigen_train::critic::eval::{eval_set, report};
 use aigen_train::critic::{Critic, NegativeKind, NegativePool, PoolIndex, Row};
@@ -351,15 +351,11 @@ fn shrink(a: ShrinkArgs) -> anyhow::Result<Outcome> {
     let mut raw = Vec::new();
     for path in &a.texts {
         for e in load_episodes(path)? {
-            raw.extend(
-                e.instructions
-                    .iter()
-                    .map(|t| aigen_train::dataset::clean_instruction(t)),
-            );
+            raw.extend(e.instructions);
         }
     }
     // The critic reads coco-caption tokens; keep the pieces of that form.
-    let texts = aigen_metrics::tokenize::tokenize_call(&raw);
+    let texts = aigen_train::dataset::in_training_form(&raw, InstructionText::Coco);
     let small = critic
         .shrunk(&texts, &names)
         .with_context(|| format!("--model {}", a.model.display()))?;
@@ -383,20 +379,24 @@ fn shrink(a: ShrinkArgs) -> anyhow::Result<Outcome> {
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp).with_context(|| format!("removing {}", tmp.display()))?;
     }
-    std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
     let kind = if a.half {
         tch::Kind::Half
     } else {
         tch::Kind::Float
     };
-    small.save_as(
-        &tmp,
-        &read(aigen_infer::model::TRAIN_CONFIG)?,
-        &summary,
-        kind,
-    )?;
-    std::fs::rename(&tmp, &a.out)
-        .with_context(|| format!("renaming {} to {}", tmp.display(), a.out.display()))?;
+    let config = read(aigen_infer::model::TRAIN_CONFIG)?;
+    // Written whole under `<out>.tmp`, then renamed; a failure on the way leaves neither.
+    let written = std::fs::create_dir_all(&tmp)
+        .with_context(|| format!("creating {}", tmp.display()))
+        .and_then(|()| Ok(small.save_as(&tmp, &config, &summary, kind)?))
+        .and_then(|()| {
+            std::fs::rename(&tmp, &a.out)
+                .with_context(|| format!("renaming {} to {}", tmp.display(), a.out.display()))
+        });
+    if let Err(e) = written {
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(e);
+    }
     println!(
         "{}: {before} -> {after} tokens ({} instructions, {} object names){}",
         a.out.display(),
