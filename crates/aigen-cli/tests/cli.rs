@@ -1430,6 +1430,84 @@ fn follower_trains_walks_and_scores_instructions_on_the_demo_world() {
         .next_back()
         .unwrap();
     assert_eq!(nav["summary"]["SPL"].as_f64().unwrap(), best_spl);
+    // `follower run` is a job like `generate`: the same chunks walked in one run, in two
+    // shards then merged, or resumed after a lost chunk give the same bytes; a resume with
+    // another batch size is refused naming it; a damaged chunk is refused naming its file.
+    let walk = |out: &Path, extra: &[&str]| {
+        let mut a = vec![
+            "follower",
+            "run",
+            "--model",
+            model.to_str().unwrap(),
+            "--input",
+            split.to_str().unwrap(),
+            "--data-root",
+            root,
+            "--out",
+            out.to_str().unwrap(),
+            "--chunk-size",
+            "3",
+        ];
+        a.extend_from_slice(extra);
+        aigen(&a)
+    };
+    let whole = dir.path().join("whole.json");
+    let out = walk(&whole, &["--batch-size", "2"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(
+        serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(&whole).unwrap())
+            .unwrap(),
+        serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(&preds).unwrap())
+            .unwrap(),
+        "chunked walks equal the one-batch walks of this demo model"
+    );
+    let sharded = dir.path().join("sharded.json");
+    for shard in ["0/2", "1/2"] {
+        let out = walk(&sharded, &["--batch-size", "2", "--shard", shard]);
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        assert!(!sharded.exists());
+    }
+    let shards = dir.path().join("sharded.json.shards");
+    let out = aigen(&[
+        "follower",
+        "merge",
+        "--shards",
+        shards.to_str().unwrap(),
+        "--out",
+        sharded.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(
+        std::fs::read(&sharded).unwrap(),
+        std::fs::read(&whole).unwrap()
+    );
+    std::fs::remove_file(shards.join("chunk-000001.jsonl")).unwrap();
+    std::fs::remove_file(shards.join("chunk-000001.done.json")).unwrap();
+    std::fs::remove_file(&sharded).unwrap();
+    let out = walk(&sharded, &["--batch-size", "2"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(
+        std::fs::read(&sharded).unwrap(),
+        std::fs::read(&whole).unwrap()
+    );
+    let out = walk(&sharded, &["--batch-size", "3"]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("batch_size was 2, now 3"),
+        "{}",
+        text(&out.stderr)
+    );
+    let chunk = shards.join("chunk-000000.jsonl");
+    let mut bytes = std::fs::read(&chunk).unwrap();
+    bytes[10] ^= 1;
+    std::fs::write(&chunk, bytes).unwrap();
+    let out = walk(&sharded, &["--batch-size", "2"]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("chunk-000000"),
+        "{}",
+        text(&out.stderr)
+    );
     // SRDF's filter, on R2R paths as generated records (instruction 1 of each: another
     // path's), so that `nav-eval` can score the same walks: the filter's nDTW is its nDTW.
     let r2r = world.join("R2R/R2R_val_seen.json");
@@ -1605,8 +1683,7 @@ fn follower_trains_walks_and_scores_instructions_on_the_demo_world() {
         g["human"]["items"].as_u64().unwrap() > g["generated"]["items"].as_u64().unwrap(),
         "{g}"
     );
-    // Without a data root the one flag that gives the graphs is named (eval has no
-    // --connectivity), before any metric runs.
+    // Without a data root the flags that give the graphs are named, before any metric runs.
     let out = aigen(&[
         "eval",
         "--refs",
@@ -1619,7 +1696,7 @@ fn follower_trains_walks_and_scores_instructions_on_the_demo_world() {
     assert_eq!(out.status.code(), Some(2));
     let e = text(&out.stderr);
     assert!(
-        e.contains("--data-root") && !e.contains("--connectivity"),
+        e.contains("--data-root") && e.contains("--connectivity"),
         "{e}"
     );
     assert!(text(&out.stdout).is_empty(), "{}", text(&out.stdout));

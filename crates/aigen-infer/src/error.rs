@@ -17,12 +17,23 @@ pub enum InferError {
     /// A generation setting out of range or inconsistent with another one.
     #[error("setting `{setting}`: {message}")]
     Setting { setting: String, message: String },
-    /// A trajectory the model cannot be prompted with.
+    /// A trajectory the model cannot be prompted with, or an input a follower cannot walk.
     #[error("{0}")]
     Input(String),
+    #[error("libtorch error in {context}: {source}")]
+    Torch {
+        context: String,
+        #[source]
+        source: tch::TchError,
+    },
 }
 
 impl InferError {
+    pub fn torch(context: impl Into<String>) -> impl FnOnce(tch::TchError) -> InferError {
+        let context = context.into();
+        move |source| InferError::Torch { context, source }
+    }
+
     pub fn setting(setting: &str, message: impl Into<String>) -> Self {
         InferError::Setting {
             setting: setting.into(),

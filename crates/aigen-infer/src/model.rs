@@ -29,6 +29,8 @@ use tch::{Device, Tensor};
 
 /// The file of a model directory that records how it was trained.
 pub const TRAIN_CONFIG: &str = "train_config.toml";
+/// The training step a model directory was written at (`{"step": N}`).
+pub const RUN_META: &str = "aigen_run.json";
 
 /// Per item, the chosen instruction's tokens and its critic score (when asked for).
 type Chosen = (Vec<Vec<i64>>, Vec<Option<f64>>);

@@ -361,6 +361,11 @@ pub fn clean_line_breaks(text: &str) -> String {
     text.replace(['\r', '\n'], " ")
 }
 
+/// An instruction as the models read it: line breaks as spaces, trimmed.
+pub fn clean_instruction(text: &str) -> String {
+    clean_line_breaks(text).trim().to_owned()
+}
+
 /// Tokenizes a matched set as the toolkit does: all references in one tokenizer call (item
 /// order, then reference order), all candidates in another.
 pub fn tokenize_set(set: &MatchedSet) -> Vec<TokenizedItem> {

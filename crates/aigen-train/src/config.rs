@@ -11,6 +11,7 @@
 
 use crate::error::{Result, TrainError};
 pub use aigen_infer::conditioning::{ObjectMode, PrefixOptions, Setting};
+pub use aigen_infer::task::DatasetKind;
 pub use aigen_model::discriminator::Pooling;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -173,28 +174,6 @@ impl CriticSettings {
             );
         }
         Ok(())
-    }
-}
-
-/// What a trainer trains on (both trainers; `--dataset` parses it).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "snake_case")]
-pub enum DatasetKind {
-    /// The embedded synthetic demo world (generated from `demo_seed`, nothing to read; for the
-    /// follower REVERIE-like).
-    Demo,
-    R2r,
-    Reverie,
-}
-
-impl DatasetKind {
-    /// The annotation files' dataset; `None` for the demo world, which reads none.
-    pub fn annotations(self) -> Option<aigen_data::Dataset> {
-        match self {
-            DatasetKind::Demo => None,
-            DatasetKind::R2r => Some(aigen_data::Dataset::R2r),
-            DatasetKind::Reverie => Some(aigen_data::Dataset::Reverie),
-        }
     }
 }
 

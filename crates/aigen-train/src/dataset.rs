@@ -15,7 +15,6 @@ use aigen_data::selection;
 use aigen_data::{layout, DataRoot, GraphSet};
 pub use aigen_infer::conditioning::{Conditioning, TrajectoryRef};
 use aigen_infer::critic::{prompt_names_and_cues, CueSets};
-use aigen_metrics::protocol::clean_line_breaks;
 use aigen_model::batch::TrajectoryInput;
 use aigen_model::tokenize::TextTokenizer;
 use std::path::{Path, PathBuf};
@@ -58,10 +57,7 @@ pub struct TrainingData {
     pub val_file: String,
 }
 
-/// Text as the model sees it: line breaks as spaces, outer whitespace trimmed.
-pub fn clean_instruction(text: &str) -> String {
-    clean_line_breaks(text).trim().to_owned()
-}
+pub use aigen_metrics::protocol::clean_instruction;
 
 /// Instructions as the speaker learns them under `data.text`: cleaned, and as coco-caption
 /// tokens for `coco`.

@@ -1,8 +1,8 @@
 //! The follower on the demo world: it learns, it resumes bit for bit, its model directory
 //! round-trips, and bad inputs are refused by name.
 
+use aigen_infer::follower::model::{predict, predictions_json, FollowerModelDir};
 use aigen_train::follower::config::FollowerTrainConfig;
-use aigen_train::follower::infer::{predict, predictions_json, FollowerModelDir};
 use aigen_train::follower::trainer::score_items;
 use aigen_train::follower::FollowerTrainer;
 use aigen_train::TrainError;

@@ -6,8 +6,11 @@
 mod eval;
 #[path = "../exit.rs"]
 mod exit;
+#[path = "../cmd/inputs.rs"]
+mod inputs;
 
 pub use exit::Outcome;
+pub use inputs::{load_objects, DataArgs};
 
 use clap::Parser;
 use std::process::ExitCode;

@@ -60,14 +60,10 @@ pub struct Args {
     /// the human row. Needs --refs to be an annotation file and an object table.
     #[arg(long)]
     grounding: bool,
-    /// Object table for --grounding (REVERIE `BBoxes.json`, a per-viewpoint directory, or
-    /// detections `.jsonl`) [default: <data-root>/REVERIE/BBoxes.json]; implies --grounding.
-    #[arg(long)]
-    pub bboxes: Option<PathBuf>,
-    /// Data root laid out like `../shared/data` (default `AIGEN_DATA`): the object table for
-    /// --grounding, the graphs for --follower.
-    #[arg(long, env = "AIGEN_DATA")]
-    pub data_root: Option<PathBuf>,
+    /// The object table for --grounding (`--bboxes` implies it) and the graphs and objects
+    /// for --follower.
+    #[command(flatten)]
+    pub data: super::DataArgs,
     /// Recitation: phrase length in tokens.
     #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u16).range(1..))]
     phrase_len: u16,
@@ -207,7 +203,7 @@ struct LoadedGrounding {
 }
 
 fn grounding_inputs(args: &Args) -> anyhow::Result<Option<LoadedGrounding>> {
-    if !args.grounding && args.bboxes.is_none() {
+    if !args.grounding && args.data.bboxes.is_none() {
         return Ok(None);
     }
     let episodes = load_episodes(&args.refs).with_context(|| {
@@ -220,14 +216,12 @@ fn grounding_inputs(args: &Args) -> anyhow::Result<Option<LoadedGrounding>> {
         anyhow::bail!("{}: no records to ground", args.refs.display());
     };
     let grouping = args.grouping.unwrap_or(first.dataset.default_grouping());
-    let objects_path = match (&args.bboxes, &args.data_root) {
-        (Some(p), _) => p.clone(),
-        (None, Some(root)) => aigen_data::DataRoot::new(root).reverie_boxes(),
-        (None, None) => anyhow::bail!(
+    let Some(objects_path) = args.data.bboxes_path() else {
+        anyhow::bail!(
             "--grounding needs an object table: give --bboxes <BBoxes.json> or --data-root <dir> (or set AIGEN_DATA)"
-        ),
+        )
     };
-    let objects = ObjectTable::load(&objects_path)?;
+    let objects = super::load_objects(&objects_path, &args.data.detections)?;
     let (training, no_recitation) = match &args.train {
         None => (None, Some("no --train".to_string())),
         Some(p) => match load_episodes(p) {

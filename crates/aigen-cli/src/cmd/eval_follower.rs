@@ -3,6 +3,8 @@
 //! reference path, and the human instructions of the same paths for comparison.
 
 use crate::Outcome;
+use aigen_infer::follower::score::{grounded_score, GroundedScore};
+use aigen_infer::follower::FollowerModelDir;
 use anyhow::Context;
 use std::path::PathBuf;
 
@@ -12,42 +14,66 @@ use std::path::PathBuf;
 pub struct FollowerEvalArgs {
     #[command(flatten)]
     eval: super::eval::Args,
-    /// A follower model directory (`aigen follower train`'s `<run>/best`).
+    /// A follower model directory (`aigen follower train`'s `<run>/best`): it walks each
+    /// reference path's generated instruction and the human ones of the same paths.
     #[arg(long)]
     follower: Option<PathBuf>,
+    /// Where the follower walks: `cpu` or `cuda:N`.
+    #[arg(long, default_value = "cpu", requires = "follower")]
+    device: String,
+    /// Instructions the follower walks at once (at least 1).
+    #[arg(long, default_value_t = 128, requires = "follower",
+          value_parser = clap::value_parser!(u64).range(1..))]
+    batch_size: u64,
 }
 
 pub fn run(args: FollowerEvalArgs) -> anyhow::Result<Outcome> {
-    let FollowerEvalArgs { eval, follower } = args;
-    let data_root = eval.data_root.clone();
-    // Checked before the caption metrics run: `aigen eval` has no `--connectivity`, so the
-    // graphs can only come from the data root.
-    if follower.is_some() && data_root.is_none() {
-        anyhow::bail!(
-            "--follower walks the reference paths on the Matterport3D graphs: give --data-root \
-             <dir> (or set AIGEN_DATA), laid out like ../shared/data"
-        );
-    }
-    super::eval::run_with(eval, |eval, set| match &follower {
-        Some(dir) => Ok(Some(serde_json::to_value(follower_score(
-            eval,
-            data_root.as_deref(),
-            dir,
-            set,
-        )?)?)),
+    let FollowerEvalArgs {
+        eval,
+        follower,
+        device,
+        batch_size,
+    } = args;
+    // Checked before the caption metrics run, which take a while.
+    let walker = match follower {
+        Some(dir) => {
+            let device = aigen_model::device::open_device(&device)?;
+            let connectivity = eval.data.connectivity_dir()?;
+            Some((dir, device, connectivity))
+        }
+        None => None,
+    };
+    super::eval::run_with(eval, |eval, set| match &walker {
+        Some((dir, device, connectivity)) => {
+            let walker = Walker {
+                dir,
+                device: *device,
+                connectivity,
+                batch_size: batch_size as usize,
+            };
+            Ok(Some(serde_json::to_value(follower_score(
+                eval, &walker, set,
+            )?)?))
+        }
         None => Ok(None),
     })
+}
+
+/// The follower and where and how it walks.
+struct Walker<'a> {
+    dir: &'a std::path::Path,
+    device: tch::Device,
+    connectivity: &'a std::path::Path,
+    batch_size: usize,
 }
 
 /// The navigation-grounded score: a follower walks each reference path's generated
 /// instruction and, for comparison, the human instructions of the same paths.
 fn follower_score(
     args: &super::eval::Args,
-    data_root: Option<&std::path::Path>,
-    dir: &std::path::Path,
+    walker: &Walker,
     set: &aigen_metrics::protocol::MatchedSet,
-) -> anyhow::Result<aigen_train::follower::infer::GroundedScore> {
-    use aigen_train::follower::infer::{grounded_score, FollowerModelDir};
+) -> anyhow::Result<GroundedScore> {
     let episodes = aigen_data::annotations::load_episodes(&args.refs).with_context(|| {
         format!(
             "--follower needs --refs to be an annotation file with paths ({})",
@@ -58,19 +84,15 @@ fn follower_score(
         anyhow::bail!("{}: no episodes", args.refs.display());
     };
     let grouping = args.grouping.unwrap_or(first.dataset.default_grouping());
-    let model = FollowerModelDir::load(dir, tch::Device::Cpu)?;
-    let connectivity = super::connectivity_dir(None, data_root)?;
-    let objects = match super::bboxes_path(args.bboxes.as_deref(), data_root) {
-        Some(p) => Some(super::load_objects(&p, &Default::default())?),
-        None => None,
-    };
+    let model = FollowerModelDir::load(walker.dir, walker.device)?;
+    let objects = args.data.objects()?;
     if first.dataset == aigen_data::Dataset::Reverie && objects.is_none() {
         anyhow::bail!(
-            "REVERIE scores need the object boxes: give --data-root with REVERIE/BBoxes.json"
+            "REVERIE scores need the object boxes: give --bboxes or --data-root with REVERIE/BBoxes.json"
         );
     }
     let scans = episodes.iter().map(|e| e.scan.0.clone()).collect();
-    let env = model.env(&connectivity, &scans, objects.as_ref(), None)?;
+    let env = model.env(walker.connectivity, &scans, objects.as_ref(), None)?;
     let generated: std::collections::HashMap<String, String> = set
         .keys
         .iter()
@@ -81,7 +103,7 @@ fn follower_score(
         .as_ref()
         .map(|o| o.object_viewpoints())
         .unwrap_or_default();
-    let mut graphs = aigen_data::GraphSet::new(connectivity);
+    let mut graphs = aigen_data::GraphSet::new(walker.connectivity.to_owned());
     let score = grounded_score(
         &model,
         &env,
@@ -91,8 +113,13 @@ fn follower_score(
         grouping,
         &obj2vps,
         &mut graphs,
-        128,
+        walker.batch_size,
     )?;
+    print_score(walker.dir, &score);
+    Ok(score)
+}
+
+fn print_score(dir: &std::path::Path, score: &GroundedScore) {
     println!();
     println!("follower {} (navigation-grounded score)", dir.display());
     println!(
@@ -114,5 +141,4 @@ fn follower_score(
         );
     }
     println!("{:<22} {:>8.3}", "SR generated / human", score.sr_ratio);
-    Ok(score)
 }

@@ -2,9 +2,14 @@
 //! and/or generated instructions, and its trajectories in the R2R results format.
 
 use crate::Outcome;
+use aigen_data::shard::ShardSpec;
+use aigen_infer::follower::env::NavEnv;
+use aigen_infer::follower::items::{
+    generated_scans, items_from_episodes, items_from_generated, TokenLimit,
+};
+use aigen_infer::follower::job::{merge_walks, WalkInputs, WalkJob, WalkSettings, WalkSummary};
+use aigen_infer::follower::FollowerModelDir;
 use aigen_train::follower::config::{FollowerDataset, FollowerTrainConfig};
-use aigen_train::follower::data::{items_from_episodes, items_from_generated};
-use aigen_train::follower::infer::{predictions_json, FollowerModelDir};
 use aigen_train::follower::FollowerTrainer;
 use anyhow::{bail, Context};
 use std::collections::BTreeSet;
@@ -14,8 +19,11 @@ use std::path::PathBuf;
 pub enum FollowerCommand {
     /// Train a follower by imitation of the shortest path (teacher, then student forcing).
     Train(TrainArgs),
-    /// Walk every instruction of a split (or of generated JSON lines) with a trained follower.
+    /// Walk every instruction of a split (or of generated JSON lines) with a trained follower;
+    /// resumable and shardable like `aigen generate`.
     Run(RunArgs),
+    /// Join the chunks of sharded `follower run` jobs into one results file.
+    Merge(super::generate::MergeArgs),
     /// Keep the generated instructions a trained follower retraces (SRDF's filter: the walk's
     /// nDTW against the record's path at least `--min-ndtw`).
     Filter(FilterArgs),
@@ -122,6 +130,7 @@ pub fn run(command: FollowerCommand) -> anyhow::Result<Outcome> {
         FollowerCommand::Train(args) => train(args),
         FollowerCommand::Run(args) => walk(args),
         FollowerCommand::Filter(args) => filter(args),
+        FollowerCommand::Merge(args) => report(merge_walks(&args.shards, &args.out)?),
     }
 }
 
@@ -190,10 +199,7 @@ pub struct WalkerArgs {
 impl WalkerArgs {
     /// The model and its environment over `scans`: graphs, objects where it grounds,
     /// features where it reads them.
-    fn open(
-        &self,
-        scans: &BTreeSet<String>,
-    ) -> anyhow::Result<(FollowerModelDir, aigen_train::follower::env::NavEnv)> {
+    fn open(&self, scans: &BTreeSet<String>) -> anyhow::Result<Walker> {
         let device = aigen_model::device::open_device(&self.device)?;
         let model = FollowerModelDir::load(&self.model, device)?;
         let connectivity = self.data.connectivity_dir()?;
@@ -209,8 +215,21 @@ impl WalkerArgs {
             None => None,
         };
         let env = model.env(&connectivity, scans, objects.as_ref(), features)?;
-        Ok((model, env))
+        Ok(Walker {
+            model,
+            env,
+            connectivity,
+            objects_sha256: objects.as_ref().map(|o| o.digest()),
+        })
     }
+}
+
+/// An opened follower, its environment and what the environment was built from.
+struct Walker {
+    model: FollowerModelDir,
+    env: NavEnv,
+    connectivity: PathBuf,
+    objects_sha256: Option<String>,
 }
 
 #[derive(clap::Args)]
@@ -220,9 +239,19 @@ pub struct RunArgs {
     /// An R2R/REVERIE annotation file (test splits too), or generated JSON lines (`.jsonl`).
     #[arg(long)]
     input: PathBuf,
-    /// Where to write the trajectories (R2R results format, which `aigen nav-eval` reads).
+    /// Where to write the trajectories (R2R results format, which `aigen nav-eval` reads),
+    /// through `<out>.shards/`: a killed run started again walks only what is missing.
     #[arg(long)]
     out: PathBuf,
+    /// Instructions per chunk file (the unit of resumption and sharding).
+    #[arg(long, default_value_t = 1024, value_parser = clap::value_parser!(u64).range(1..))]
+    chunk_size: u64,
+    /// Walk only the chunks of job K of N; then `aigen follower merge`.
+    #[arg(long)]
+    shard: Option<ShardSpec>,
+    /// Walk again finished chunks that no longer match their records.
+    #[arg(long)]
+    redo_damaged: bool,
 }
 
 #[derive(clap::Args)]
@@ -247,11 +276,11 @@ fn filter(args: FilterArgs) -> anyhow::Result<Outcome> {
     if !(0.0..=1.0).contains(&args.min_ndtw) {
         bail!("--min-ndtw {}: nDTW lies in [0, 1]", args.min_ndtw);
     }
-    let scans = aigen_train::follower::data::generated_scans(&args.input, 0)?;
-    let (model, env) = args.walker.open(&scans)?;
-    let (checks, kept) = aigen_train::follower::filter::filter_generated(
-        &model,
-        &env,
+    let scans = generated_scans(&args.input, 0)?;
+    let w = args.walker.open(&scans)?;
+    let (checks, kept) = aigen_infer::follower::filter::filter_generated(
+        &w.model,
+        &w.env,
         &args.input,
         args.min_ndtw,
         args.walker.batch_size as usize,
@@ -296,25 +325,63 @@ fn walk(args: RunArgs) -> anyhow::Result<Outcome> {
         aigen_data::annotations::load_episodes(&args.input)?
     };
     let scans: BTreeSet<String> = if generated {
-        aigen_train::follower::data::generated_scans(&args.input, 0)?
+        generated_scans(&args.input, 0)?
     } else {
         episodes.iter().map(|e| e.scan.0.clone()).collect()
     };
-    let (model, env) = args.walker.open(&scans)?;
+    let w = args.walker.open(&scans)?;
     // Walking, an over-long instruction is cut (and counted), not a stop for the whole file.
-    let limit = aigen_train::follower::data::TokenLimit::Cut(model.max_tokens());
+    let limit = TokenLimit::Cut(w.model.max_tokens());
     let items = if generated {
-        items_from_generated(&args.input, 0, &env, &model.tokenizer, limit)?
+        items_from_generated(&args.input, 0, &w.env, &w.model.tokenizer, limit)?
     } else {
-        items_from_episodes(&args.input, &episodes, &env, &model.tokenizer, limit, false)?
+        items_from_episodes(
+            &args.input,
+            &episodes,
+            &w.env,
+            &w.model.tokenizer,
+            limit,
+            false,
+        )?
     };
-    let paths = model.walk(&env, &items, args.walker.batch_size as usize)?;
-    let text = serde_json::to_string(&predictions_json(&paths, model.task.grounding))?;
-    aigen_data::json::write_atomic(&args.out, text.as_bytes())?;
+    let inputs = WalkInputs {
+        model_dir: &args.walker.model,
+        input: &args.input,
+        connectivity: &w.connectivity,
+        objects_sha256: w.objects_sha256.clone(),
+    };
+    let settings = WalkSettings {
+        batch_size: args.walker.batch_size as usize,
+        chunk_size: args.chunk_size as usize,
+    };
+    let mut job = WalkJob::plan(&w.model, &w.env, items, &inputs, settings, &args.out)?;
+    let pending = job.pending(args.shard, args.redo_damaged)?;
+    let todo: u64 = pending.iter().map(|&c| job.chunk_len(c) as u64).sum();
+    let bar = super::chunk_progress(todo, "follower run", "instructions");
+    for c in pending {
+        job.run_chunk(c)?;
+        bar.inc(job.chunk_len(c) as u64);
+    }
+    bar.finish_and_clear();
+    if args.shard.is_some() {
+        eprintln!(
+            "shard done; {} chunk(s) of {} still missing overall; when all shards are done: aigen follower merge --shards {} --out {}",
+            job.missing().len(),
+            job.plan_info().chunk_count(),
+            job.shard_dir().display(),
+            args.out.display()
+        );
+        return Ok(Outcome::Ok);
+    }
+    report(job.finish()?)
+}
+
+fn report(s: WalkSummary) -> anyhow::Result<Outcome> {
     eprintln!(
-        "{} trajectories written to {}",
-        paths.len(),
-        args.out.display()
+        "{} trajectories written to {} (provenance {})",
+        s.walked,
+        s.out.display(),
+        s.provenance.display()
     );
     Ok(Outcome::Ok)
 }

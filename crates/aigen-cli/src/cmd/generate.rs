@@ -16,7 +16,6 @@ use aigen_infer::conditioning::Conditioning;
 use aigen_infer::{GenerateOptions, Job, JobSettings, Model, Summary};
 use aigen_model::decode::{DecodeOptions, Strategy};
 use anyhow::bail;
-use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
@@ -279,12 +278,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     }
     let pending = with_redo_hint(job.pending(args.shard, args.redo_damaged), &shard_dir)?;
     let todo: u64 = pending.iter().map(|&c| job.chunk_len(c) as u64).sum();
-    let bar = ProgressBar::new(todo).with_style(
-        ProgressStyle::with_template(
-            "generate {bar:30} {pos}/{len} trajectories [{elapsed} < {eta}, {per_sec}]",
-        )
-        .expect("valid template"),
-    );
+    let bar = super::chunk_progress(todo, "generate", "trajectories");
     for c in pending {
         job.run_chunk(c)?;
         bar.inc(job.chunk_len(c) as u64);

@@ -22,6 +22,7 @@ pub mod features_extract;
 pub mod follower;
 #[cfg(feature = "model")]
 pub mod generate;
+pub mod inputs;
 pub mod nav_eval;
 pub mod objects;
 pub mod plot;
@@ -32,10 +33,6 @@ pub mod sample_paths;
 pub mod tokenizer;
 #[cfg(feature = "model")]
 pub mod train;
-
-use aigen_data::objects::ObjectTable;
-use anyhow::{bail, Context};
-use std::path::{Path, PathBuf};
 
 /// Keeps freed memory in the process instead of handing it back to the kernel: libtorch
 /// allocates and frees buffers of tens to hundreds of MB every step (logits, gradients,
@@ -62,81 +59,14 @@ pub(crate) fn tune_allocator_for_training() {
     }
 }
 
-/// Where the navigation graphs and object boxes are: one argument group for every command
-/// that reads them.
-#[derive(clap::Args, Clone, Debug, Default)]
-pub struct DataArgs {
-    /// Data root laid out like `../shared/data` (default `AIGEN_DATA`).
-    #[arg(long, env = "AIGEN_DATA")]
-    pub data_root: Option<PathBuf>,
-    /// Connectivity directory [default: <data-root>/Matterport3D/connectivity].
-    #[arg(long)]
-    pub connectivity: Option<PathBuf>,
-    /// Objects: REVERIE boxes (merged `BBoxes.json`, or a directory of per-viewpoint files)
-    /// or detections (`.jsonl`, a directory of them, or HM3D-AutoVLN per-scan folders)
-    /// [default: <data-root>/REVERIE/BBoxes.json when it exists].
-    #[arg(long)]
-    pub bboxes: Option<PathBuf>,
-    #[command(flatten)]
-    pub detections: objects::ObjectArgs,
+/// The bar of a chunked job (`generate`, `follower run`): items done of those it still has.
+pub fn chunk_progress(todo: u64, verb: &str, unit: &str) -> indicatif::ProgressBar {
+    indicatif::ProgressBar::new(todo).with_style(
+        indicatif::ProgressStyle::with_template(&format!(
+            "{verb} {{bar:30}} {{pos}}/{{len}} {unit} [{{elapsed}} < {{eta}}, {{per_sec}}]"
+        ))
+        .expect("valid template"),
+    )
 }
 
-impl DataArgs {
-    pub fn connectivity_dir(&self) -> anyhow::Result<PathBuf> {
-        connectivity_dir(self.connectivity.as_deref(), self.data_root.as_deref())
-    }
-
-    pub fn bboxes_path(&self) -> Option<PathBuf> {
-        bboxes_path(self.bboxes.as_deref(), self.data_root.as_deref())
-    }
-
-    /// The object table of [`Self::bboxes_path`], if there is one.
-    pub fn objects(&self) -> anyhow::Result<Option<ObjectTable>> {
-        self.bboxes_path()
-            .map(|p| load_objects(&p, &self.detections))
-            .transpose()
-    }
-}
-
-/// The connectivity directory: `--connectivity`, else `<data-root>/Matterport3D/connectivity`.
-pub fn connectivity_dir(
-    explicit: Option<&Path>,
-    data_root: Option<&Path>,
-) -> anyhow::Result<PathBuf> {
-    let dir = match (explicit, data_root) {
-        (Some(d), _) => d.to_owned(),
-        (None, Some(root)) => aigen_data::DataRoot::new(root).connectivity(),
-        (None, None) => bail!("no connectivity graphs: give --connectivity <dir> or --data-root <dir> (or set AIGEN_DATA)"),
-    };
-    if !dir.is_dir() {
-        bail!("connectivity directory {} does not exist", dir.display());
-    }
-    // An empty directory would make every scan "unknown": a finding per record instead of
-    // the one error that the input is unusable.
-    let has_graph = std::fs::read_dir(&dir)
-        .with_context(|| format!("reading connectivity directory {}", dir.display()))?
-        .filter_map(|e| e.ok())
-        .any(|e| {
-            e.file_name()
-                .to_string_lossy()
-                .ends_with("_connectivity.json")
-        });
-    if !has_graph {
-        bail!(
-            "connectivity directory {} holds no <scan>_connectivity.json file",
-            dir.display()
-        );
-    }
-    Ok(dir)
-}
-
-/// The object boxes: `--bboxes`, else `<data-root>/REVERIE/BBoxes.json` when it exists.
-pub fn bboxes_path(explicit: Option<&Path>, data_root: Option<&Path>) -> Option<PathBuf> {
-    explicit.map(Path::to_owned).or_else(|| {
-        data_root
-            .map(|r| aigen_data::DataRoot::new(r).reverie_boxes())
-            .filter(|p| p.exists())
-    })
-}
-
-pub use objects::load_objects;
+pub use inputs::{load_objects, DataArgs};

@@ -2,77 +2,13 @@
 //! detections format (docs/formats.md, "Detections") out, every bad record named.
 
 use crate::Outcome;
-use aigen_data::detections::{
-    self, DetectionOptions, LabelMap, DEFAULT_MAX_DEPTH_M, DEFAULT_MIN_SCORE,
-};
+use aigen_data::detections::{self, LabelMap};
 use aigen_data::objects::ObjectTable;
 use aigen_data::GraphSet;
 use anyhow::Context;
 use std::path::{Path, PathBuf};
 
-/// How detections are read: one argument group for every command that reads objects.
-#[derive(clap::Args, Clone, Debug, Default)]
-pub struct ObjectArgs {
-    /// Class names for integer `class` ids of detections: a JSON list, an object
-    /// {"<id>": name} or a Hugging Face config.json with id2label [default: ADE20K-150 in
-    /// Mask2Former's order].
-    #[arg(long, value_name = "FILE")]
-    pub labels: Option<PathBuf>,
-    /// Drop detections farther than this many metres (boxes without depth are kept and
-    /// counted) [default: 3, REVERIE's radius].
-    #[arg(long, value_name = "M")]
-    pub max_depth_m: Option<f64>,
-    /// Drop detections scored under this (boxes without score are kept and counted)
-    /// [default: 0.5].
-    #[arg(long, value_name = "S")]
-    pub min_detection_score: Option<f64>,
-    /// Keep every detection whatever its depth and score.
-    #[arg(long, conflicts_with_all = ["max_depth_m", "min_detection_score"])]
-    pub no_detection_filter: bool,
-}
-
-impl ObjectArgs {
-    pub fn options(&self) -> anyhow::Result<DetectionOptions> {
-        let labels = match &self.labels {
-            Some(p) => LabelMap::from_file(p)?,
-            None => LabelMap::ade20k(),
-        };
-        let check = |flag: &str, v: Option<f64>, ok: fn(f64) -> bool| match v {
-            Some(x) if !ok(x) => anyhow::bail!("--{flag} {x} is out of range"),
-            _ => Ok(()),
-        };
-        check("max-depth-m", self.max_depth_m, |x| {
-            x.is_finite() && x > 0.0
-        })?;
-        check("min-detection-score", self.min_detection_score, |x| {
-            (0.0..=1.0).contains(&x)
-        })?;
-        let (max_depth_m, min_score) = if self.no_detection_filter {
-            (None, None)
-        } else {
-            (
-                Some(self.max_depth_m.unwrap_or(DEFAULT_MAX_DEPTH_M)),
-                Some(self.min_detection_score.unwrap_or(DEFAULT_MIN_SCORE)),
-            )
-        };
-        Ok(DetectionOptions {
-            labels,
-            max_depth_m,
-            min_score,
-        })
-    }
-}
-
-/// Reads an object source by its shape ([`ObjectTable::load_with`]); what the detection
-/// filters dropped is logged.
-pub fn load_objects(path: &Path, args: &ObjectArgs) -> anyhow::Result<ObjectTable> {
-    let (table, report) = ObjectTable::load_with(path, &args.options()?)
-        .with_context(|| format!("reading objects {}", path.display()))?;
-    if let Some(r) = report {
-        tracing::info!("detections {}: {r}", path.display());
-    }
-    Ok(table)
-}
+pub use super::inputs::ObjectArgs;
 
 #[derive(clap::Subcommand)]
 pub enum ObjectsCommand {

@@ -27,6 +27,7 @@ pub struct FollowerTrainConfig {
 
 /// The follower trains on the speaker's datasets: one enum for both trainers.
 pub use crate::config::DatasetKind as FollowerDataset;
+pub use aigen_infer::follower::walk::Feedback;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -104,15 +105,6 @@ pub struct FollowerModel {
     /// Candidates also carry the object names listed at the neighbour (REVERIE lists only
     /// objects within 3 m; an image would show the far part of the view).
     pub lookahead: bool,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Feedback {
-    /// Sample the student's action from its policy (EnvDrop's `sample`).
-    Sample,
-    /// Take the student's most likely action.
-    Argmax,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -9,13 +9,6 @@
 //! resume + N-k steps bit for bit on the CPU.
 
 use super::config::{FollowerDataset, FollowerEncoder, FollowerTokenizer, FollowerTrainConfig};
-use super::data::{
-    follower_text, generated_scans, items_from_episodes, items_from_generated, FollowItem,
-    TokenLimit,
-};
-use super::env::NavEnv;
-use super::infer::{predict, to_predictions, FollowerModelDir, FollowerTask};
-use super::rollout::{rollout, Policy, RolloutOptions};
 use crate::error::{Result, TrainError};
 use crate::optim::{learning_rate, Adam};
 use crate::run::RunDir;
@@ -25,7 +18,14 @@ use aigen_data::demo::{DemoConfig, DemoWorld};
 use aigen_data::features::{open_store, OpenOptions};
 use aigen_data::objects::{display_name, ObjectTable};
 use aigen_data::trainlog::{FollowerEval, FollowerStep, LogRecord};
-use aigen_data::{layout, DataRoot, Episode, GraphSet, NavGraph, ScanId};
+use aigen_data::{layout, DataRoot, Episode, GraphSet, NavGraph};
+use aigen_infer::follower::env::{load_graphs, NavEnv};
+use aigen_infer::follower::items::{
+    follower_text, generated_scans, items_from_episodes, items_from_generated, FollowItem,
+    TokenLimit,
+};
+use aigen_infer::follower::model::{predict, to_predictions, FollowerModelDir, FollowerTask};
+use aigen_infer::follower::walk::{rollout, Policy, RolloutOptions};
 use aigen_metrics::nav::{NavEvaluator, NavSummary, ObjectViewpoints};
 use aigen_model::config::BertConfig;
 use aigen_model::follower::{Follower, FollowerConfig};
@@ -383,14 +383,6 @@ pub fn load_data(
             use_images: config.model.use_images,
         },
     })
-}
-
-/// Loads the named scans' graphs from a connectivity directory.
-pub fn load_graphs(dir: &Path, scans: &BTreeSet<String>) -> Result<Vec<NavGraph>> {
-    scans
-        .iter()
-        .map(|s| Ok(NavGraph::load(dir, &ScanId(s.clone()))?))
-        .collect()
 }
 
 /// The counters a checkpoint holds besides tensors.
@@ -759,6 +751,7 @@ impl FollowerTrainer {
                     &self.state.config_toml,
                     self.state.step,
                 )
+                .map_err(Into::into)
             },
             |tmp| self.run.publish_model(tmp, name),
         )

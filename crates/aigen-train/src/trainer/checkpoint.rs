@@ -78,7 +78,7 @@ impl InitModel {
         }
         // The prompt is rebuilt from this configuration, so the model's own must be known: a
         // directory without it could hold a model of the other setting (benchmark vs known goal).
-        let trained = dir.join("train_config.toml");
+        let trained = dir.join(aigen_infer::model::TRAIN_CONFIG);
         if !trained.is_file() {
             return Err(bad(format!(
                 "{} is missing: it records the dataset, prompt and tokenizer settings the weights                  were trained with, which this run must share (aigen generate refuses such a                  directory too)",
@@ -286,12 +286,12 @@ impl Trainer {
                 model_dir::save_discriminator(&self.discriminator, &tmp.join("discriminator"))?;
                 self.data.tokenizer.save(&tmp.join(model_dir::TOKENIZER))?;
                 aigen_data::json::write_atomic(
-                    &tmp.join("train_config.toml"),
+                    &tmp.join(aigen_infer::model::TRAIN_CONFIG),
                     self.state.config_toml.as_bytes(),
                 )?;
                 let meta = json!({ "global_step": self.state.global_step, "stage": self.state.stage, "best_cider": self.state.best_cider });
                 aigen_data::json::write_atomic(
-                    &tmp.join("aigen_run.json"),
+                    &tmp.join(aigen_infer::model::RUN_META),
                     meta.to_string().as_bytes(),
                 )?;
                 Ok(())

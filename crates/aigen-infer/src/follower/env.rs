@@ -16,6 +16,7 @@ use aigen_data::trajectory::{view_angles, view_index};
 use aigen_data::{DataError, NavGraph};
 use aigen_model::tokenize::TextTokenizer;
 use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::path::Path;
 
 /// A navigable neighbour seen from a viewpoint.
 #[derive(Clone, Debug)]
@@ -269,7 +270,7 @@ impl NavEnv {
         let s = self.scan(scan, context)?;
         match s.graph.shortest_path(node, goal) {
             Some(p) => Ok(Some(p[1])),
-            None => Err(crate::TrainError::Dataset(format!(
+            None => Err(crate::InferError::Input(format!(
                 "{context}: goal `{}` is not reachable from `{}` in scan `{scan}`",
                 s.graph.nodes()[goal].id,
                 s.graph.nodes()[node].id
@@ -312,4 +313,12 @@ pub fn stop_features(panorama_matches: usize) -> [f32; 8] {
         match_feature(panorama_matches),
         0.0,
     ]
+}
+
+/// Loads the named scans' graphs from a connectivity directory.
+pub fn load_graphs(dir: &Path, scans: &BTreeSet<String>) -> crate::Result<Vec<NavGraph>> {
+    scans
+        .iter()
+        .map(|s| Ok(NavGraph::load(dir, &aigen_data::ScanId(s.clone()))?))
+        .collect()
 }

@@ -3,10 +3,10 @@
 //! walk retraces the path it was written for, `nDTW >= min_ndtw` (SRDF keeps 0.9). A
 //! generated instruction no navigator can follow teaches a follower nothing but noise.
 
-use super::data::{items_from_generated, TokenLimit};
 use super::env::NavEnv;
-use super::infer::FollowerModelDir;
-use crate::error::{Result, TrainError};
+use super::items::{items_from_generated, TokenLimit};
+use super::model::FollowerModelDir;
+use crate::error::{InferError, Result};
 use aigen_data::json::{jsonl_values, Record};
 use aigen_data::ViewpointId;
 use aigen_metrics::nav::dtw::{dtw, normalized_dtw};
@@ -36,7 +36,7 @@ struct Generated {
 fn read_generated(path: &Path) -> Result<Vec<Generated>> {
     let mut out = Vec::new();
     let text = std::fs::read_to_string(path)
-        .map_err(|e| TrainError::Dataset(format!("cannot read {}: {e}", path.display())))?;
+        .map_err(|e| InferError::Input(format!("cannot read {}: {e}", path.display())))?;
     let lines: Vec<&str> = text.lines().collect();
     for item in jsonl_values(path)? {
         let (line_no, value) = item?;
@@ -66,7 +66,7 @@ pub fn filter_generated(
     batch_size: usize,
 ) -> Result<(Vec<WalkCheck>, Vec<String>)> {
     if !(0.0..=1.0).contains(&min_ndtw) {
-        return Err(TrainError::Dataset(format!(
+        return Err(InferError::Input(format!(
             "min_ndtw = {min_ndtw}: nDTW lies in [0, 1]"
         )));
     }
@@ -80,7 +80,7 @@ pub fn filter_generated(
     for ((rec, item), walk) in records.iter().zip(&items).zip(&walks) {
         let context = format!("{} record {}", generated.display(), rec.id);
         if item.instr_id != rec.id || walk.instr_id != item.instr_id {
-            return Err(TrainError::Dataset(format!(
+            return Err(InferError::Input(format!(
                 "{context}: walks out of order ({} / {})",
                 item.instr_id, walk.instr_id
             )));

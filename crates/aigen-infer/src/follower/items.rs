@@ -3,10 +3,10 @@
 //! against the graphs and tokenized, with errors naming the file, the record and the field.
 
 use super::env::NavEnv;
-use crate::dataset::clean_instruction;
-use crate::error::{Result, TrainError};
+use crate::error::{InferError, Result};
 use aigen_data::json::{self, Record};
 use aigen_data::{DataError, Episode};
+use aigen_metrics::protocol::clean_instruction;
 use aigen_model::tokenize::TextTokenizer;
 use serde_json::Value;
 use std::collections::BTreeSet;
@@ -268,7 +268,7 @@ pub fn items_from_generated(
         });
     }
     if out.is_empty() {
-        return Err(TrainError::Dataset(format!(
+        return Err(InferError::Input(format!(
             "{}: no generated instructions",
             path.display()
         )));

@@ -1,39 +1,27 @@
-//! Using a trained follower: its model directory, greedy trajectories in the R2R results
-//! format (what `aigen nav-eval` reads), and the navigation-grounded score of generated
-//! instructions (the follower's SR/SPL given them, beside its SR/SPL given the human ones).
+//! A trained follower: its model directory, greedy walks, and the R2R results format (what
+//! `aigen nav-eval` reads).
 //!
 //! A model directory holds `aigen_follower.json` (architecture), `model.safetensors`,
 //! `tokenizer.json`, `aigen_follower_task.json` (dataset, grounding, images) and the
 //! `train_config.toml` it was trained with.
 
-use super::config::FollowerDataset;
-use super::data::{items_from_episodes, FollowItem, TokenLimit};
-use super::env::NavEnv;
-use super::rollout::{rollout, Policy, RolloutOptions};
-use crate::error::{Result, TrainError};
-use aigen_data::annotations::instr_id;
+use super::env::{load_graphs, NavEnv};
+use super::items::FollowItem;
+use super::walk::{rollout, Policy, RolloutOptions};
+use crate::error::{InferError, Result};
+use crate::model::{RUN_META, TRAIN_CONFIG};
+pub use crate::task::FollowerTask;
 use aigen_data::objects::ObjectTable;
-use aigen_data::{Episode, GraphSet, InstrId, ViewpointId};
-use aigen_metrics::nav::{NavEvaluator, NavSummary, ObjectViewpoints, Prediction, TrajectoryIndex};
+use aigen_data::{InstrId, ViewpointId};
+use aigen_metrics::nav::{Prediction, TrajectoryIndex};
 use aigen_model::follower::{Follower, FOLLOWER_CONFIG};
 use aigen_model::tokenize::TextTokenizer;
-use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
-use std::collections::{BTreeSet, HashMap};
+use std::collections::BTreeSet;
 use std::path::Path;
 use tch::Device;
 
 pub const TASK_FILE: &str = "aigen_follower_task.json";
-
-/// What a follower was trained for (beside its architecture).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct FollowerTask {
-    pub dataset: FollowerDataset,
-    /// Points at an object at the stop (REVERIE).
-    pub grounding: bool,
-    /// Reads image features (the user must give the same feature file).
-    pub use_images: bool,
-}
 
 /// A loaded follower directory.
 pub struct FollowerModelDir {
@@ -65,9 +53,9 @@ impl FollowerModelDir {
         tokenizer.save(&dir.join(aigen_model::model_dir::TOKENIZER))?;
         let task_json = serde_json::to_string_pretty(task).expect("task serialises");
         aigen_data::json::write_atomic(&dir.join(TASK_FILE), task_json.as_bytes())?;
-        aigen_data::json::write_atomic(&dir.join("train_config.toml"), config_toml.as_bytes())?;
+        aigen_data::json::write_atomic(&dir.join(TRAIN_CONFIG), config_toml.as_bytes())?;
         let meta = json!({ "step": step });
-        aigen_data::json::write_atomic(&dir.join("aigen_run.json"), meta.to_string().as_bytes())?;
+        aigen_data::json::write_atomic(&dir.join(RUN_META), meta.to_string().as_bytes())?;
         Ok(())
     }
 
@@ -81,7 +69,7 @@ impl FollowerModelDir {
             TASK_FILE,
         ] {
             if !dir.join(f).exists() {
-                return Err(TrainError::Checkpoint {
+                return Err(InferError::ModelDir {
                     path: dir.to_owned(),
                     message: format!("not a follower model directory: no {f}"),
                 });
@@ -90,7 +78,7 @@ impl FollowerModelDir {
         let follower = Follower::load_dir(dir, device)?;
         let tokenizer = TextTokenizer::from_json(&dir.join(aigen_model::model_dir::TOKENIZER))?;
         if tokenizer.vocab_size() as i64 != follower.config.encoder.vocab_size {
-            return Err(TrainError::Checkpoint {
+            return Err(InferError::ModelDir {
                 path: dir.to_owned(),
                 message: format!(
                     "tokenizer.json has {} entries but the follower's encoder.vocab_size is {}: the tokenizer does not match the model",
@@ -101,12 +89,12 @@ impl FollowerModelDir {
         }
         let task_path = dir.join(TASK_FILE);
         let task: FollowerTask = serde_json::from_value(aigen_data::json::read_json(&task_path)?)
-            .map_err(|e| TrainError::Checkpoint {
+            .map_err(|e| InferError::ModelDir {
             path: task_path,
             message: e.to_string(),
         })?;
         if task.use_images != (follower.config.image_width > 0) {
-            return Err(TrainError::Checkpoint {
+            return Err(InferError::ModelDir {
                 path: dir.to_owned(),
                 message: "use_images disagrees with the architecture's image_width".into(),
             });
@@ -127,12 +115,12 @@ impl FollowerModelDir {
         features: Option<Box<dyn aigen_data::features::FeatureStore>>,
     ) -> Result<NavEnv> {
         if self.task.use_images && features.is_none() {
-            return Err(TrainError::Dataset(
+            return Err(InferError::Input(
                 "this follower reads image features: give the feature file it was trained with"
                     .into(),
             ));
         }
-        let graphs = super::trainer::load_graphs(connectivity, scans)?;
+        let graphs = load_graphs(connectivity, scans)?;
         NavEnv::build(graphs, objects, &self.tokenizer, features)
     }
 
@@ -205,92 +193,27 @@ pub fn predictions_json(paths: &[PredictedPath], grounding: bool) -> Value {
     Value::Array(
         paths
             .iter()
-            .map(|p| {
-                let mut rec = json!({
-                    "instr_id": p.instr_id,
-                    // Headings to 1e-4 rad: the format carries them for information only, and
-                    // full doubles would make a split's file several times larger.
-                    "trajectory": p.trajectory.iter().map(|(v, h)| json!([v.0, (h * 1e4).round() / 1e4, 0.0])).collect::<Vec<_>>(),
-                });
-                if grounding {
-                    rec["pred_objid"] = match &p.pred_objid {
-                        Some(o) => o.parse::<u64>().map(Value::from).unwrap_or_else(|_| Value::from(o.as_str())),
-                        None => Value::Null,
-                    };
-                }
-                rec
-            })
+            .map(|p| prediction_record(p, grounding))
             .collect(),
     )
 }
 
-/// The navigation-grounded score of one set of generated instructions.
-#[derive(Clone, Debug, Serialize)]
-pub struct GroundedScore {
-    /// The follower given the generated instruction of each path (one per item).
-    pub generated: NavSummary,
-    /// The follower given the human instructions of the same items.
-    pub human: NavSummary,
-    /// `generated.success_rate / human.success_rate`.
-    pub sr_ratio: f64,
-}
-
-/// Scores generated instructions by following them: `generated` maps each episode's reference
-/// key (`grouping`) to its instruction; every episode of the split must have one.
-#[allow(clippy::too_many_arguments)]
-pub fn grounded_score(
-    model: &FollowerModelDir,
-    env: &NavEnv,
-    split: &Path,
-    episodes: &[Episode],
-    generated: &HashMap<String, String>,
-    grouping: aigen_data::annotations::Grouping,
-    obj2vps: &ObjectViewpoints,
-    graphs: &mut GraphSet,
-    batch_size: usize,
-) -> Result<GroundedScore> {
-    let mut gen_eps = Vec::with_capacity(episodes.len());
-    for e in episodes {
-        let key = e.reference_key(grouping);
-        let text = generated.get(&key).ok_or_else(|| {
-            TrainError::Dataset(format!(
-                "{} record {}: no generated instruction for key `{key}`",
-                split.display(),
-                e.item_id
-            ))
-        })?;
-        let mut g = e.clone();
-        g.instructions = vec![text.clone()];
-        g.instr_ids = vec![instr_id(e.dataset, &e.item_id, e.path_id, e.obj_id, 0)];
-        gen_eps.push(g);
+/// One walk's record of [`predictions_json`].
+pub fn prediction_record(p: &PredictedPath, grounding: bool) -> Value {
+    let mut rec = json!({
+        "instr_id": p.instr_id,
+        // Headings to 1e-4 rad: the format carries them for information only, and full
+        // doubles would make a split's file several times larger.
+        "trajectory": p.trajectory.iter().map(|(v, h)| json!([v.0, (h * 1e4).round() / 1e4, 0.0])).collect::<Vec<_>>(),
+    });
+    if grounding {
+        rec["pred_objid"] = match &p.pred_objid {
+            Some(o) => o
+                .parse::<u64>()
+                .map(Value::from)
+                .unwrap_or_else(|_| Value::from(o.as_str())),
+            None => Value::Null,
+        };
     }
-    let score = |eps: &[Episode], source: &str, graphs: &mut GraphSet| -> Result<NavSummary> {
-        let items = items_from_episodes(
-            Path::new(source),
-            eps,
-            env,
-            &model.tokenizer,
-            TokenLimit::Cut(model.max_tokens()),
-            true,
-        )?;
-        let paths = model.walk(env, &items, batch_size)?;
-        let evaluator = NavEvaluator::new(split, eps, Some(obj2vps))
-            .map_err(|e| TrainError::Dataset(e.to_string()))?;
-        Ok(evaluator
-            .evaluate(Path::new(source), &to_predictions(&paths), graphs)
-            .map_err(|e| TrainError::Dataset(e.to_string()))?
-            .summary)
-    };
-    let generated = score(&gen_eps, "<generated instructions>", graphs)?;
-    let human = score(episodes, &split.display().to_string(), graphs)?;
-    let sr_ratio = if human.success_rate > 0.0 {
-        generated.success_rate / human.success_rate
-    } else {
-        0.0
-    };
-    Ok(GroundedScore {
-        generated,
-        human,
-        sr_ratio,
-    })
+    rec
 }

@@ -4,14 +4,23 @@
 //! teacher's (teacher forcing), the follower's own (student forcing: sampled or argmax), or
 //! the argmax without labels (inference). At the end each row points at one object.
 
-use super::config::Feedback;
-use super::data::FollowItem;
 use super::env::{angle_features, shared, stop_features, NavEnv, Viewpoint};
-use crate::error::{Result, TrainError};
+use super::items::FollowItem;
+use crate::error::{InferError, Result};
 use aigen_model::follower::{select_rows, Bag, Follower, Seen, ANGLE_FEATURES};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor};
+
+/// What a student-forced row walks: its own sampled or most likely action.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Feedback {
+    /// Sample the student's action from its policy (EnvDrop's `sample`).
+    Sample,
+    /// Take the student's most likely action.
+    Argmax,
+}
 
 /// How the walking row chooses its next move.
 pub enum Policy<'r> {
@@ -127,7 +136,7 @@ fn view_images(
     vpinfo: &Viewpoint,
 ) -> Result<Vec<Vec<f32>>> {
     let store = env.features.as_ref().ok_or_else(|| {
-        TrainError::Dataset("the follower reads images but no feature file is open".into())
+        InferError::Input("the follower reads images but no feature file is open".into())
     })?;
     let f = store.get(&aigen_data::ScanId(scan.to_owned()), vp)?;
     let dim = f.dim();
@@ -324,9 +333,7 @@ impl<'a> Walk<'a> {
         }
         let labelled = targets.len() == active.len();
         if self.options.losses && !labelled {
-            return Err(TrainError::Dataset(
-                "training needs every item's goal".into(),
-            ));
+            return Err(InferError::Input("training needs every item's goal".into()));
         }
         let config = &self.follower.config;
         let seen = batch_seen(&rows, config.lookahead, config.image_width as usize, device);
@@ -356,7 +363,7 @@ impl<'a> Walk<'a> {
                 .to_kind(Kind::Float)
                 .flatten(0, -1),
         )
-        .map_err(TrainError::torch("follower logits"))?;
+        .map_err(InferError::torch("follower logits"))?;
         let greedy: Vec<usize> = (0..active.len())
             .map(|i| argmax(&logits[i * c..(i + 1) * c]))
             .collect();
@@ -463,7 +470,7 @@ impl<'a> Walk<'a> {
             .ground(&self.enc, &self.reading, &seen, self.options.train)?;
         let o = logits.size()[1] as usize;
         let flat: Vec<f32> = Vec::try_from(logits.detach().to_device(Device::Cpu).flatten(0, -1))
-            .map_err(TrainError::torch("grounding logits"))?;
+            .map_err(InferError::torch("grounding logits"))?;
         let logp = self
             .options
             .losses
@@ -518,7 +525,7 @@ fn choose(
                     .to_device(Device::Cpu)
                     .flatten(0, -1),
             )
-            .map_err(TrainError::torch("follower probabilities"))?;
+            .map_err(InferError::torch("follower probabilities"))?;
             (0..active.len())
                 .map(|i| {
                     let row = &probs[i * c..(i + 1) * c];
