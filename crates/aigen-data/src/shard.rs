@@ -121,6 +121,10 @@ impl ShardDir {
         })
     }
 
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
     pub fn plan(&self) -> &ShardPlan {
         &self.plan
     }

@@ -242,47 +242,6 @@ impl<'m> Job<'m> {
         })
     }
 
-    pub fn shard_dir(&self) -> PathBuf {
-        shard_dir(&self.out)
-    }
-
-    pub fn plan_info(&self) -> &ShardPlan {
-        self.shards.plan()
-    }
-
-    /// Trajectories in chunk `chunk`.
-    pub fn chunk_len(&self, chunk: usize) -> usize {
-        self.shards.plan().chunk_range(chunk).len()
-    }
-
-    /// The chunks this job (`shard`, or all) still has to do, after checking the finished ones
-    /// against their records: a damaged chunk is an error unless `redo_damaged`.
-    pub fn pending(&self, shard: Option<ShardSpec>, redo_damaged: bool) -> Result<Vec<usize>> {
-        Ok(self.shards.pending(shard, redo_damaged)?)
-    }
-
-    /// Chunks not finished by any job.
-    pub fn missing(&self) -> Vec<usize> {
-        self.shards.missing()
-    }
-
-    /// Generates chunk `chunk` and writes it (with its record).
-    pub fn run_chunk(&mut self, chunk: usize) -> Result<()> {
-        let range = self.shards.plan().chunk_range(chunk);
-        let generated = self.model.generate(
-            &mut self.conditioning,
-            &self.items[range.clone()],
-            range.start as u64,
-            &self.settings.generate,
-            &self.context,
-        )?;
-        let lines: Vec<String> = generated
-            .iter()
-            .map(|g| serde_json::to_string(g).expect("instructions serialise"))
-            .collect();
-        Ok(self.shards.write_chunk(chunk, &lines)?)
-    }
-
     /// Writes `<out>.prompts.jsonl`: each trajectory's prompt in words, in input order.
     pub fn explain(&mut self) -> Result<PathBuf> {
         let path = PathBuf::from(format!("{}.prompts.jsonl", self.out.display()));
@@ -301,8 +260,85 @@ impl<'m> Job<'m> {
 
     /// Merges the finished chunks into the output ([`merge`]).
     pub fn finish(&self) -> Result<Summary> {
-        merge(&self.shard_dir(), &self.out)
+        merge(self.shards.dir(), &self.out)
     }
+}
+
+impl ChunkedJob for Job<'_> {
+    fn shards(&self) -> &ShardDir {
+        &self.shards
+    }
+
+    /// Generates chunk `chunk` and writes it (with its record).
+    fn run_chunk(&mut self, chunk: usize) -> Result<()> {
+        let range = self.shards.plan().chunk_range(chunk);
+        let generated = self.model.generate(
+            &mut self.conditioning,
+            &self.items[range.clone()],
+            range.start as u64,
+            &self.settings.generate,
+            &self.context,
+        )?;
+        let lines: Vec<String> = generated
+            .iter()
+            .map(|g| serde_json::to_string(g).expect("instructions serialise"))
+            .collect();
+        Ok(self.shards.write_chunk(chunk, &lines)?)
+    }
+}
+
+/// A job written chunk by chunk through a shard directory (the speaker's generation, the
+/// follower's walks): what is left to do, and doing one chunk.
+pub trait ChunkedJob {
+    fn shards(&self) -> &ShardDir;
+
+    /// Does chunk `chunk` and writes it with its record.
+    fn run_chunk(&mut self, chunk: usize) -> Result<()>;
+
+    /// `<out>.shards`.
+    fn shard_dir(&self) -> &Path {
+        self.shards().dir()
+    }
+
+    fn plan_info(&self) -> &ShardPlan {
+        self.shards().plan()
+    }
+
+    /// Items in chunk `chunk`.
+    fn chunk_len(&self, chunk: usize) -> usize {
+        self.shards().plan().chunk_range(chunk).len()
+    }
+
+    /// The chunks this job (`shard`, or all) still has to do, after checking the finished ones
+    /// against their records: a damaged chunk is an error unless `redo_damaged`.
+    fn pending(&self, shard: Option<ShardSpec>, redo_damaged: bool) -> Result<Vec<usize>> {
+        Ok(self.shards().pending(shard, redo_damaged)?)
+    }
+
+    /// Chunks not finished by any job.
+    fn missing(&self) -> Vec<usize> {
+        self.shards().missing()
+    }
+}
+
+/// The joined chunks of a finished shard directory as text, after checking that the
+/// provenance beside them (`fingerprint` of `provenance.json`) belongs to its plan.
+pub(crate) fn merged_text(shards: &ShardDir, fingerprint: &str) -> Result<String> {
+    if fingerprint != shards.plan().fingerprint {
+        return Err(DataError::invalid(
+            shards.dir().join("provenance.json").display().to_string(),
+            "does not belong to this directory's plan.json (edited, or copied from another job)",
+        )
+        .into());
+    }
+    let bytes = shards.merged()?;
+    String::from_utf8(bytes).map_err(|e| {
+        DataError::Utf8 {
+            path: shards.dir().to_owned(),
+            offset: e.utf8_error().valid_up_to(),
+        }
+        .into()
+    })
 }
 
 /// Joins a shard directory's chunks (every one present and equal to its record) into `out`,
@@ -311,18 +347,7 @@ pub fn merge(shard_dir: &Path, out: &Path) -> Result<Summary> {
     let shards = ShardDir::open_existing(shard_dir)?;
     let prov_path = shard_dir.join("provenance.json");
     let mut provenance = Provenance::read(&prov_path)?;
-    if provenance.fingerprint() != shards.plan().fingerprint {
-        return Err(DataError::invalid(
-            prov_path.display().to_string(),
-            "does not belong to this directory's plan.json (edited, or copied from another job)",
-        )
-        .into());
-    }
-    let bytes = shards.merged()?;
-    let text = std::str::from_utf8(&bytes).map_err(|e| DataError::Utf8 {
-        path: shard_dir.to_owned(),
-        offset: e.valid_up_to(),
-    })?;
+    let text = merged_text(&shards, &provenance.fingerprint())?;
     let (mut kept, mut total, mut dropped, mut empty) = (String::new(), 0, 0, Vec::new());
     for (i, line) in text.lines().enumerate() {
         let g: GeneratedInstruction = serde_json::from_str(line).map_err(|e| {

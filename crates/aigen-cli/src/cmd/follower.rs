@@ -9,6 +9,7 @@ use aigen_infer::follower::items::{
 };
 use aigen_infer::follower::job::{merge_walks, WalkInputs, WalkJob, WalkSettings, WalkSummary};
 use aigen_infer::follower::FollowerModelDir;
+use aigen_infer::job::ChunkedJob;
 use aigen_train::follower::config::{FollowerDataset, FollowerTrainConfig};
 use aigen_train::follower::FollowerTrainer;
 use anyhow::{bail, Context};
@@ -356,21 +357,9 @@ fn walk(args: RunArgs) -> anyhow::Result<Outcome> {
     };
     let mut job = WalkJob::plan(&w.model, &w.env, items, &inputs, settings, &args.out)?;
     let pending = job.pending(args.shard, args.redo_damaged)?;
-    let todo: u64 = pending.iter().map(|&c| job.chunk_len(c) as u64).sum();
-    let bar = super::chunk_progress(todo, "follower run", "instructions");
-    for c in pending {
-        job.run_chunk(c)?;
-        bar.inc(job.chunk_len(c) as u64);
-    }
-    bar.finish_and_clear();
+    super::run_chunks(&mut job, pending, "follower run", "instructions")?;
     if args.shard.is_some() {
-        eprintln!(
-            "shard done; {} chunk(s) of {} still missing overall; when all shards are done: aigen follower merge --shards {} --out {}",
-            job.missing().len(),
-            job.plan_info().chunk_count(),
-            job.shard_dir().display(),
-            args.out.display()
-        );
+        super::say_shard_done(&job, "aigen follower merge", &args.out);
         return Ok(Outcome::Ok);
     }
     report(job.finish()?)

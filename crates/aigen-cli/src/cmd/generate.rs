@@ -13,6 +13,7 @@ use aigen_data::sample::load_trajectories;
 use aigen_data::shard::ShardSpec;
 use aigen_data::GraphSet;
 use aigen_infer::conditioning::Conditioning;
+use aigen_infer::job::ChunkedJob;
 use aigen_infer::{GenerateOptions, Job, JobSettings, Model, Summary};
 use aigen_model::decode::{DecodeOptions, Strategy};
 use anyhow::bail;
@@ -263,7 +264,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         settings,
         &args.out,
     )?;
-    let shard_dir = job.shard_dir();
+    let shard_dir = job.shard_dir().to_owned();
     let argv: Vec<String> = std::env::args().collect();
     write_atomic(
         &shard_dir.join("command.json"),
@@ -277,21 +278,9 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         );
     }
     let pending = with_redo_hint(job.pending(args.shard, args.redo_damaged), &shard_dir)?;
-    let todo: u64 = pending.iter().map(|&c| job.chunk_len(c) as u64).sum();
-    let bar = super::chunk_progress(todo, "generate", "trajectories");
-    for c in pending {
-        job.run_chunk(c)?;
-        bar.inc(job.chunk_len(c) as u64);
-    }
-    bar.finish_and_clear();
+    super::run_chunks(&mut job, pending, "generate", "trajectories")?;
     if args.shard.is_some() {
-        eprintln!(
-            "shard done; {} chunk(s) of {} still missing overall; when all shards are done: aigen merge --shards {} --out {}",
-            job.missing().len(),
-            job.plan_info().chunk_count(),
-            shard_dir.display(),
-            args.out.display()
-        );
+        super::say_shard_done(&job, "aigen merge", &args.out);
         return Ok(Outcome::Ok);
     }
     report(with_redo_hint(job.finish(), &shard_dir)?)

@@ -59,14 +59,41 @@ pub(crate) fn tune_allocator_for_training() {
     }
 }
 
-/// The bar of a chunked job (`generate`, `follower run`): items done of those it still has.
-pub fn chunk_progress(todo: u64, verb: &str, unit: &str) -> indicatif::ProgressBar {
-    indicatif::ProgressBar::new(todo).with_style(
+/// Does a chunked job's `pending` chunks (`generate`, `follower run`) under a progress bar of
+/// the items they hold.
+#[cfg(feature = "model")]
+pub fn run_chunks(
+    job: &mut impl aigen_infer::job::ChunkedJob,
+    pending: Vec<usize>,
+    verb: &str,
+    unit: &str,
+) -> anyhow::Result<()> {
+    let todo: u64 = pending.iter().map(|&c| job.chunk_len(c) as u64).sum();
+    let bar = indicatif::ProgressBar::new(todo).with_style(
         indicatif::ProgressStyle::with_template(&format!(
             "{verb} {{bar:30}} {{pos}}/{{len}} {unit} [{{elapsed}} < {{eta}}, {{per_sec}}]"
         ))
         .expect("valid template"),
-    )
+    );
+    for c in pending {
+        job.run_chunk(c)?;
+        bar.inc(job.chunk_len(c) as u64);
+    }
+    bar.finish_and_clear();
+    Ok(())
+}
+
+/// What a `--shard K/N` job says when its chunks are done: how many are missing overall and
+/// the command (`merge`) that joins them once every shard is done.
+#[cfg(feature = "model")]
+pub fn say_shard_done(job: &impl aigen_infer::job::ChunkedJob, merge: &str, out: &std::path::Path) {
+    eprintln!(
+        "shard done; {} chunk(s) of {} still missing overall; when all shards are done: {merge} --shards {} --out {}",
+        job.missing().len(),
+        job.plan_info().chunk_count(),
+        job.shard_dir().display(),
+        out.display()
+    );
 }
 
 pub use inputs::{load_objects, DataArgs};

@@ -13,9 +13,10 @@ use super::env::NavEnv;
 use super::items::FollowItem;
 use super::model::{prediction_record, FollowerModelDir};
 use crate::error::{InferError, Result};
+use crate::job::{merged_text, shard_dir, ChunkedJob};
 use aigen_data::digest::{sha256_file, sha256_hex};
 use aigen_data::json::write_atomic;
-use aigen_data::shard::{ShardDir, ShardPlan, ShardSpec};
+use aigen_data::shard::{ShardDir, ShardPlan};
 use aigen_data::DataError;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -79,11 +80,6 @@ pub struct WalkSummary {
     pub out: PathBuf,
     pub provenance: PathBuf,
     pub walked: usize,
-}
-
-/// The shard directory of an output file: `<out>.shards`.
-pub fn shard_dir(out: &Path) -> PathBuf {
-    crate::job::shard_dir(out)
 }
 
 impl<'m> WalkJob<'m> {
@@ -161,32 +157,19 @@ impl<'m> WalkJob<'m> {
         })
     }
 
-    pub fn shard_dir(&self) -> PathBuf {
-        shard_dir(&self.out)
+    /// Joins the finished chunks into the output ([`merge_walks`]).
+    pub fn finish(&self) -> Result<WalkSummary> {
+        merge_walks(self.shards.dir(), &self.out)
     }
+}
 
-    pub fn plan_info(&self) -> &ShardPlan {
-        self.shards.plan()
-    }
-
-    /// Instructions in chunk `chunk`.
-    pub fn chunk_len(&self, chunk: usize) -> usize {
-        self.shards.plan().chunk_range(chunk).len()
-    }
-
-    /// The chunks this job (`shard`, or all) still has to walk; a finished chunk that no
-    /// longer matches its record is an error unless `redo_damaged`.
-    pub fn pending(&self, shard: Option<ShardSpec>, redo_damaged: bool) -> Result<Vec<usize>> {
-        Ok(self.shards.pending(shard, redo_damaged)?)
-    }
-
-    /// Chunks not finished by any job.
-    pub fn missing(&self) -> Vec<usize> {
-        self.shards.missing()
+impl ChunkedJob for WalkJob<'_> {
+    fn shards(&self) -> &ShardDir {
+        &self.shards
     }
 
     /// Walks chunk `chunk` and writes it (one prediction record per line) with its record.
-    pub fn run_chunk(&mut self, chunk: usize) -> Result<()> {
+    fn run_chunk(&mut self, chunk: usize) -> Result<()> {
         let range = self.shards.plan().chunk_range(chunk);
         let paths = self
             .model
@@ -198,11 +181,6 @@ impl<'m> WalkJob<'m> {
             .collect();
         Ok(self.shards.write_chunk(chunk, &lines)?)
     }
-
-    /// Joins the finished chunks into the output ([`merge_walks`]).
-    pub fn finish(&self) -> Result<WalkSummary> {
-        merge_walks(&self.shard_dir(), &self.out)
-    }
 }
 
 /// Joins a walk job's chunks (every one present and equal to its record) into `out`, the R2R
@@ -211,18 +189,7 @@ pub fn merge_walks(shard_dir: &Path, out: &Path) -> Result<WalkSummary> {
     let shards = ShardDir::open_existing(shard_dir)?;
     let prov_path = shard_dir.join("provenance.json");
     let provenance: WalkProvenance = read_provenance(&prov_path)?;
-    if provenance.fingerprint() != shards.plan().fingerprint {
-        return Err(DataError::invalid(
-            prov_path.display().to_string(),
-            "does not belong to this directory's plan.json (edited, or copied from another job)",
-        )
-        .into());
-    }
-    let bytes = shards.merged()?;
-    let text = std::str::from_utf8(&bytes).map_err(|e| DataError::Utf8 {
-        path: shard_dir.to_owned(),
-        offset: e.valid_up_to(),
-    })?;
+    let text = merged_text(&shards, &provenance.fingerprint())?;
     let lines: Vec<&str> = text.lines().collect();
     // The records are compact JSON, so this is the array serde_json writes for them.
     let array = format!("[{}]", lines.join(","));
