@@ -7,6 +7,7 @@ pub mod chooser;
 pub mod conditioning;
 pub mod critic;
 pub mod error;
+pub mod extract;
 pub mod follower;
 pub mod job;
 pub mod model;
