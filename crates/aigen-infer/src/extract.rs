@@ -482,8 +482,8 @@ pub fn weights_id(path: &Path) -> Result<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use aigen_model::resnet::ResNetConfig;
     use aigen_data::features::{open_store, OpenOptions};
+    use aigen_model::resnet::ResNetConfig;
 
     fn tiny_encoder() -> ImageEncoder {
         let config = ResNetConfig {

@@ -19,6 +19,21 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 use tch::Tensor;
 
+/// `--lengths`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Lengths {
+    Auto,
+    Human,
+    Eos,
+}
+
+/// `--schedule`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ScheduleArg {
+    Continuous,
+    Static,
+}
+
 #[derive(clap::Args)]
 pub struct GenerateBenchArgs {
     /// Model directory: its tokenizer and `[prefix]` settings build the prompts, its weights
@@ -36,8 +51,8 @@ pub struct GenerateBenchArgs {
     pub random_weights: Option<String>,
     /// Output lengths: `auto` (the human instruction's token count with random weights, the
     /// model's own EOS otherwise), `human` or `eos`.
-    #[arg(long, default_value = "auto", value_parser = ["auto", "human", "eos"])]
-    pub lengths: String,
+    #[arg(long, value_enum, default_value_t = Lengths::Auto)]
+    pub lengths: Lengths,
     /// Trajectories to generate: the file's, repeated in order as often as needed
     /// (default: each once).
     #[arg(long)]
@@ -47,8 +62,8 @@ pub struct GenerateBenchArgs {
     pub batch: usize,
     /// `continuous` (aigen generate's schedule) or `static` (HF generate's: a batch runs until
     /// its longest row ends).
-    #[arg(long, default_value = "continuous", value_parser = ["continuous", "static"])]
-    pub schedule: String,
+    #[arg(long, value_enum, default_value_t = ScheduleArg::Continuous)]
+    pub schedule: ScheduleArg,
     /// `f32`, `bf16` or `auto`.
     #[arg(long, default_value = "f32")]
     pub dtype: String,
@@ -82,10 +97,10 @@ pub fn run(a: GenerateBenchArgs) -> anyhow::Result<Outcome> {
     let dtype = InferDtype::parse(&a.dtype, device)?;
     let mut model = bench_model(&a, device)?;
     let random = a.random_weights.is_some();
-    let human = match a.lengths.as_str() {
-        "human" => true,
-        "eos" => false,
-        _ => random,
+    let human = match a.lengths {
+        Lengths::Human => true,
+        Lengths::Eos => false,
+        Lengths::Auto => random,
     };
 
     // Trajectories and their human instructions' lengths, as `aigen generate` reads them.
@@ -139,9 +154,9 @@ pub fn run(a: GenerateBenchArgs) -> anyhow::Result<Outcome> {
         no_repeat_ngram: a.no_repeat_ngram,
         ..DecodeOptions::greedy(a.max_new_tokens)
     };
-    let schedule = match a.schedule.as_str() {
-        "static" => Schedule::static_batches(a.batch),
-        _ => Schedule::continuous(a.batch),
+    let schedule = match a.schedule {
+        ScheduleArg::Static => Schedule::static_batches(a.batch),
+        ScheduleArg::Continuous => Schedule::continuous(a.batch),
     };
     if let Some(dir) = &a.export {
         export_prompts(&model, &inputs, &requests, &options, dir)?;
@@ -178,7 +193,7 @@ pub fn run(a: GenerateBenchArgs) -> anyhow::Result<Outcome> {
     let gcfg = &g.config.gpt2;
     let result = serde_json::json!({
         "impl": "aigen",
-        "schedule": a.schedule,
+        "schedule": super::value_name(&a.schedule),
         "dtype": dtype.name(),
         // The rows that could run at once: never more than the items.
         "batch": a.batch.min(n),

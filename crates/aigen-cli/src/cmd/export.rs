@@ -23,6 +23,13 @@ pub enum Format {
     Predictions,
 }
 
+/// `--style`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum StyleArg {
+    R2r,
+    Reverie,
+}
+
 #[derive(clap::Args)]
 pub struct Args {
     /// `aigen generate` output (JSON lines).
@@ -31,8 +38,8 @@ pub struct Args {
     #[arg(long, value_enum)]
     pub format: Format,
     /// Item style inside `duet-enc-json` (REVERIE adds `id`/`objId`).
-    #[arg(long, default_value = "reverie", value_parser = ["r2r", "reverie"])]
-    pub style: String,
+    #[arg(long, value_enum, default_value_t = StyleArg::Reverie)]
+    pub style: StyleArg,
     /// BERT `tokenizer.json` (bert-base-uncased vocabulary) for the DUET formats.
     #[arg(long)]
     pub tokenizer: Option<PathBuf>,
@@ -90,10 +97,9 @@ fn predictions(items: &[aigen_data::export::GeneratedInstruction]) -> anyhow::Re
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let items = load_generated_jsonl(&args.input)?;
-    let style = if args.style == "r2r" {
-        Style::R2r
-    } else {
-        Style::Reverie
+    let style = match args.style {
+        StyleArg::R2r => Style::R2r,
+        StyleArg::Reverie => Style::Reverie,
     };
     let encoder = || -> anyhow::Result<BertEncoder> {
         let path = args

@@ -189,7 +189,7 @@ fn resnet_encoder(
         }
         (None, false) => bail!(
             "--weights <model.safetensors> is required (torchvision or timm {}; or --random-weights for tests)",
-            clap::ValueEnum::to_possible_value(&a.arch).expect("no skipped value").get_name()
+            super::value_name(&a.arch)
         ),
     })
 }

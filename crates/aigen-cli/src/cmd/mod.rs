@@ -97,3 +97,11 @@ pub fn say_shard_done(job: &impl aigen_infer::job::ChunkedJob, merge: &str, out:
 }
 
 pub use inputs::{load_objects, DataArgs};
+
+/// A `ValueEnum` value as the command line spells it (for messages and JSON records).
+pub fn value_name<T: clap::ValueEnum>(v: &T) -> String {
+    v.to_possible_value()
+        .expect("no value is skipped")
+        .get_name()
+        .to_owned()
+}
