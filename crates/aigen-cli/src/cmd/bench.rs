@@ -105,14 +105,6 @@ pub fn run(c: BenchCommand) -> anyhow::Result<Outcome> {
     }
 }
 
-/// Peak resident memory of this process so far (VmHWM), bytes.
-pub(crate) fn peak_rss_bytes() -> Option<u64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb * 1024)
-}
-
 fn decode(a: DecodeArgs) -> anyhow::Result<Outcome> {
     let device = a.m.setup()?;
     let kind = match a.dtype.as_str() {
@@ -159,7 +151,7 @@ fn decode(a: DecodeArgs) -> anyhow::Result<Outcome> {
     times.sort_by(f64::total_cmp);
     let median = times[times.len() / 2];
     let tokens = (a.batch as usize * a.new_tokens) as f64;
-    let peak = peak_rss_bytes().map(|b| b as f64 / 1e9);
+    let peak = super::peak_rss_bytes().map(|b| b as f64 / 1e9);
     let result = serde_json::json!({
         "impl": "aigen (tch)",
         "device": a.m.device,
@@ -238,7 +230,7 @@ fn train(a: TrainArgs) -> anyhow::Result<Outcome> {
         "layers": a.m.layers, "hidden": a.m.hidden, "heads": a.m.heads, "vocab": a.m.vocab,
         "batch": a.batch, "prefix": a.prefix, "text": a.text, "steps": a.steps,
         "median_step_s": median,
-        "peak_rss_gb": peak_rss_bytes().map(|b| b as f64 / 1e9),
+        "peak_rss_gb": super::peak_rss_bytes().map(|b| b as f64 / 1e9),
     });
     println!("{result}");
     Ok(Outcome::Ok)

@@ -214,7 +214,7 @@ pub fn run(a: GenerateBenchArgs) -> anyhow::Result<Outcome> {
         "decode_steps": stats.steps,
         "prefills": stats.prefills,
         "prefill_padding": 1.0 - stats.prefill_real_positions as f64 / stats.prefill_positions.max(1) as f64,
-        "peak_rss_gb": super::bench::peak_rss_bytes().map(|b| b as f64 / 1e9),
+        "peak_rss_gb": super::peak_rss_bytes().map(|b| b as f64 / 1e9),
         "export": a.export.is_some(),
     });
     println!("{result}");

@@ -195,7 +195,7 @@ fn train(a: TrainArgs) -> anyhow::Result<Outcome> {
         trainer.validation_rows(),
         a.out.display()
     );
-    let mut progress = super::train::Progress::new();
+    let mut progress = super::progress::Progress::new();
     trainer.run(
         &mut progress,
         Limits {

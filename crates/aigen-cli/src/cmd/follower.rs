@@ -152,7 +152,7 @@ fn train(args: TrainArgs) -> anyhow::Result<Outcome> {
             .join(", "),
         args.out.display()
     );
-    let mut progress = super::train::Progress::new();
+    let mut progress = super::progress::Progress::new();
     trainer.run(
         &mut progress,
         aigen_train::Limits {

@@ -26,6 +26,8 @@ pub mod inputs;
 pub mod nav_eval;
 pub mod objects;
 pub mod plot;
+#[cfg(feature = "model")]
+pub mod progress;
 pub mod quickstart;
 pub mod report;
 pub mod sample_paths;
@@ -97,6 +99,14 @@ pub fn say_shard_done(job: &impl aigen_infer::job::ChunkedJob, merge: &str, out:
 }
 
 pub use inputs::{load_objects, DataArgs};
+
+/// Peak resident memory of this process so far (VmHWM), bytes.
+pub fn peak_rss_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
 
 /// A `ValueEnum` value as the command line spells it (for messages and JSON records).
 pub fn value_name<T: clap::ValueEnum>(v: &T) -> String {

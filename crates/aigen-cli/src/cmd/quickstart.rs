@@ -97,7 +97,7 @@ fn train_generate_score(args: &Args, data: &std::path::Path) -> anyhow::Result<(
     let run_dir = args.out.join("run");
     let resume = run_dir.join("checkpoints/latest.json").exists();
     let mut trainer = Trainer::new(config, &run_dir, resume)?;
-    let mut progress = crate::cmd::train::Progress::new();
+    let mut progress = crate::cmd::progress::Progress::new();
     trainer.run(&mut progress, Limits::default())?;
     drop(progress);
     eprintln!(
