@@ -82,30 +82,31 @@ impl Provenance {
 
     /// `(field, value)` pairs by field name, absent fields left out: for display.
     pub fn fields(&self) -> Vec<(String, String)> {
-        /// Nested settings (the decoding options) become `decoding.max_new_tokens`-style keys.
-        fn flatten(prefix: &str, v: serde_json::Value, out: &mut Vec<(String, String)>) {
-            match v {
-                serde_json::Value::Null => {}
-                serde_json::Value::Object(map) if !prefix.is_empty() && !map.is_empty() => {
-                    for (k, v) in map {
-                        flatten(&format!("{prefix}.{k}"), v, out);
-                    }
-                }
-                serde_json::Value::Object(map) => {
-                    for (k, v) in map {
-                        flatten(&k, v, out);
-                    }
-                }
-                serde_json::Value::String(s) => out.push((prefix.to_owned(), s)),
-                other => out.push((prefix.to_owned(), other.to_string())),
-            }
-        }
-        let mut out = Vec::new();
-        flatten(
-            "",
-            serde_json::to_value(self).expect("provenance serialises"),
-            &mut out,
-        );
-        out
+        flat_fields(serde_json::to_value(self).expect("provenance serialises"))
     }
+}
+
+/// A record's `(field, value)` pairs, absent (null) fields left out and nested settings (the
+/// decoding options) as `decoding.max_new_tokens`-style keys: what a refused resume names.
+pub fn flat_fields(record: serde_json::Value) -> Vec<(String, String)> {
+    fn flatten(prefix: &str, v: serde_json::Value, out: &mut Vec<(String, String)>) {
+        match v {
+            serde_json::Value::Null => {}
+            serde_json::Value::Object(map) if !prefix.is_empty() && !map.is_empty() => {
+                for (k, v) in map {
+                    flatten(&format!("{prefix}.{k}"), v, out);
+                }
+            }
+            serde_json::Value::Object(map) => {
+                for (k, v) in map {
+                    flatten(&k, v, out);
+                }
+            }
+            serde_json::Value::String(s) => out.push((prefix.to_owned(), s)),
+            other => out.push((prefix.to_owned(), other.to_string())),
+        }
+    }
+    let mut out = Vec::new();
+    flatten("", record, &mut out);
+    out
 }

@@ -100,15 +100,64 @@ pub struct Summary {
     pub empty: Vec<String>,
 }
 
+/// What a chunked job records about its inputs and settings (`provenance.json`); its hash is
+/// the shard directory's fingerprint.
+pub trait JobProvenance: serde::Serialize + Sized {
+    fn read(path: &Path) -> Result<Self>;
+    fn fingerprint(&self) -> String;
+    /// `(field, value)` pairs, for naming what differs.
+    fn fields(&self) -> Vec<(String, String)>;
+}
+
+impl JobProvenance for Provenance {
+    fn read(path: &Path) -> Result<Self> {
+        Ok(Provenance::read(path)?)
+    }
+    fn fingerprint(&self) -> String {
+        Provenance::fingerprint(self)
+    }
+    fn fields(&self) -> Vec<(String, String)> {
+        Provenance::fields(self)
+    }
+}
+
+/// Opens (or creates) `<out>.shards/` for a job of `total_items` in chunks of `chunk_size`
+/// whose inputs and settings are `provenance`: a directory planned with others is refused
+/// naming each field that differs; `provenance.json` is (re)written.
+pub(crate) fn open_shards<P: JobProvenance>(
+    out: &Path,
+    provenance: &P,
+    total_items: usize,
+    chunk_size: usize,
+) -> Result<ShardDir> {
+    let dir = shard_dir(out);
+    refuse_other_settings(&dir, provenance)?;
+    let shards = ShardDir::open(
+        &dir,
+        ShardPlan {
+            fingerprint: provenance.fingerprint(),
+            total_items,
+            chunk_size,
+        },
+    )?;
+    write_atomic(
+        &dir.join("provenance.json"),
+        serde_json::to_string_pretty(provenance)
+            .expect("provenance serialises")
+            .as_bytes(),
+    )?;
+    Ok(shards)
+}
+
 /// A resumed or sharded job whose directory was planned with other settings or inputs is
 /// refused naming each setting that differs with both values (as `aigen train --resume` does);
 /// the plan's fingerprint check behind it still catches what the provenance does not show.
-fn refuse_other_settings(dir: &Path, now: &Provenance) -> Result<()> {
+fn refuse_other_settings<P: JobProvenance>(dir: &Path, now: &P) -> Result<()> {
     let path = dir.join("provenance.json");
     if !path.exists() {
         return Ok(());
     }
-    let before = Provenance::read(&path)?;
+    let before = P::read(&path)?;
     if before.fingerprint() == now.fingerprint() {
         return Ok(());
     }
@@ -215,22 +264,7 @@ impl<'m> Job<'m> {
             dropped_below_min_score: None,
             empty_instructions: None,
         };
-        let dir = shard_dir(out);
-        refuse_other_settings(&dir, &provenance)?;
-        let shards = ShardDir::open(
-            &dir,
-            ShardPlan {
-                fingerprint: provenance.fingerprint(),
-                total_items: items.len(),
-                chunk_size: settings.chunk_size,
-            },
-        )?;
-        write_atomic(
-            &dir.join("provenance.json"),
-            serde_json::to_string_pretty(&provenance)
-                .expect("provenance serialises")
-                .as_bytes(),
-        )?;
+        let shards = open_shards(out, &provenance, items.len(), settings.chunk_size)?;
         Ok(Job {
             model,
             conditioning,
@@ -265,13 +299,8 @@ impl<'m> Job<'m> {
 }
 
 impl ChunkedJob for Job<'_> {
-    fn shards(&self) -> &ShardDir {
-        &self.shards
-    }
-
-    /// Generates chunk `chunk` and writes it (with its record).
-    fn run_chunk(&mut self, chunk: usize) -> Result<()> {
-        let range = self.shards.plan().chunk_range(chunk);
+    /// One generated instruction per trajectory, as JSON.
+    fn lines(&mut self, range: std::ops::Range<usize>) -> Result<Vec<String>> {
         let generated = self.model.generate(
             &mut self.conditioning,
             &self.items[range.clone()],
@@ -279,11 +308,14 @@ impl ChunkedJob for Job<'_> {
             &self.settings.generate,
             &self.context,
         )?;
-        let lines: Vec<String> = generated
+        Ok(generated
             .iter()
             .map(|g| serde_json::to_string(g).expect("instructions serialise"))
-            .collect();
-        Ok(self.shards.write_chunk(chunk, &lines)?)
+            .collect())
+    }
+
+    fn shards(&self) -> &ShardDir {
+        &self.shards
     }
 }
 
@@ -292,8 +324,15 @@ impl ChunkedJob for Job<'_> {
 pub trait ChunkedJob {
     fn shards(&self) -> &ShardDir;
 
+    /// The output of the items in `range`, one line each.
+    fn lines(&mut self, range: std::ops::Range<usize>) -> Result<Vec<String>>;
+
     /// Does chunk `chunk` and writes it with its record.
-    fn run_chunk(&mut self, chunk: usize) -> Result<()>;
+    fn run_chunk(&mut self, chunk: usize) -> Result<()> {
+        let range = self.shards().plan().chunk_range(chunk);
+        let lines = self.lines(range)?;
+        Ok(self.shards().write_chunk(chunk, &lines)?)
+    }
 
     /// `<out>.shards`.
     fn shard_dir(&self) -> &Path {

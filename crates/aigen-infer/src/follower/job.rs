@@ -13,10 +13,10 @@ use super::env::NavEnv;
 use super::items::FollowItem;
 use super::model::{prediction_record, FollowerModelDir};
 use crate::error::{InferError, Result};
-use crate::job::{merged_text, shard_dir, ChunkedJob};
+use crate::job::{merged_text, open_shards, ChunkedJob, JobProvenance};
 use aigen_data::digest::{sha256_file, sha256_hex};
 use aigen_data::json::write_atomic;
-use aigen_data::shard::{ShardDir, ShardPlan};
+use aigen_data::shard::ShardDir;
 use aigen_data::DataError;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -47,10 +47,20 @@ pub struct WalkProvenance {
     pub chunk_size: usize,
 }
 
-impl WalkProvenance {
-    pub fn fingerprint(&self) -> String {
+impl JobProvenance for WalkProvenance {
+    fn read(path: &Path) -> Result<Self> {
+        let value = aigen_data::json::read_json(path)?;
+        serde_json::from_value(value)
+            .map_err(|e| DataError::field(path, "<provenance>", "<root>", e.to_string()).into())
+    }
+    fn fingerprint(&self) -> String {
         let text = serde_json::to_string(self).expect("provenance serialises");
         sha256_hex(text.as_bytes())[..32].to_owned()
+    }
+    fn fields(&self) -> Vec<(String, String)> {
+        aigen_data::provenance::flat_fields(
+            serde_json::to_value(self).expect("provenance serialises"),
+        )
     }
 }
 
@@ -136,17 +146,7 @@ impl<'m> WalkJob<'m> {
             batch_size: settings.batch_size,
             chunk_size: settings.chunk_size,
         };
-        let dir = shard_dir(out);
-        refuse_other_inputs(&dir, &provenance)?;
-        let shards = ShardDir::open(
-            &dir,
-            ShardPlan {
-                fingerprint: provenance.fingerprint(),
-                total_items: items.len(),
-                chunk_size: settings.chunk_size,
-            },
-        )?;
-        write_json(&dir.join("provenance.json"), &provenance)?;
+        let shards = open_shards(out, &provenance, items.len(), settings.chunk_size)?;
         Ok(WalkJob {
             model,
             env,
@@ -164,22 +164,20 @@ impl<'m> WalkJob<'m> {
 }
 
 impl ChunkedJob for WalkJob<'_> {
-    fn shards(&self) -> &ShardDir {
-        &self.shards
-    }
-
-    /// Walks chunk `chunk` and writes it (one prediction record per line) with its record.
-    fn run_chunk(&mut self, chunk: usize) -> Result<()> {
-        let range = self.shards.plan().chunk_range(chunk);
-        let paths = self
+    /// The greedy walk of each instruction, as its prediction record.
+    fn lines(&mut self, range: std::ops::Range<usize>) -> Result<Vec<String>> {
+        let walks = self
             .model
             .walk(self.env, &self.items[range], self.batch_size)?;
         let grounding = self.model.task.grounding;
-        let lines: Vec<String> = paths
+        Ok(walks
             .iter()
             .map(|p| prediction_record(p, grounding).to_string())
-            .collect();
-        Ok(self.shards.write_chunk(chunk, &lines)?)
+            .collect())
+    }
+
+    fn shards(&self) -> &ShardDir {
+        &self.shards
     }
 }
 
@@ -188,7 +186,7 @@ impl ChunkedJob for WalkJob<'_> {
 pub fn merge_walks(shard_dir: &Path, out: &Path) -> Result<WalkSummary> {
     let shards = ShardDir::open_existing(shard_dir)?;
     let prov_path = shard_dir.join("provenance.json");
-    let provenance: WalkProvenance = read_provenance(&prov_path)?;
+    let provenance = WalkProvenance::read(&prov_path)?;
     let text = merged_text(&shards, &provenance.fingerprint())?;
     let lines: Vec<&str> = text.lines().collect();
     // The records are compact JSON, so this is the array serde_json writes for them.
@@ -206,43 +204,4 @@ pub fn merge_walks(shard_dir: &Path, out: &Path) -> Result<WalkSummary> {
 fn write_json(path: &Path, provenance: &WalkProvenance) -> Result<()> {
     let text = serde_json::to_string_pretty(provenance).expect("provenance serialises");
     Ok(write_atomic(path, text.as_bytes())?)
-}
-
-fn read_provenance(path: &Path) -> Result<WalkProvenance> {
-    let value = aigen_data::json::read_json(path)?;
-    serde_json::from_value(value)
-        .map_err(|e| DataError::invalid(path.display().to_string(), e.to_string()).into())
-}
-
-/// A resumed or sharded walk whose directory was planned from other inputs or settings is
-/// refused naming each field that differs, with both values.
-fn refuse_other_inputs(dir: &Path, now: &WalkProvenance) -> Result<()> {
-    let path = dir.join("provenance.json");
-    if !path.exists() {
-        return Ok(());
-    }
-    let before = read_provenance(&path)?;
-    if &before == now {
-        return Ok(());
-    }
-    let (old, new) = (
-        serde_json::to_value(&before).expect("provenance serialises"),
-        serde_json::to_value(now).expect("provenance serialises"),
-    );
-    let differ: Vec<String> = old
-        .as_object()
-        .expect("provenance is an object")
-        .iter()
-        .filter(|(k, v)| new.get(k.as_str()) != Some(*v))
-        .map(|(k, v)| format!("{k} was {v}, now {}", new[k.as_str()]))
-        .collect();
-    Err(DataError::invalid(
-        path.display().to_string(),
-        format!(
-            "this directory holds walks made from other inputs or settings ({}): use another \
-             output, the same arguments, or delete it",
-            differ.join("; ")
-        ),
-    )
-    .into())
 }
