@@ -236,8 +236,9 @@ fn sample_rows(probs: &Tensor, u: &[f64]) -> Tensor {
 
 /// One token per row of f32 `logits: (B, V)` and its log-probability: sampled (row `r` drawing
 /// with `u[r]`) or the argmax. The one selection rule of the static and the continuous decoders;
-/// every operation is row-wise, so a row's token does not depend on the other rows.
-pub(crate) fn choose(logits: &Tensor, strategy: &Strategy, u: &[f64]) -> (Vec<i64>, Vec<f64>) {
+/// every operation is row-wise, so a row's token does not depend on the other rows. The
+/// follower's student forcing samples its moves with it too.
+pub fn choose(logits: &Tensor, strategy: &Strategy, u: &[f64]) -> (Vec<i64>, Vec<f64>) {
     let ids = match *strategy {
         Strategy::Sample {
             temperature,

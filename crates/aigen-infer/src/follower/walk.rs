@@ -7,6 +7,7 @@
 use super::env::{angle_features, shared, stop_features, NavEnv, Viewpoint};
 use super::items::FollowItem;
 use crate::error::{InferError, Result};
+use aigen_model::decode::Strategy;
 use aigen_model::follower::{select_rows, Bag, Follower, Seen, ANGLE_FEATURES};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -495,9 +496,9 @@ impl<'a> Walk<'a> {
     }
 }
 
-/// The moves the policy takes: the teacher's, the argmax, or a draw from the softmax (inverse
-/// CDF over the row's f32 probabilities, one uniform per row); a student's first
-/// `teacher_rows` rows keep the teacher's.
+/// The moves the policy takes: the teacher's, the argmax, or a draw from the softmax
+/// ([`aigen_model::decode::choose`], one uniform per row); a student's first `teacher_rows`
+/// rows keep the teacher's.
 fn choose(
     policy: &mut Policy,
     active: &[usize],
@@ -517,31 +518,16 @@ fn choose(
             rng,
             ..
         } => {
-            let c = logits.size()[1] as usize;
-            let probs: Vec<f32> = Vec::try_from(
-                logits
-                    .detach()
-                    .softmax(-1, Kind::Float)
-                    .to_device(Device::Cpu)
-                    .flatten(0, -1),
-            )
-            .map_err(InferError::torch("follower probabilities"))?;
-            (0..active.len())
-                .map(|i| {
-                    let row = &probs[i * c..(i + 1) * c];
-                    let u: f32 = rng.gen();
-                    let mut acc = 0f32;
-                    let mut pick = greedy[i];
-                    for (j, &p) in row.iter().enumerate() {
-                        acc += p;
-                        if p > 0.0 && u < acc {
-                            pick = j;
-                            break;
-                        }
-                    }
-                    pick
-                })
-                .collect()
+            // One uniform per row (drawn as f32, the stream the follower has always used),
+            // through the speaker's sampler: inverse CDF over the softmax.
+            let u: Vec<f64> = (0..active.len()).map(|_| rng.gen::<f32>() as f64).collect();
+            let sample = Strategy::Sample {
+                temperature: 1.0,
+                top_k: 0,
+                top_p: 1.0,
+            };
+            let (ids, _) = aigen_model::decode::choose(&logits.detach(), &sample, &u);
+            ids.into_iter().map(|i| i as usize).collect()
         }
     };
     if let Policy::Student { teacher_rows, .. } = policy {
