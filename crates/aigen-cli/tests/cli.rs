@@ -1392,18 +1392,23 @@ fn follower_trains_walks_and_scores_instructions_on_the_demo_world() {
     let split = world.join("REVERIE/REVERIE_val_seen.json");
     let preds = dir.path().join("preds.json");
     let root = world.to_str().unwrap();
-    let out = aigen(&[
-        "follower",
-        "run",
-        "--model",
-        model.to_str().unwrap(),
-        "--input",
-        split.to_str().unwrap(),
-        "--data-root",
-        root,
-        "--out",
-        preds.to_str().unwrap(),
-    ]);
+    let follower_run = |input: &Path, out: &Path, extra: &[&str]| {
+        let mut a = vec![
+            "follower",
+            "run",
+            "--model",
+            model.to_str().unwrap(),
+            "--input",
+            input.to_str().unwrap(),
+            "--data-root",
+            root,
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        a.extend_from_slice(extra);
+        aigen(&a)
+    };
+    let out = follower_run(&split, &preds, &[]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let scores = dir.path().join("nav.json");
     let out = aigen(&[
@@ -1434,22 +1439,9 @@ fn follower_trains_walks_and_scores_instructions_on_the_demo_world() {
     // shards then merged, or resumed after a lost chunk give the same bytes; a resume with
     // another batch size is refused naming it; a damaged chunk is refused naming its file.
     let walk = |out: &Path, extra: &[&str]| {
-        let mut a = vec![
-            "follower",
-            "run",
-            "--model",
-            model.to_str().unwrap(),
-            "--input",
-            split.to_str().unwrap(),
-            "--data-root",
-            root,
-            "--out",
-            out.to_str().unwrap(),
-            "--chunk-size",
-            "3",
-        ];
+        let mut a = vec!["--chunk-size", "3"];
         a.extend_from_slice(extra);
-        aigen(&a)
+        follower_run(&split, out, &a)
     };
     let whole = dir.path().join("whole.json");
     let out = walk(&whole, &["--batch-size", "2"]);
@@ -1576,18 +1568,7 @@ fn follower_trains_walks_and_scores_instructions_on_the_demo_world() {
     assert_eq!(kept_lines, want);
     // The same walks through `follower run` and `nav-eval --per-item`.
     let walks = dir.path().join("walks.json");
-    let out = aigen(&[
-        "follower",
-        "run",
-        "--model",
-        model.to_str().unwrap(),
-        "--input",
-        generated.to_str().unwrap(),
-        "--data-root",
-        root,
-        "--out",
-        walks.to_str().unwrap(),
-    ]);
+    let out = follower_run(&generated, &walks, &[]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let nav_json = dir.path().join("walks_nav.json");
     let out = aigen(&[
@@ -1705,18 +1686,7 @@ fn follower_trains_walks_and_scores_instructions_on_the_demo_world() {
     let mut eps = episodes.clone();
     eps[0]["scan"] = "no_such_scan".into();
     std::fs::write(&bad, eps.to_string()).unwrap();
-    let out = aigen(&[
-        "follower",
-        "run",
-        "--model",
-        model.to_str().unwrap(),
-        "--input",
-        bad.to_str().unwrap(),
-        "--data-root",
-        root,
-        "--out",
-        dir.path().join("p2.json").to_str().unwrap(),
-    ]);
+    let out = follower_run(&bad, &dir.path().join("p2.json"), &[]);
     assert_eq!(out.status.code(), Some(2));
     assert!(
         text(&out.stderr).contains("no_such_scan"),
@@ -1724,6 +1694,7 @@ fn follower_trains_walks_and_scores_instructions_on_the_demo_world() {
         text(&out.stderr)
     );
     assert!(!dir.path().join("p2.json").exists());
+    assert!(!dir.path().join("p2.json.shards").exists());
     // A follower plotted.
     let out = aigen(&["plot", run.to_str().unwrap(), "--format", "svg"]);
     assert!(out.status.success(), "{}", text(&out.stderr));

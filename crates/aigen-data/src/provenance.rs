@@ -75,15 +75,20 @@ impl Provenance {
 impl Provenance {
     /// Reads a provenance file, naming the file and the field on error.
     pub fn read(path: &Path) -> crate::Result<Provenance> {
-        let value = crate::json::read_json(path)?;
-        serde_json::from_value(value)
-            .map_err(|e| crate::DataError::field(path, "<provenance>", "<root>", e.to_string()))
+        read_record(path)
     }
 
     /// `(field, value)` pairs by field name, absent fields left out: for display.
     pub fn fields(&self) -> Vec<(String, String)> {
         flat_fields(serde_json::to_value(self).expect("provenance serialises"))
     }
+}
+
+/// Reads any job's provenance file, naming the file on error.
+pub fn read_record<T: serde::de::DeserializeOwned>(path: &Path) -> crate::Result<T> {
+    let value = crate::json::read_json(path)?;
+    serde_json::from_value(value)
+        .map_err(|e| crate::DataError::field(path, "<provenance>", "<root>", e.to_string()))
 }
 
 /// A record's `(field, value)` pairs, absent (null) fields left out and nested settings (the

@@ -102,23 +102,31 @@ pub struct Summary {
 
 /// What a chunked job records about its inputs and settings (`provenance.json`); its hash is
 /// the shard directory's fingerprint.
-pub trait JobProvenance: serde::Serialize + Sized {
-    fn read(path: &Path) -> Result<Self>;
+pub trait JobProvenance: serde::Serialize + serde::de::DeserializeOwned {
     fn fingerprint(&self) -> String;
+
+    fn read(path: &Path) -> Result<Self> {
+        Ok(aigen_data::provenance::read_record(path)?)
+    }
+
     /// `(field, value)` pairs, for naming what differs.
-    fn fields(&self) -> Vec<(String, String)>;
+    fn fields(&self) -> Vec<(String, String)> {
+        aigen_data::provenance::flat_fields(
+            serde_json::to_value(self).expect("provenance serialises"),
+        )
+    }
 }
 
 impl JobProvenance for Provenance {
-    fn read(path: &Path) -> Result<Self> {
-        Ok(Provenance::read(path)?)
-    }
     fn fingerprint(&self) -> String {
         Provenance::fingerprint(self)
     }
-    fn fields(&self) -> Vec<(String, String)> {
-        Provenance::fields(self)
-    }
+}
+
+/// Writes a job's provenance (pretty JSON, atomically).
+pub(crate) fn write_provenance<P: JobProvenance>(path: &Path, provenance: &P) -> Result<()> {
+    let text = serde_json::to_string_pretty(provenance).expect("provenance serialises");
+    Ok(write_atomic(path, text.as_bytes())?)
 }
 
 /// Opens (or creates) `<out>.shards/` for a job of `total_items` in chunks of `chunk_size`
@@ -140,12 +148,7 @@ pub(crate) fn open_shards<P: JobProvenance>(
             chunk_size,
         },
     )?;
-    write_atomic(
-        &dir.join("provenance.json"),
-        serde_json::to_string_pretty(provenance)
-            .expect("provenance serialises")
-            .as_bytes(),
-    )?;
+    write_provenance(&dir.join("provenance.json"), provenance)?;
     Ok(shards)
 }
 
@@ -409,12 +412,7 @@ pub fn merge(shard_dir: &Path, out: &Path) -> Result<Summary> {
     provenance.dropped_below_min_score = provenance.min_score.map(|_| dropped);
     provenance.empty_instructions = Some(empty.len());
     let provenance_path = PathBuf::from(format!("{}.provenance.json", out.display()));
-    write_atomic(
-        &provenance_path,
-        serde_json::to_string_pretty(&provenance)
-            .expect("provenance serialises")
-            .as_bytes(),
-    )?;
+    write_provenance(&provenance_path, &provenance)?;
     Ok(Summary {
         out: out.to_owned(),
         provenance: provenance_path,

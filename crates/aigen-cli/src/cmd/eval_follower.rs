@@ -36,34 +36,25 @@ pub fn run(args: FollowerEvalArgs) -> anyhow::Result<Outcome> {
     } = args;
     // Checked before the caption metrics run, which take a while.
     let walker = match follower {
-        Some(dir) => {
-            let device = aigen_model::device::open_device(&device)?;
-            let connectivity = eval.data.connectivity_dir()?;
-            Some((dir, device, connectivity))
-        }
+        Some(dir) => Some(Walker {
+            device: aigen_model::device::open_device(&device)?,
+            connectivity: eval.data.connectivity_dir()?,
+            batch_size: batch_size as usize,
+            dir,
+        }),
         None => None,
     };
     super::eval::run_with(eval, |eval, set| match &walker {
-        Some((dir, device, connectivity)) => {
-            let walker = Walker {
-                dir,
-                device: *device,
-                connectivity,
-                batch_size: batch_size as usize,
-            };
-            Ok(Some(serde_json::to_value(follower_score(
-                eval, &walker, set,
-            )?)?))
-        }
+        Some(w) => Ok(Some(serde_json::to_value(follower_score(eval, w, set)?)?)),
         None => Ok(None),
     })
 }
 
 /// The follower and where and how it walks.
-struct Walker<'a> {
-    dir: &'a std::path::Path,
+struct Walker {
+    dir: PathBuf,
     device: tch::Device,
-    connectivity: &'a std::path::Path,
+    connectivity: PathBuf,
     batch_size: usize,
 }
 
@@ -84,7 +75,7 @@ fn follower_score(
         anyhow::bail!("{}: no episodes", args.refs.display());
     };
     let grouping = args.grouping.unwrap_or(first.dataset.default_grouping());
-    let model = FollowerModelDir::load(walker.dir, walker.device)?;
+    let model = FollowerModelDir::load(&walker.dir, walker.device)?;
     let objects = args.data.objects()?;
     if first.dataset == aigen_data::Dataset::Reverie && objects.is_none() {
         anyhow::bail!(
@@ -92,7 +83,7 @@ fn follower_score(
         );
     }
     let scans = episodes.iter().map(|e| e.scan.0.clone()).collect();
-    let env = model.env(walker.connectivity, &scans, objects.as_ref(), None)?;
+    let env = model.env(&walker.connectivity, &scans, objects.as_ref(), None)?;
     let generated: std::collections::HashMap<String, String> = set
         .keys
         .iter()
@@ -103,7 +94,7 @@ fn follower_score(
         .as_ref()
         .map(|o| o.object_viewpoints())
         .unwrap_or_default();
-    let mut graphs = aigen_data::GraphSet::new(walker.connectivity.to_owned());
+    let mut graphs = aigen_data::GraphSet::new(walker.connectivity.clone());
     let score = grounded_score(
         &model,
         &env,
@@ -115,7 +106,7 @@ fn follower_score(
         &mut graphs,
         walker.batch_size,
     )?;
-    print_score(walker.dir, &score);
+    print_score(&walker.dir, &score);
     Ok(score)
 }
 

@@ -36,6 +36,8 @@ pub mod tokenizer;
 #[cfg(feature = "model")]
 pub mod train;
 
+pub use inputs::{load_objects, DataArgs};
+
 /// Keeps freed memory in the process instead of handing it back to the kernel: libtorch
 /// allocates and frees buffers of tens to hundreds of MB every step (logits, gradients,
 /// activations), and with glibc's defaults each one is a fresh mmap whose pages the kernel must
@@ -97,8 +99,6 @@ pub fn say_shard_done(job: &impl aigen_infer::job::ChunkedJob, merge: &str, out:
         out.display()
     );
 }
-
-pub use inputs::{load_objects, DataArgs};
 
 /// Peak resident memory of this process so far (VmHWM), bytes.
 pub fn peak_rss_bytes() -> Option<u64> {

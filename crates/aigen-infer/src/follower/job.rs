@@ -13,11 +13,10 @@ use super::env::NavEnv;
 use super::items::FollowItem;
 use super::model::{prediction_record, FollowerModelDir};
 use crate::error::{InferError, Result};
-use crate::job::{merged_text, open_shards, ChunkedJob, JobProvenance};
+use crate::job::{merged_text, open_shards, write_provenance, ChunkedJob, JobProvenance};
 use aigen_data::digest::{sha256_file, sha256_hex};
 use aigen_data::json::write_atomic;
 use aigen_data::shard::ShardDir;
-use aigen_data::DataError;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -48,19 +47,9 @@ pub struct WalkProvenance {
 }
 
 impl JobProvenance for WalkProvenance {
-    fn read(path: &Path) -> Result<Self> {
-        let value = aigen_data::json::read_json(path)?;
-        serde_json::from_value(value)
-            .map_err(|e| DataError::field(path, "<provenance>", "<root>", e.to_string()).into())
-    }
     fn fingerprint(&self) -> String {
         let text = serde_json::to_string(self).expect("provenance serialises");
         sha256_hex(text.as_bytes())[..32].to_owned()
-    }
-    fn fields(&self) -> Vec<(String, String)> {
-        aigen_data::provenance::flat_fields(
-            serde_json::to_value(self).expect("provenance serialises"),
-        )
     }
 }
 
@@ -193,15 +182,10 @@ pub fn merge_walks(shard_dir: &Path, out: &Path) -> Result<WalkSummary> {
     let array = format!("[{}]", lines.join(","));
     write_atomic(out, array.as_bytes())?;
     let provenance_path = PathBuf::from(format!("{}.provenance.json", out.display()));
-    write_json(&provenance_path, &provenance)?;
+    write_provenance(&provenance_path, &provenance)?;
     Ok(WalkSummary {
         out: out.to_owned(),
         provenance: provenance_path,
         walked: lines.len(),
     })
-}
-
-fn write_json(path: &Path, provenance: &WalkProvenance) -> Result<()> {
-    let text = serde_json::to_string_pretty(provenance).expect("provenance serialises");
-    Ok(write_atomic(path, text.as_bytes())?)
 }
