@@ -1222,6 +1222,28 @@ fn beam_n_best_is_reranked_by_the_critic() {
     let (code, err, _) = run("bad.jsonl", &["--candidates", "5"]);
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("beam width 4"), "{err}");
+    // Weighing the generator's own score heavily gives back the beam's order (which the critic
+    // alone changed somewhere); it is recorded.
+    assert!(top
+        .iter()
+        .zip(&reranked)
+        .any(|(a, b)| a["instruction"] != b["instruction"]));
+    let heavy = ["--candidates", "4", "--lm-weight", "1e9"];
+    let (code, err, weighted) = run("weighted.jsonl", &heavy);
+    assert_eq!(code, Some(0), "{err}");
+    for (a, b) in top.iter().zip(&weighted) {
+        assert_eq!(a["instruction"], b["instruction"], "{}", a["id"]);
+    }
+    let prov = std::fs::read_to_string(dir.path().join("weighted.jsonl.provenance.json")).unwrap();
+    assert!(prov.contains("\"lm_weight\": 1000000000"), "{prov}");
+    for (flags, says) in [
+        (&["--candidates", "4", "--lm-weight=-1"][..], "at least 0"),
+        (&["--lm-weight", "0.5"][..], "candidates above 1"),
+    ] {
+        let (code, err, _) = run("refused.jsonl", flags);
+        assert_eq!(code, Some(2), "{err}");
+        assert!(err.contains("lm_weight") && err.contains(says), "{err}");
+    }
 }
 
 /// `aigen plot` on a real (tiny) training run: the four figures in PNG and SVG, with the size

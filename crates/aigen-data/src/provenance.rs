@@ -23,6 +23,9 @@ pub struct Provenance {
     pub seed: u64,
     pub score: bool,
     pub candidates: usize,
+    /// The generator's weight in reranking (`--lm-weight`; absent = 0, the critic alone).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub lm_weight: f64,
     pub min_score: Option<f64>,
     pub chunk_size: usize,
     /// The generator's number format at inference (absent = f32, as before it was recorded).
@@ -53,6 +56,10 @@ pub struct Provenance {
 
 fn f32_name() -> String {
     "f32".into()
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 fn is_f32(name: &str) -> bool {

@@ -68,6 +68,18 @@ impl JobSettings {
             }
             _ => {}
         }
+        if !(g.lm_weight.is_finite() && g.lm_weight >= 0.0) {
+            return Err(InferError::setting(
+                "lm_weight",
+                format!("must be a number of at least 0, got {}", g.lm_weight),
+            ));
+        }
+        if g.lm_weight != 0.0 && g.candidates < 2 {
+            return Err(InferError::setting(
+                "lm_weight",
+                "weighs the generator's log-probability in reranking: give candidates above 1",
+            ));
+        }
         if let Some(m) = self.min_score {
             if !m.is_finite() {
                 return Err(InferError::setting(
@@ -245,6 +257,7 @@ impl<'m> Job<'m> {
             seed: g.decode.seed,
             score: g.score,
             candidates: g.candidates,
+            lm_weight: g.lm_weight,
             min_score: settings.min_score,
             chunk_size: settings.chunk_size,
             dtype: model.dtype().name().into(),
@@ -445,6 +458,7 @@ mod tests {
             seed: 0,
             score: true,
             candidates: 1,
+            lm_weight: 0.0,
             min_score,
             chunk_size: 2,
             dtype: "f32".into(),

@@ -107,6 +107,21 @@ pub struct GenerateOptions {
     /// samples (sampling), or the best this many of the beam's n-best list (beam search, at most
     /// the beam width). 1 = no reranking.
     pub candidates: usize,
+    /// How much the generator's own judgement counts in reranking: a candidate's key is
+    /// `ln(critic score) + lm_weight * its length-normalised log-probability` (the beam's
+    /// ranking score; for a sample, its mean token log-probability, EOS included). 0 = the
+    /// critic alone; large = the generator's order, the critic breaking near-ties.
+    pub lm_weight: f64,
+}
+
+/// A candidate's reranking key (see [`GenerateOptions::lm_weight`]); with no weight, the
+/// critic's score itself, so choices made before the weight existed keep their bits.
+fn rerank_key(critic: f64, lm: f64, lm_weight: f64) -> f64 {
+    if lm_weight == 0.0 {
+        critic
+    } else {
+        critic.ln() + lm_weight * lm
+    }
 }
 
 /// The order greedy decoding and scoring take items in: by prompt size, then index, so groups
@@ -483,13 +498,15 @@ impl Model {
             } else {
                 vec![0.0; cands.len()]
             };
-            let mut best: Option<(f64, &Vec<i64>)> = None;
-            for (cand, &s) in cand_tokens.iter().zip(&cand_scores) {
-                if best.is_none_or(|b| s > b.0) {
-                    best = Some((s, cand));
+            let mut best: Option<(f64, f64, &Vec<i64>)> = None;
+            for ((cand, item), &s) in cand_tokens.iter().zip(cands).zip(&cand_scores) {
+                let lm = item.score / (cand.len() + 1) as f64;
+                let key = rerank_key(s, lm, options.lm_weight);
+                if best.is_none_or(|b| key > b.0) {
+                    best = Some((key, s, cand));
                 }
             }
-            let (s, t) = best.expect("at least one candidate");
+            let (_, s, t) = best.expect("at least one candidate");
             tokens.push(t.clone());
             if critic {
                 scores[i] = Some(s);
@@ -514,23 +531,27 @@ impl Model {
             let decoded = self.decode(&batch_inputs, &options.decode)?;
             if options.candidates > 1 {
                 // Rerank each row's n-best list by the critic; ties keep beam order.
-                let (mut owners, mut cands, mut cand_items) = (Vec::new(), Vec::new(), Vec::new());
+                let (mut owners, mut cands, mut cand_items, mut lms) =
+                    (Vec::new(), Vec::new(), Vec::new(), Vec::new());
                 for (k, list) in decoded.nbest.iter().enumerate() {
-                    for (_, t) in list.iter().take(options.candidates) {
+                    for (lm, t) in list.iter().take(options.candidates) {
                         owners.push(k);
                         cands.push(t.clone());
                         cand_items.push(batch[k]);
+                        lms.push(*lm);
                     }
                 }
                 let s = scorer.score(&cand_items, &cands)?;
                 let mut best: Vec<Option<(f64, usize)>> = vec![None; batch.len()];
                 for (c, &k) in owners.iter().enumerate() {
-                    if best[k].is_none_or(|b| s[c] > b.0) {
-                        best[k] = Some((s[c], c));
+                    let key = rerank_key(s[c], lms[c], options.lm_weight);
+                    if best[k].is_none_or(|b| key > b.0) {
+                        best[k] = Some((key, c));
                     }
                 }
                 for (k, &i) in batch.iter().enumerate() {
-                    let (score, c) = best[k].expect("every row has a hypothesis");
+                    let (_, c) = best[k].expect("every row has a hypothesis");
+                    let score = s[c];
                     tokens[i] = cands[c].clone();
                     scores[i] = Some(score);
                 }

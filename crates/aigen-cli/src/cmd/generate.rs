@@ -88,6 +88,10 @@ pub struct Args {
     /// at most `--beam-width`).
     #[arg(long, default_value_t = 1)]
     pub candidates: usize,
+    /// Rerank by `ln(critic score) + W * the candidate's length-normalised log-probability`
+    /// instead of the critic's score alone (0): the generator's own ranking counts too.
+    #[arg(long, default_value_t = 0.0, value_name = "W")]
+    pub lm_weight: f64,
     /// Redo finished chunks that no longer match what was recorded when they were written
     /// (without it they are an error naming them).
     #[arg(long)]
@@ -205,6 +209,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             batch_size: args.batch_size,
             score: args.score,
             candidates: args.candidates,
+            lm_weight: args.lm_weight,
         },
         min_score: args.min_score,
         chunk_size: args.chunk_size,

@@ -124,6 +124,7 @@ fn train_generate_score(args: &Args, data: &std::path::Path) -> anyhow::Result<(
         batch_size: 32,
         score: true,
         candidates: 1,
+        lm_weight: 0.0,
     };
     let generated = model.generate(
         &mut conditioning,
