@@ -8,7 +8,7 @@
 #   AIGEN_DATA=../shared/data bash experiments/critic/rerank-weight.sh
 # Optional: SPEAKER (models/reverie-speaker-known-goal), CRITIC (models/reverie-critic-minilm),
 # K (5), WEIGHTS ("3 10 30 100"), OUT (experiments/critic/rerank-weight), AIGEN
-# (target/release/aigen).
+# (target/release/aigen), NO_BEAM=1 (leave out the beam-only rows, the same for every critic).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 : "${AIGEN_DATA:?set AIGEN_DATA}"
@@ -65,7 +65,7 @@ print(json.dumps(row))
 PY
 }
 rm -f "$out/rows.jsonl"
-run selection beam
+[ "${NO_BEAM:-0}" = 1 ] || run selection beam
 run selection critic --candidates "$K" --critic "$CRITIC"
 for w in $WEIGHTS; do
   run selection "w$w" --candidates "$K" --critic "$CRITIC" --lm-weight "$w"
@@ -78,7 +78,7 @@ print(max(rows, key=lambda r: r["cider_d"])["name"][1:])
 PY
 )
 echo "chosen on the selection split: --lm-weight $best"
-run val_unseen beam
+[ "${NO_BEAM:-0}" = 1 ] || run val_unseen beam
 run val_unseen critic --candidates "$K" --critic "$CRITIC"
 run val_unseen "w$best" --candidates "$K" --critic "$CRITIC" --lm-weight "$best"
 cat "$out/rows.jsonl"
