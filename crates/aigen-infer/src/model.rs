@@ -109,19 +109,31 @@ pub struct GenerateOptions {
     pub candidates: usize,
     /// How much the generator's own judgement counts in reranking: a candidate's key is
     /// `ln(critic score) + lm_weight * its length-normalised log-probability` (the beam's
-    /// ranking score; for a sample, its mean token log-probability, EOS included). 0 = the
-    /// critic alone; large = the generator's order, the critic breaking near-ties.
+    /// ranking score; for a sample, its log-probability per token chosen, the EOS included
+    /// unless the step limit stopped it). 0 = the critic alone; large = the generator's order,
+    /// the critic breaking near-ties.
     pub lm_weight: f64,
 }
 
-/// A candidate's reranking key (see [`GenerateOptions::lm_weight`]); with no weight, the
-/// critic's score itself, so choices made before the weight existed keep their bits.
-fn rerank_key(critic: f64, lm: f64, lm_weight: f64) -> f64 {
-    if lm_weight == 0.0 {
-        critic
-    } else {
-        critic.ln() + lm_weight * lm
-    }
+/// Which candidate reranking keeps: the highest key (see [`GenerateOptions::lm_weight`]), the
+/// first of equals. With no weight the key is the critic's score itself, not its logarithm, so
+/// choices made before the weight existed keep their bits.
+fn best_candidate(critic: &[f64], lm: &[f64], lm_weight: f64) -> usize {
+    let key = |c: usize| {
+        if lm_weight == 0.0 {
+            critic[c]
+        } else {
+            critic[c].ln() + lm_weight * lm[c]
+        }
+    };
+    (1..critic.len()).fold(0, |best, c| if key(c) > key(best) { c } else { best })
+}
+
+/// A sampled candidate's mean log-probability per token chosen: its tokens, and the EOS unless
+/// the step limit stopped it first.
+fn mean_log_prob(item: &Item, max_new_tokens: usize) -> f64 {
+    let n = item.tokens.len();
+    item.score / (if n == max_new_tokens { n } else { n + 1 }).max(1) as f64
 }
 
 /// The order greedy decoding and scoring take items in: by prompt size, then index, so groups
@@ -498,18 +510,14 @@ impl Model {
             } else {
                 vec![0.0; cands.len()]
             };
-            let mut best: Option<(f64, f64, &Vec<i64>)> = None;
-            for ((cand, item), &s) in cand_tokens.iter().zip(cands).zip(&cand_scores) {
-                let lm = item.score / (cand.len() + 1) as f64;
-                let key = rerank_key(s, lm, options.lm_weight);
-                if best.is_none_or(|b| key > b.0) {
-                    best = Some((key, s, cand));
-                }
-            }
-            let (_, s, t) = best.expect("at least one candidate");
-            tokens.push(t.clone());
+            let lms: Vec<f64> = cands
+                .iter()
+                .map(|c| mean_log_prob(c, options.decode.max_new_tokens))
+                .collect();
+            let c = best_candidate(&cand_scores, &lms, options.lm_weight);
+            tokens.push(cand_tokens[c].clone());
             if critic {
-                scores[i] = Some(s);
+                scores[i] = Some(cand_scores[c]);
             }
         }
         Ok((tokens, scores))
@@ -531,29 +539,23 @@ impl Model {
             let decoded = self.decode(&batch_inputs, &options.decode)?;
             if options.candidates > 1 {
                 // Rerank each row's n-best list by the critic; ties keep beam order.
-                let (mut owners, mut cands, mut cand_items, mut lms) =
+                let (mut rows, mut cands, mut cand_items, mut lms) =
                     (Vec::new(), Vec::new(), Vec::new(), Vec::new());
                 for (k, list) in decoded.nbest.iter().enumerate() {
+                    let start = cands.len();
                     for (lm, t) in list.iter().take(options.candidates) {
-                        owners.push(k);
                         cands.push(t.clone());
                         cand_items.push(batch[k]);
                         lms.push(*lm);
                     }
+                    rows.push(start..cands.len());
                 }
                 let s = scorer.score(&cand_items, &cands)?;
-                let mut best: Vec<Option<(f64, usize)>> = vec![None; batch.len()];
-                for (c, &k) in owners.iter().enumerate() {
-                    let key = rerank_key(s[c], lms[c], options.lm_weight);
-                    if best[k].is_none_or(|b| key > b.0) {
-                        best[k] = Some((key, c));
-                    }
-                }
-                for (k, &i) in batch.iter().enumerate() {
-                    let (_, c) = best[k].expect("every row has a hypothesis");
-                    let score = s[c];
+                for (row, &i) in rows.into_iter().zip(batch) {
+                    let c = row.start
+                        + best_candidate(&s[row.clone()], &lms[row.clone()], options.lm_weight);
                     tokens[i] = cands[c].clone();
-                    scores[i] = Some(score);
+                    scores[i] = Some(s[c]);
                 }
                 continue;
             }
@@ -629,5 +631,38 @@ impl Model {
                 })
             })
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reranking_weighs_the_critic_against_the_generator() {
+        let (critic, lm) = ([0.9, 0.5, 0.9], [-2.0, -0.1, -1.0]);
+        // The critic alone: its favourite, the first of equals.
+        assert_eq!(best_candidate(&critic, &lm, 0.0), 0);
+        // A little weight breaks the critic's tie by the generator; a lot follows the generator.
+        assert_eq!(best_candidate(&critic, &lm, 0.1), 2);
+        assert_eq!(best_candidate(&critic, &lm, 100.0), 1);
+        assert_eq!(best_candidate(&[0.3], &[-1.0], 5.0), 0);
+    }
+
+    #[test]
+    fn a_sample_is_normalised_by_the_tokens_it_chose() {
+        let ended = Item {
+            tokens: vec![5, 6, 7],
+            score: -2.0,
+        };
+        // Three tokens and the EOS.
+        assert_eq!(mean_log_prob(&ended, 60), -0.5);
+        // Stopped by the step limit: no EOS was chosen.
+        assert_eq!(mean_log_prob(&ended, 3), -2.0 / 3.0);
+        let empty = Item {
+            tokens: vec![],
+            score: -0.25,
+        };
+        assert_eq!(mean_log_prob(&empty, 60), -0.25);
     }
 }
