@@ -114,22 +114,7 @@ fn critic_trains_evaluates_and_scores_on_the_demo_world() {
     ]);
     std::fs::write(&instructions, records.to_string()).unwrap();
     let scores = dir.path().join("scores.jsonl");
-    let score = |instr: &Path| {
-        aigen(&[
-            "critic",
-            "score",
-            "--model",
-            model.to_str().unwrap(),
-            "--input",
-            &split,
-            "--instructions",
-            instr.to_str().unwrap(),
-            "--out",
-            scores.to_str().unwrap(),
-            "--data-root",
-            &root,
-        ])
-    };
+    let score = |instr: &Path| critic_score(&model, &split, instr, &scores, &root, &[]);
     let o = score(&instructions);
     assert!(o.status.success(), "{}", text(&o.stderr));
     let lines: Vec<serde_json::Value> = std::fs::read_to_string(&scores)
@@ -191,21 +176,7 @@ fn critic_trains_evaluates_and_scores_on_the_demo_world() {
 
     // generate --critic: an MLE-only speaker (no discriminator) scores and reranks with the
     // critic, and its scores are the ones `critic score` gives the same lines.
-    let speaker_run = dir.path().join("speaker");
-    let o = aigen(&[
-        "train",
-        "--preset",
-        "demo",
-        "--out",
-        speaker_run.to_str().unwrap(),
-        "--mle-steps",
-        "10",
-        "--no-adversarial",
-    ]);
-    assert!(o.status.success(), "{}", text(&o.stderr));
-    let speaker = speaker_run.join("best");
-    // As the shipped speakers are: no discriminator beside the generator.
-    std::fs::remove_dir_all(speaker.join("discriminator")).unwrap();
+    let speaker = mle_speaker(dir.path(), 10);
     let generated = dir.path().join("gen.jsonl");
     let generate = |extra: &[&str]| {
         let mut a = vec![
@@ -277,6 +248,54 @@ fn critic_trains_evaluates_and_scores_on_the_demo_world() {
     for (a, b) in sampled.iter().zip(scores_of(&scores)) {
         assert!((a - b).abs() < 1e-5, "{a} vs {b}");
     }
+}
+
+/// `aigen critic score` of `instructions` against `split`'s trajectories into `out`.
+fn critic_score(
+    model: &Path,
+    split: &str,
+    instructions: &Path,
+    out: &Path,
+    root: &str,
+    extra: &[&str],
+) -> std::process::Output {
+    let mut args = vec![
+        "critic",
+        "score",
+        "--model",
+        model.to_str().unwrap(),
+        "--input",
+        split,
+        "--instructions",
+        instructions.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--data-root",
+        root,
+    ];
+    args.extend_from_slice(extra);
+    aigen(&args)
+}
+
+/// An MLE-only demo speaker in `<dir>/speaker/best`, without a discriminator beside its
+/// generator, as the shipped speakers are.
+fn mle_speaker(dir: &Path, steps: u32) -> std::path::PathBuf {
+    let run = dir.join("speaker");
+    let steps = steps.to_string();
+    let o = aigen(&[
+        "train",
+        "--preset",
+        "demo",
+        "--out",
+        run.to_str().unwrap(),
+        "--mle-steps",
+        &steps,
+        "--no-adversarial",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let speaker = run.join("best");
+    std::fs::remove_dir_all(speaker.join("discriminator")).unwrap();
+    speaker
 }
 
 /// A WordPiece `tokenizer.json` with a few whole words, two of which the demo world never
@@ -452,4 +471,195 @@ fn critic_shrink_keeps_scores_of_kept_pieces() {
     assert!(!o.status.success());
     assert!(text(&o.stderr).contains("WordPiece"), "{}", text(&o.stderr));
     assert!(!dir.path().join("never").exists());
+}
+
+/// The demo world's feature TSV with each viewpoint given the next row's features: the same
+/// values, none where they belong.
+fn rotate_features(from: &Path, to: &Path) {
+    let rows: Vec<Vec<String>> = std::fs::read_to_string(from)
+        .unwrap()
+        .lines()
+        .map(|l| l.split('\t').map(str::to_owned).collect())
+        .collect();
+    let mut out = String::new();
+    for (i, row) in rows.iter().enumerate() {
+        let next = &rows[(i + 1) % rows.len()];
+        let mut r = row.clone();
+        *r.last_mut().unwrap() = next.last().unwrap().clone();
+        out.push_str(&r.join("\t"));
+        out.push('\n');
+    }
+    std::fs::write(to, out).unwrap();
+}
+
+/// A critic trained with `--features` reads image features wherever it scores: `critic
+/// eval`, `critic score` and `generate --critic` open them (width checked), refuse to run
+/// without them, and its scores follow the features (the same instructions score differently
+/// when the viewpoints' features are moved around). A critic or rule that reads none refuses
+/// a feature file rather than ignoring it.
+#[test]
+fn a_critic_reads_image_features_wherever_it_scores() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().to_str().unwrap().to_owned();
+    let o = aigen(&["demo", "--out", &root, "--features", "16"]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let features = dir.path().join("features/demo_content_d16.tsv");
+    let moved = dir.path().join("features/moved.tsv");
+    rotate_features(&features, &moved);
+    let other = tempfile::tempdir().unwrap();
+    let o = aigen(&[
+        "demo",
+        "--out",
+        other.path().to_str().unwrap(),
+        "--features",
+        "8",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let narrow = other.path().join("features/demo_content_d8.tsv");
+
+    let run = dir.path().join("run");
+    let o = aigen(&[
+        "critic",
+        "train",
+        "--preset",
+        "demo",
+        "--steps",
+        "20",
+        "--features",
+        features.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let model = run.join("best");
+    let config: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(model.join("aigen_discriminator.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(config["prefix"]["use_visual"], true, "{config}");
+    assert_eq!(config["prefix"]["visual_width"], 16, "{config}");
+    let toml = std::fs::read_to_string(model.join("train_config.toml")).unwrap();
+    assert!(toml.contains("demo_content_d16.tsv"), "{toml}");
+
+    let split = format!("{root}/REVERIE/REVERIE_val_seen.json");
+    let items: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&split).unwrap()).unwrap();
+    let records: Vec<serde_json::Value> = items
+        .as_array()
+        .unwrap()
+        .iter()
+        .take(6)
+        .map(|it| serde_json::json!({"id": it["id"], "instruction": it["instructions"][0]}))
+        .collect();
+    let instructions = dir.path().join("instr.json");
+    std::fs::write(&instructions, serde_json::Value::from(records).to_string()).unwrap();
+    let scores = dir.path().join("scores.jsonl");
+    let score = |features: Option<&Path>| {
+        let extra = match features {
+            Some(f) => vec!["--features", f.to_str().unwrap()],
+            None => Vec::new(),
+        };
+        critic_score(&model, &split, &instructions, &scores, &root, &extra)
+    };
+    let o = score(Some(&features));
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let here = scores_of(&scores);
+    assert_eq!(here.len(), 6);
+    let o = score(Some(&moved));
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let elsewhere = scores_of(&scores);
+    for (a, b) in here.iter().zip(&elsewhere) {
+        assert!(
+            (a - b).abs() > 1e-7,
+            "the features changed, the score {a} did not"
+        );
+    }
+    let o = score(None);
+    assert!(!o.status.success());
+    let e = text(&o.stderr);
+    assert!(
+        e.contains("reads image features (width 16)") && e.contains("--features"),
+        "{e}"
+    );
+    let o = score(Some(&narrow));
+    assert!(!o.status.success());
+    let e = text(&o.stderr);
+    assert!(e.contains("demo_content_d8.tsv") && e.contains("16"), "{e}");
+
+    // eval reads them too; the rules alone read none and refuse a feature file.
+    let eval = |model: Option<&Path>| {
+        let mut args = vec![
+            "critic",
+            "eval",
+            "--split",
+            &split,
+            "--data-root",
+            &root,
+            "--features",
+            features.to_str().unwrap(),
+        ];
+        if let Some(m) = model {
+            args.extend(["--model", m.to_str().unwrap()]);
+        }
+        aigen(&args)
+    };
+    let o = eval(Some(&model));
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let r: serde_json::Value = serde_json::from_str(&text(&o.stdout)).unwrap();
+    assert!(r["kinds"]["other_scan"]["auc"].is_f64(), "{r}");
+    let o = eval(None);
+    assert!(!o.status.success());
+    assert!(
+        text(&o.stderr).contains("the rules read no image features"),
+        "{}",
+        text(&o.stderr)
+    );
+
+    // generate --critic: a speaker without image features and a critic with them share one
+    // --features file; the chosen lines' scores are the critic's.
+    let speaker = mle_speaker(dir.path(), 5);
+    let generated = dir.path().join("gen.jsonl");
+    let generate = |features: Option<&Path>, critic: bool| {
+        let _ = std::fs::remove_dir_all(dir.path().join("gen.jsonl.shards"));
+        let mut args = vec![
+            "generate",
+            "--model",
+            speaker.to_str().unwrap(),
+            "--input",
+            &split,
+            "--data-root",
+            &root,
+            "--out",
+            generated.to_str().unwrap(),
+            "--strategy",
+            "sample",
+        ];
+        if critic {
+            args.extend(["--candidates", "2", "--critic", model.to_str().unwrap()]);
+        }
+        if let Some(f) = features {
+            args.extend(["--features", f.to_str().unwrap()]);
+        }
+        aigen(&args)
+    };
+    let o = generate(None, true);
+    assert!(!o.status.success());
+    let e = text(&o.stderr);
+    assert!(
+        e.contains("the critic reads image features (width 16)"),
+        "{e}"
+    );
+    let o = generate(Some(&features), false);
+    assert!(!o.status.success());
+    let e = text(&o.stderr);
+    assert!(e.contains("neither the speaker nor a critic"), "{e}");
+    let o = generate(Some(&features), true);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let chosen = scores_of(&generated);
+    std::fs::copy(&generated, &instructions).unwrap();
+    let o = score(Some(&features));
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    for (a, b) in chosen.iter().zip(scores_of(&scores)) {
+        assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+    }
 }

@@ -14,7 +14,10 @@
 //! and R2R-style step-by-step ones built from the path's geometry.
 
 use crate::annotations::Dataset;
+use crate::digest::fnv1a64;
 use crate::error::Result;
+use crate::features::write::{tsv_line, ViewGeometry};
+use crate::features::{FeatureKey, ViewFeatures, VIEWS_PER_PANORAMA};
 use crate::graph::{heading_elevation, wrap_angle, NavGraph};
 use crate::ids::{scan_viewpoint_key, ScanId};
 use crate::json::write_atomic;
@@ -143,6 +146,8 @@ pub struct DemoWorld {
     pub reverie: BTreeMap<String, Value>,
     /// R2R-style splits over the same paths.
     pub r2r: BTreeMap<String, Value>,
+    /// The room type of each viewpoint in a room (`<scan>_<viewpoint>`; stairs have none).
+    pub room_types: BTreeMap<String, &'static str>,
 }
 
 impl DemoWorld {
@@ -154,8 +159,18 @@ impl DemoWorld {
         let mut reverie: BTreeMap<String, Vec<Value>> = BTreeMap::new();
         let mut r2r: BTreeMap<String, Vec<Value>> = BTreeMap::new();
         let mut path_id = 0u64;
+        let mut room_types = BTreeMap::new();
         for b in 0..total {
             let building = build(&mut rng, b);
+            for (i, (id, _, _)) in building.viewpoints.iter().enumerate() {
+                if let Some(r) = building.room_of[i] {
+                    let vp = crate::ids::ViewpointId(id.clone());
+                    room_types.insert(
+                        scan_viewpoint_key(&building.scan, &vp),
+                        building.rooms[r].kind,
+                    );
+                }
+            }
             let conn = connectivity_json(&building);
             let graph = NavGraph::from_value(Path::new("<demo>"), building.scan.clone(), &conn)
                 .expect("the demo generator writes valid connectivity");
@@ -209,6 +224,7 @@ impl DemoWorld {
                 .map(|(k, v)| (k, Value::Array(v)))
                 .collect(),
             r2r: r2r.into_iter().map(|(k, v)| (k, Value::Array(v))).collect(),
+            room_types,
         }
     }
 
@@ -262,6 +278,68 @@ impl DemoWorld {
             self.connectivity.len()
         );
         write_atomic(&dir.join("README.txt"), readme.as_bytes())
+    }
+}
+
+impl DemoWorld {
+    /// SYNTHETIC image features that carry what each view shows, so that readers of image
+    /// features (a speaker or critic with `prefix.use_visual`) can be tried and tested on the
+    /// demo world, which has no images: view `v` of a viewpoint is the code of the room type
+    /// it stands in (as a CNN's features tell a kitchen from a bathroom) plus the sum, over
+    /// the objects visible in `v`, of the code of the object's name, plus noise of a tenth of
+    /// a code. Codes are fixed random vectors of about unit length, one per name across
+    /// buildings. Every graph node gets 36 views, in graph order.
+    pub fn content_features(&self, dim: usize) -> Vec<(FeatureKey, ViewFeatures)> {
+        let code = |name: &str| -> Vec<f32> {
+            let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed ^ fnv1a64(name.as_bytes()));
+            // Uniform on [-a, a] with a = sqrt(3 / dim): unit length in expectation.
+            let a = (3.0 / dim as f64).sqrt() as f32;
+            (0..dim).map(|_| rng.gen_range(-a..=a)).collect()
+        };
+        let mut codes: BTreeMap<String, Vec<f32>> = BTreeMap::new();
+        let mut out = Vec::new();
+        for g in self.graphs() {
+            for node in g.nodes() {
+                let key = FeatureKey::new(g.scan.clone(), node.id.clone());
+                let seen = self.objects.panorama_objects(&g.scan, &node.id);
+                let mut noise = ChaCha8Rng::seed_from_u64(
+                    self.config.seed ^ fnv1a64(key.to_string().as_bytes()),
+                );
+                let a = 0.1 * (3.0 / dim as f64).sqrt() as f32;
+                let room = self
+                    .room_types
+                    .get(&key.to_string())
+                    .map(|kind| code(&format!("room: {kind}")));
+                let mut data = Vec::with_capacity(VIEWS_PER_PANORAMA * dim);
+                for view in 0..VIEWS_PER_PANORAMA {
+                    let mut f: Vec<f32> = (0..dim).map(|_| noise.gen_range(-a..=a)).collect();
+                    for (x, y) in f.iter_mut().zip(room.iter().flatten()) {
+                        *x += y;
+                    }
+                    for o in seen.iter().filter(|o| o.visible_in(view)) {
+                        let name = o.display_name().to_lowercase();
+                        let c = codes.entry(name.clone()).or_insert_with(|| code(&name));
+                        for (x, y) in f.iter_mut().zip(c.iter()) {
+                            *x += y;
+                        }
+                    }
+                    data.extend(f);
+                }
+                let features = ViewFeatures::new(dim, data).expect("36 x dim values");
+                out.push((key, features));
+            }
+        }
+        out
+    }
+
+    /// Writes [`DemoWorld::content_features`] as a feature TSV (the R2R ResNet layout).
+    pub fn write_content_features(&self, path: &Path, dim: usize) -> Result<()> {
+        let mut text = String::new();
+        for (key, f) in self.content_features(dim) {
+            text.push_str(&tsv_line(&key, &ViewGeometry::MATTERPORT, &f));
+            text.push('\n');
+        }
+        write_atomic(path, text.as_bytes())
     }
 }
 
@@ -671,20 +749,100 @@ fn step_instruction(
 mod tests {
     use super::*;
 
-    #[test]
-    fn same_seed_same_world() {
-        let cfg = DemoConfig {
+    fn small() -> DemoConfig {
+        DemoConfig {
             train_buildings: 2,
             unseen_buildings: 1,
             train_episodes_per_building: 5,
             val_episodes_per_building: 2,
             ..Default::default()
-        };
+        }
+    }
+
+    #[test]
+    fn same_seed_same_world() {
+        let cfg = small();
         let a = DemoWorld::generate(cfg.clone());
         let b = DemoWorld::generate(cfg.clone());
         assert_eq!(a.reverie, b.reverie);
         assert_eq!(a.connectivity, b.connectivity);
         let c = DemoWorld::generate(DemoConfig { seed: 8, ..cfg });
         assert_ne!(a.reverie, c.reverie);
+    }
+
+    /// The content features carry the room and the visible objects: two views of one
+    /// viewpoint differ by the codes of the objects one of them shows, and views in rooms of
+    /// one type resemble each other more than views in rooms of different types.
+    #[test]
+    fn content_features_show_rooms_and_objects() {
+        let cfg = small();
+        let world = DemoWorld::generate(cfg.clone());
+        let dim = 64;
+        let features = world.content_features(dim);
+        let nodes: usize = world.graphs().iter().map(|g| g.nodes().len()).sum();
+        assert_eq!(features.len(), nodes);
+        assert_eq!(
+            features,
+            DemoWorld::generate(cfg).content_features(dim),
+            "same seed, same features"
+        );
+        let dot = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f32>();
+        let mean = |f: &ViewFeatures| -> Vec<f32> {
+            let mut m = vec![0.0; dim];
+            for v in 0..VIEWS_PER_PANORAMA {
+                for (x, y) in m.iter_mut().zip(f.view(v).unwrap()) {
+                    *x += y / VIEWS_PER_PANORAMA as f32;
+                }
+            }
+            m
+        };
+        let (mut same, mut other) = (Vec::new(), Vec::new());
+        for (i, (ka, fa)) in features.iter().enumerate() {
+            let Some(ra) = world.room_types.get(&ka.to_string()) else {
+                continue;
+            };
+            for (kb, fb) in &features[i + 1..] {
+                let Some(rb) = world.room_types.get(&kb.to_string()) else {
+                    continue;
+                };
+                let s = dot(&mean(fa), &mean(fb));
+                if ra == rb { &mut same } else { &mut other }.push(s);
+            }
+        }
+        let avg = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+        assert!(
+            avg(&same) > avg(&other) + 0.5,
+            "same room type {} vs other {}",
+            avg(&same),
+            avg(&other)
+        );
+        // A view showing one object and a view of the same viewpoint showing none differ by
+        // about one code's length (the object's code, plus noise).
+        let mut checked = 0;
+        for (key, f) in &features {
+            let seen = world.objects.panorama_objects(&key.scan, &key.viewpoint);
+            for o in &seen {
+                let shows = |v: usize| seen.iter().filter(|p| p.visible_in(v)).count();
+                let with = (0..VIEWS_PER_PANORAMA).find(|&v| o.visible_in(v) && shows(v) == 1);
+                let without = (0..VIEWS_PER_PANORAMA).find(|&v| shows(v) == 0);
+                let (Some(a), Some(b)) = (with, without) else {
+                    continue;
+                };
+                let diff: Vec<f32> = f
+                    .view(a)
+                    .unwrap()
+                    .iter()
+                    .zip(f.view(b).unwrap())
+                    .map(|(x, y)| x - y)
+                    .collect();
+                let len = dot(&diff, &diff).sqrt();
+                assert!(
+                    (0.8..1.2).contains(&len),
+                    "{key} views {a}-{b}: length {len}"
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked > 10, "only {checked} object views checked");
     }
 }

@@ -114,6 +114,14 @@ pub struct Critic {
 }
 
 impl Critic {
+    /// The width of the image features the critic reads, if it reads any: the feature store
+    /// its prompts are built from must have exactly this width.
+    pub fn visual_width(&self) -> Option<usize> {
+        self.prefix
+            .use_visual
+            .then_some(self.discriminator.config.prefix.visual_width as usize)
+    }
+
     /// The critic's prompts and cue sets of `items` (built with its own prompt settings, which
     /// `conditioning` has again afterwards).
     pub fn rows_for(

@@ -159,3 +159,43 @@ fn critic_keys_are_checked_by_name() {
     let back = TrainConfig::from_toml_str(Path::new("x.toml"), &c2.to_toml()).unwrap();
     assert_eq!(back.critic.steps, 7);
 }
+
+/// A critic that reads image features (the demo world's content features) resumes bit for bit,
+/// and a resume with another feature file is refused naming `data.features`.
+#[test]
+fn a_visual_critic_resumes_bit_exact() {
+    let tmp = tempfile::tempdir().unwrap();
+    let world = aigen_data::demo::DemoWorld::generate(aigen_data::demo::DemoConfig::default());
+    let features = tmp.path().join("content.tsv");
+    world.write_content_features(&features, 8).unwrap();
+    let other = tmp.path().join("other.tsv");
+    std::fs::copy(&features, &other).unwrap();
+    let visual = |file: &Path| {
+        let mut c = tiny(20, true);
+        c.data.features = Some(file.to_owned());
+        c.prefix.use_visual = true;
+        c
+    };
+    let whole = tmp.path().join("whole");
+    let mut t = CriticTrainer::new(visual(&features), &whole, false).unwrap();
+    assert_eq!(t.critic.visual_width(), Some(8));
+    t.run(&mut Silent, Limits::default()).unwrap();
+    let parts = tmp.path().join("parts");
+    let mut t = CriticTrainer::new(visual(&features), &parts, false).unwrap();
+    t.run(
+        &mut Silent,
+        Limits {
+            stop_at_global_step: Some(7),
+        },
+    )
+    .unwrap();
+    drop(t);
+    let e = CriticTrainer::new(visual(&other), &parts, true)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("data.features"), "{e}");
+    let mut t = CriticTrainer::new(visual(&features), &parts, true).unwrap();
+    t.run(&mut Silent, Limits::default()).unwrap();
+    assert_eq!(files(&whole), files(&parts));
+}

@@ -5,6 +5,7 @@
 
 use crate::Outcome;
 use aigen_data::annotations::load_episodes;
+use aigen_data::features::{open_store, OpenOptions};
 use aigen_data::GraphSet;
 use aigen_infer::conditioning::{Conditioning, Setting};
 use aigen_metrics::grounding::Vocabulary;
@@ -72,6 +73,10 @@ pub struct TrainArgs {
     /// Stop (with a checkpoint) after this many steps, to be resumed later.
     #[arg(long)]
     stop_after: Option<u64>,
+    /// Panorama features (.tsv, .hdf5/.h5, .safetensors) the critic reads beside object names
+    /// and geometry: sets `data.features` and turns `prefix.use_visual` on.
+    #[arg(long)]
+    features: Option<PathBuf>,
 }
 
 impl TrainArgs {
@@ -93,10 +98,19 @@ impl TrainArgs {
             c.prefix.setting = s;
         }
         c.discriminator.match_cues |= self.match_cues;
+        if let Some(f) = &self.features {
+            c.data.features = Some(f.clone());
+            c.prefix.use_visual = true;
+        }
         // The critic trains alone: the speaker's stages do not run.
         c.adversarial.enabled = false;
         let origin = match &self.config {
-            Some(p) if self.dataset.is_some() || self.steps.is_some() || self.match_cues => {
+            Some(p)
+                if self.dataset.is_some()
+                    || self.steps.is_some()
+                    || self.match_cues
+                    || self.features.is_some() =>
+            {
                 PathBuf::from(format!("{} with the command-line flags", p.display()))
             }
             Some(p) => p.clone(),
@@ -130,6 +144,9 @@ pub struct EvalArgs {
     /// `cpu` or `cuda:N`.
     #[arg(long, default_value = "cpu")]
     device: String,
+    /// Panorama features, required when the critic reads image features (width checked).
+    #[arg(long)]
+    features: Option<PathBuf>,
     #[command(flatten)]
     data: super::DataArgs,
 }
@@ -154,6 +171,9 @@ pub struct ScoreArgs {
     /// `cpu` or `cuda:N`.
     #[arg(long, default_value = "cpu")]
     device: String,
+    /// Panorama features, required when the critic reads image features (width checked).
+    #[arg(long)]
+    features: Option<PathBuf>,
     #[command(flatten)]
     data: super::DataArgs,
 }
@@ -214,6 +234,7 @@ fn train(a: TrainArgs) -> anyhow::Result<Outcome> {
 /// The split's conditioning for a critic (or, without one, for the rules alone).
 fn conditioning(
     data: &super::DataArgs,
+    features: Option<&Path>,
     critic: Option<&Critic>,
 ) -> anyhow::Result<(Conditioning, Vocabulary)> {
     let objects = data
@@ -224,14 +245,39 @@ fn conditioning(
         Some(c) => c.prefix.clone(),
         None => TrainConfig::preset("cpu").expect("the cpu preset").prefix,
     };
-    if options.use_visual {
-        bail!("this critic reads image features; `aigen critic` does not open a feature store yet");
-    }
+    let width = critic.and_then(Critic::visual_width);
+    let features = match (features, width) {
+        (Some(p), Some(dim)) => Some(
+            open_store(
+                p,
+                &OpenOptions {
+                    expected_dim: Some(dim),
+                    ..Default::default()
+                },
+            )
+            .with_context(|| {
+                format!("--features {} (the critic reads width {dim})", p.display())
+            })?,
+        ),
+        (None, Some(dim)) => {
+            bail!("this critic reads image features (width {dim}): give --features <file>")
+        }
+        (Some(p), None) => bail!(
+            "--features {}: {} no image features; leave --features out",
+            p.display(),
+            if critic.is_some() {
+                "this critic reads"
+            } else {
+                "the rules read"
+            }
+        ),
+        (None, None) => None,
+    };
     Ok((
         Conditioning {
             graphs: GraphSet::new(data.connectivity_dir()?),
             objects: Some(objects),
-            features: None,
+            features,
             options,
         },
         vocab,
@@ -248,7 +294,7 @@ fn open_critic(dir: Option<&Path>, device: &str) -> anyhow::Result<Option<Critic
 
 fn eval(a: EvalArgs) -> anyhow::Result<Outcome> {
     let critic = open_critic(a.model.as_deref(), &a.device)?;
-    let (mut cond, vocab) = conditioning(&a.data, critic.as_ref())?;
+    let (mut cond, vocab) = conditioning(&a.data, a.features.as_deref(), critic.as_ref())?;
     let episodes = load_episodes(&a.split)?;
     let file = a.split.display().to_string();
     let data = critic_data(
@@ -286,7 +332,7 @@ fn eval(a: EvalArgs) -> anyhow::Result<Outcome> {
 
 fn score(a: ScoreArgs) -> anyhow::Result<Outcome> {
     let critic = open_critic(Some(&a.model), &a.device)?.expect("a model");
-    let (mut cond, vocab) = conditioning(&a.data, Some(&critic))?;
+    let (mut cond, vocab) = conditioning(&a.data, a.features.as_deref(), Some(&critic))?;
     let episodes = load_episodes(&a.input)?;
     let file = a.input.display().to_string();
     let data = critic_data(&mut cond, Some(&critic.tokenizer), &vocab, &episodes, &file)?;

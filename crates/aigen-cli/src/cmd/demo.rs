@@ -12,6 +12,11 @@ pub struct Args {
     pub out: PathBuf,
     #[command(flatten)]
     pub world: WorldArgs,
+    /// Also write SYNTHETIC image features of this width that carry what each view shows
+    /// (object codes plus noise) to `<out>/features/demo_content_d<D>.tsv`, for trying a
+    /// speaker or critic that reads image features (`prefix.use_visual`).
+    #[arg(long, value_name = "D", value_parser = clap::value_parser!(u32).range(1..=4096))]
+    pub features: Option<u32>,
 }
 
 /// The demo world's knobs, shared with `aigen quickstart`.
@@ -51,6 +56,16 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     world
         .write(&args.out)
         .with_context(|| format!("writing the demo world to {}", args.out.display()))?;
+    if let Some(dim) = args.features {
+        let path = args
+            .out
+            .join("features")
+            .join(format!("demo_content_d{dim}.tsv"));
+        world
+            .write_content_features(&path, dim as usize)
+            .with_context(|| format!("writing demo features to {}", path.display()))?;
+        eprintln!("wrote SYNTHETIC content features to {}", path.display());
+    }
     eprintln!(
         "wrote the SYNTHETIC demo world (seed {}, {} buildings) to {}",
         args.world.seed,

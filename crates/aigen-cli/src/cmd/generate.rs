@@ -240,18 +240,38 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         }
         None => None,
     };
-    let features = match &args.features {
-        Some(p) => Some(open_store(
+    // One store serves the speaker and the critic: each that reads it fixes its width.
+    let speaker_width = prefix
+        .use_visual
+        .then_some(model.generator.config.prefix.visual_width as usize);
+    let critic_width = model.critic.as_ref().and_then(|c| c.visual_width());
+    let width = match (speaker_width, critic_width) {
+        (Some(s), Some(c)) if s != c => bail!(
+            "the speaker reads image features of width {s}, the critic of width {c}: one --features file cannot serve both"
+        ),
+        (s, c) => s.or(c),
+    };
+    let features = match (&args.features, width) {
+        (Some(p), Some(dim)) => Some(open_store(
             p,
             &OpenOptions {
-                expected_dim: Some(model.generator.config.prefix.visual_width as usize),
+                expected_dim: Some(dim),
                 ..Default::default()
             },
         )?),
-        None if prefix.use_visual => {
+        (Some(p), None) => {
+            bail!(
+                "--features {}: neither the speaker nor a critic reads image features; leave it out",
+                p.display()
+            )
+        }
+        (None, Some(_)) if speaker_width.is_some() => {
             bail!("this model reads visual features: give --features <file>")
         }
-        None => None,
+        (None, Some(dim)) => {
+            bail!("the critic reads image features (width {dim}): give --features <file>")
+        }
+        (None, None) => None,
     };
     let items = load_trajectories(&args.input, objects.as_ref())?;
     let conditioning = Conditioning {
