@@ -279,9 +279,7 @@ impl DemoWorld {
         );
         write_atomic(&dir.join("README.txt"), readme.as_bytes())
     }
-}
 
-impl DemoWorld {
     /// SYNTHETIC image features that carry what each view shows, so that readers of image
     /// features (a speaker or critic with `prefix.use_visual`) can be tried and tested on the
     /// demo world, which has no images: view `v` of a viewpoint is the code of the room type

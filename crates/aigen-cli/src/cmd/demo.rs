@@ -13,8 +13,9 @@ pub struct Args {
     #[command(flatten)]
     pub world: WorldArgs,
     /// Also write SYNTHETIC image features of this width that carry what each view shows
-    /// (object codes plus noise) to `<out>/features/demo_content_d<D>.tsv`, for trying a
-    /// speaker or critic that reads image features (`prefix.use_visual`).
+    /// (a code of its room's type plus codes of the objects in it, plus noise) to
+    /// `<out>/features/demo_content_d<D>.tsv`, for trying a speaker or critic that reads
+    /// image features (`prefix.use_visual`).
     #[arg(long, value_name = "D", value_parser = clap::value_parser!(u32).range(1..=4096))]
     pub features: Option<u32>,
 }
