@@ -195,7 +195,8 @@ pub struct DataConfig {
     /// Precomputed panorama features (TSV, HDF5, safetensors), required when `prefix.use_visual`.
     #[serde(default)]
     pub features: Option<PathBuf>,
-    /// Cap on validation items decoded at each evaluation (0 = all).
+    /// Cap on validation items a speaker decodes at each evaluation (0 = all). The critic's
+    /// evaluations decode nothing and score every validation item.
     pub val_limit: usize,
     /// What model selection (early stopping, the best checkpoint) is judged on.
     #[serde(default)]
