@@ -2232,3 +2232,86 @@ fn data_root_precedence_is_the_same_for_both_trainers() {
         assert!(o.status.success(), "{name}: {}", text(&o.stderr));
     }
 }
+
+/// A speaker trained on image features (the demo world's synthetic content features) records
+/// their width, and `generate` needs a feature file of that width to run it.
+#[cfg(feature = "model")]
+#[test]
+fn a_speaker_reads_image_features_from_training_to_generation() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().to_str().unwrap().to_owned();
+    let o = aigen(&["demo", "--out", &root, "--features", "8"]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let features = dir.path().join("features/demo_content_d8.tsv");
+    let other = tempfile::tempdir().unwrap();
+    let o = aigen(&[
+        "demo",
+        "--out",
+        other.path().to_str().unwrap(),
+        "--features",
+        "4",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let narrow = other.path().join("features/demo_content_d4.tsv");
+    let config = dir.path().join("visual.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "preset = \"demo\"\n[data]\nfeatures = \"{}\"\n[prefix]\nuse_visual = true\n",
+            features.display()
+        ),
+    )
+    .unwrap();
+    let run = dir.path().join("run");
+    let o = aigen(&[
+        "train",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+        "--mle-steps",
+        "5",
+        "--no-adversarial",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let model = run.join("best");
+    let generator: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(model.join("aigen_generator.json")).unwrap())
+            .unwrap();
+    assert_eq!(generator["prefix"]["use_visual"], true, "{generator}");
+    assert_eq!(generator["prefix"]["visual_width"], 8, "{generator}");
+    let input = format!("{root}/REVERIE/REVERIE_val_unseen.json");
+    let out = dir.path().join("gen.jsonl");
+    let generate = |features: Option<&Path>| {
+        let _ = std::fs::remove_dir_all(dir.path().join("gen.jsonl.shards"));
+        let mut args = vec![
+            "generate",
+            "--model",
+            model.to_str().unwrap(),
+            "--input",
+            &input,
+            "--data-root",
+            &root,
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        if let Some(f) = features {
+            args.extend(["--features", f.to_str().unwrap()]);
+        }
+        aigen(&args)
+    };
+    let o = generate(Some(&features));
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let items: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&input).unwrap()).unwrap();
+    let lines = std::fs::read_to_string(&out).unwrap().lines().count();
+    assert_eq!(lines, items.as_array().unwrap().len());
+    let o = generate(None);
+    assert!(!o.status.success());
+    let e = text(&o.stderr);
+    assert!(e.contains("reads visual features: give --features"), "{e}");
+    let o = generate(Some(&narrow));
+    assert!(!o.status.success());
+    let e = text(&o.stderr);
+    assert!(e.contains("demo_content_d4.tsv"), "{e}");
+}
