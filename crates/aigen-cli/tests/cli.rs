@@ -2309,7 +2309,10 @@ fn a_speaker_reads_image_features_from_training_to_generation() {
     let o = generate(None);
     assert!(!o.status.success());
     let e = text(&o.stderr);
-    assert!(e.contains("reads visual features: give --features"), "{e}");
+    assert!(
+        e.contains("this model reads image features (width 8): give --features"),
+        "{e}"
+    );
     let o = generate(Some(&narrow));
     assert!(!o.status.success());
     let e = text(&o.stderr);

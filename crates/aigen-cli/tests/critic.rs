@@ -178,21 +178,7 @@ fn critic_trains_evaluates_and_scores_on_the_demo_world() {
     // critic, and its scores are the ones `critic score` gives the same lines.
     let speaker = mle_speaker(dir.path(), 10);
     let generated = dir.path().join("gen.jsonl");
-    let generate = |extra: &[&str]| {
-        let mut a = vec![
-            "generate",
-            "--model",
-            speaker.to_str().unwrap(),
-            "--input",
-            &split,
-            "--data-root",
-            &root,
-            "--out",
-            generated.to_str().unwrap(),
-        ];
-        a.extend_from_slice(extra);
-        aigen(&a)
-    };
+    let generate = |extra: &[&str]| generate_afresh(&speaker, &split, &root, &generated, extra);
     let o = generate(&["--score"]);
     assert!(!o.status.success());
     assert!(
@@ -207,7 +193,6 @@ fn critic_trains_evaluates_and_scores_on_the_demo_world() {
         "{}",
         text(&o.stderr)
     );
-    let _ = std::fs::remove_dir_all(dir.path().join("gen.jsonl.shards"));
     let o = generate(&["--score", "--critic", model.to_str().unwrap()]);
     assert!(o.status.success(), "{}", text(&o.stderr));
     let prov = std::fs::read_to_string(dir.path().join("gen.jsonl.provenance.json")).unwrap();
@@ -231,7 +216,6 @@ fn critic_trains_evaluates_and_scores_on_the_demo_world() {
     }
     // Sampled candidates, scored an item's group at a time: the chosen one's score is the
     // critic's for that line too.
-    let _ = std::fs::remove_dir_all(dir.path().join("gen.jsonl.shards"));
     let critic = model.to_str().unwrap();
     let o = generate(&[
         "--strategy",
@@ -272,6 +256,32 @@ fn critic_score(
         out.to_str().unwrap(),
         "--data-root",
         root,
+    ];
+    args.extend_from_slice(extra);
+    aigen(&args)
+}
+
+/// `aigen generate` of `speaker` on `split` into `out` with `extra` flags, afresh: the shard
+/// directory of an earlier call is removed first.
+fn generate_afresh(
+    speaker: &Path,
+    split: &str,
+    root: &str,
+    out: &Path,
+    extra: &[&str],
+) -> std::process::Output {
+    let shards = format!("{}.shards", out.display());
+    let _ = std::fs::remove_dir_all(shards);
+    let mut args = vec![
+        "generate",
+        "--model",
+        speaker.to_str().unwrap(),
+        "--input",
+        split,
+        "--data-root",
+        root,
+        "--out",
+        out.to_str().unwrap(),
     ];
     args.extend_from_slice(extra);
     aigen(&args)
@@ -620,27 +630,14 @@ fn a_critic_reads_image_features_wherever_it_scores() {
     let speaker = mle_speaker(dir.path(), 5);
     let generated = dir.path().join("gen.jsonl");
     let generate = |features: Option<&Path>, critic: bool| {
-        let _ = std::fs::remove_dir_all(dir.path().join("gen.jsonl.shards"));
-        let mut args = vec![
-            "generate",
-            "--model",
-            speaker.to_str().unwrap(),
-            "--input",
-            &split,
-            "--data-root",
-            &root,
-            "--out",
-            generated.to_str().unwrap(),
-            "--strategy",
-            "sample",
-        ];
+        let mut extra = vec!["--strategy", "sample"];
         if critic {
-            args.extend(["--candidates", "2", "--critic", model.to_str().unwrap()]);
+            extra.extend(["--candidates", "2", "--critic", model.to_str().unwrap()]);
         }
         if let Some(f) = features {
-            args.extend(["--features", f.to_str().unwrap()]);
+            extra.extend(["--features", f.to_str().unwrap()]);
         }
-        aigen(&args)
+        generate_afresh(&speaker, &split, &root, &generated, &extra)
     };
     let o = generate(None, true);
     assert!(!o.status.success());

@@ -288,10 +288,11 @@ impl DemoWorld {
     /// a code. Codes are fixed random vectors of about unit length, one per name across
     /// buildings. Every graph node gets 36 views, in graph order.
     pub fn content_features(&self, dim: usize) -> Vec<(FeatureKey, ViewFeatures)> {
+        // Uniform on [-a, a] with a = sqrt(3 / dim): unit length in expectation.
+        let a = (3.0 / dim as f64).sqrt() as f32;
+        let noise_a = 0.1 * a;
         let code = |name: &str| -> Vec<f32> {
             let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed ^ fnv1a64(name.as_bytes()));
-            // Uniform on [-a, a] with a = sqrt(3 / dim): unit length in expectation.
-            let a = (3.0 / dim as f64).sqrt() as f32;
             (0..dim).map(|_| rng.gen_range(-a..=a)).collect()
         };
         let mut codes: BTreeMap<String, Vec<f32>> = BTreeMap::new();
@@ -299,18 +300,19 @@ impl DemoWorld {
         for g in self.graphs() {
             for node in g.nodes() {
                 let key = FeatureKey::new(g.scan.clone(), node.id.clone());
+                let spelled = key.to_string();
                 let seen = self.objects.panorama_objects(&g.scan, &node.id);
-                let mut noise = ChaCha8Rng::seed_from_u64(
-                    self.config.seed ^ fnv1a64(key.to_string().as_bytes()),
-                );
-                let a = 0.1 * (3.0 / dim as f64).sqrt() as f32;
+                let mut noise =
+                    ChaCha8Rng::seed_from_u64(self.config.seed ^ fnv1a64(spelled.as_bytes()));
                 let room = self
                     .room_types
-                    .get(&key.to_string())
+                    .get(&spelled)
                     .map(|kind| code(&format!("room: {kind}")));
                 let mut data = Vec::with_capacity(VIEWS_PER_PANORAMA * dim);
                 for view in 0..VIEWS_PER_PANORAMA {
-                    let mut f: Vec<f32> = (0..dim).map(|_| noise.gen_range(-a..=a)).collect();
+                    let mut f: Vec<f32> = (0..dim)
+                        .map(|_| noise.gen_range(-noise_a..=noise_a))
+                        .collect();
                     for (x, y) in f.iter_mut().zip(room.iter().flatten()) {
                         *x += y;
                     }

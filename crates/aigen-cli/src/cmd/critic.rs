@@ -5,7 +5,6 @@
 
 use crate::Outcome;
 use aigen_data::annotations::load_episodes;
-use aigen_data::features::{open_store, OpenOptions};
 use aigen_data::GraphSet;
 use aigen_infer::conditioning::{Conditioning, Setting};
 use aigen_metrics::grounding::Vocabulary;
@@ -246,33 +245,11 @@ fn conditioning(
         None => TrainConfig::preset("cpu").expect("the cpu preset").prefix,
     };
     let width = critic.and_then(Critic::visual_width);
-    let features = match (features, width) {
-        (Some(p), Some(dim)) => Some(
-            open_store(
-                p,
-                &OpenOptions {
-                    expected_dim: Some(dim),
-                    ..Default::default()
-                },
-            )
-            .with_context(|| {
-                format!("--features {} (the critic reads width {dim})", p.display())
-            })?,
-        ),
-        (None, Some(dim)) => {
-            bail!("this critic reads image features (width {dim}): give --features <file>")
-        }
-        (Some(p), None) => bail!(
-            "--features {}: {} no image features; leave --features out",
-            p.display(),
-            if critic.is_some() {
-                "this critic reads"
-            } else {
-                "the rules read"
-            }
-        ),
-        (None, None) => None,
+    let nobody = match critic {
+        Some(_) => "this critic reads no image features",
+        None => "the rules read no image features",
     };
+    let features = super::features_for(features, width, "this critic", nobody)?;
     Ok((
         Conditioning {
             graphs: GraphSet::new(data.connectivity_dir()?),

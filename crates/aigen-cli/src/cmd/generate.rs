@@ -7,7 +7,6 @@
 //! The work itself is [`aigen_infer::Job`]; this module maps arguments onto it and prints.
 
 use crate::Outcome;
-use aigen_data::features::{open_store, OpenOptions};
 use aigen_data::json::write_atomic;
 use aigen_data::sample::load_trajectories;
 use aigen_data::shard::ShardSpec;
@@ -251,28 +250,16 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         ),
         (s, c) => s.or(c),
     };
-    let features = match (&args.features, width) {
-        (Some(p), Some(dim)) => Some(open_store(
-            p,
-            &OpenOptions {
-                expected_dim: Some(dim),
-                ..Default::default()
-            },
-        )?),
-        (Some(p), None) => {
-            bail!(
-                "--features {}: neither the speaker nor a critic reads image features; leave it out",
-                p.display()
-            )
-        }
-        (None, Some(_)) if speaker_width.is_some() => {
-            bail!("this model reads visual features: give --features <file>")
-        }
-        (None, Some(dim)) => {
-            bail!("the critic reads image features (width {dim}): give --features <file>")
-        }
-        (None, None) => None,
+    let reader = match speaker_width {
+        Some(_) => "this model",
+        None => "the critic",
     };
+    let features = super::features_for(
+        args.features.as_deref(),
+        width,
+        reader,
+        "neither the speaker nor a critic reads image features",
+    )?;
     let items = load_trajectories(&args.input, objects.as_ref())?;
     let conditioning = Conditioning {
         graphs: GraphSet::new(connectivity),

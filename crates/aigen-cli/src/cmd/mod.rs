@@ -100,6 +100,37 @@ pub fn say_shard_done(job: &impl aigen_infer::job::ChunkedJob, merge: &str, out:
     );
 }
 
+/// The store `--features` names, for a reader of image features of `width` (`None`: nothing
+/// reads them): required when something reads them, refused when nothing does (rather than
+/// opened and ignored), its width checked. `reader` names who reads them, `nobody` says who
+/// does not, in errors.
+pub fn features_for(
+    path: Option<&std::path::Path>,
+    width: Option<usize>,
+    reader: &str,
+    nobody: &str,
+) -> anyhow::Result<Option<Box<dyn aigen_data::features::FeatureStore>>> {
+    use anyhow::Context;
+    match (path, width) {
+        (Some(p), Some(dim)) => {
+            let options = aigen_data::features::OpenOptions {
+                expected_dim: Some(dim),
+                ..Default::default()
+            };
+            aigen_data::features::open_store(p, &options)
+                .with_context(|| format!("--features {} ({reader} reads width {dim})", p.display()))
+                .map(Some)
+        }
+        (None, Some(dim)) => {
+            anyhow::bail!("{reader} reads image features (width {dim}): give --features <file>")
+        }
+        (Some(p), None) => {
+            anyhow::bail!("--features {}: {nobody}; leave --features out", p.display())
+        }
+        (None, None) => Ok(None),
+    }
+}
+
 /// Peak resident memory of this process so far (VmHWM), bytes.
 pub fn peak_rss_bytes() -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
