@@ -26,6 +26,10 @@ pub struct Provenance {
     /// The generator's weight in reranking (`--lm-weight`; absent = 0, the critic alone).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub lm_weight: f64,
+    /// Candidates chosen by minimum Bayes risk (`--mbr`: the one most like the others)
+    /// instead of by the critic; absent = false.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub mbr: bool,
     pub min_score: Option<f64>,
     pub chunk_size: usize,
     /// The generator's number format at inference (absent = f32, as before it was recorded).

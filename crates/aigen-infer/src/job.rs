@@ -80,6 +80,19 @@ impl JobSettings {
                 "weighs the generator's log-probability in reranking: give candidates above 1",
             ));
         }
+        if g.mbr && g.candidates < 2 {
+            return Err(InferError::setting(
+                "mbr",
+                "chooses among candidates: give candidates above 1",
+            ));
+        }
+        if g.mbr && g.lm_weight != 0.0 {
+            return Err(InferError::setting(
+                "mbr",
+                "chooses by agreement among the candidates, not by the critic: lm_weight weighs \
+                 the critic's reranking and has nothing to weigh here",
+            ));
+        }
         if let Some(m) = self.min_score {
             if !m.is_finite() {
                 return Err(InferError::setting(
@@ -93,7 +106,8 @@ impl JobSettings {
 
     /// Whether the discriminator is needed.
     pub fn needs_discriminator(&self) -> bool {
-        self.generate.score || self.min_score.is_some() || self.generate.candidates > 1
+        let g = &self.generate;
+        g.score || self.min_score.is_some() || (g.candidates > 1 && !g.mbr)
     }
 }
 
@@ -258,6 +272,7 @@ impl<'m> Job<'m> {
             score: g.score,
             candidates: g.candidates,
             lm_weight: g.lm_weight,
+            mbr: g.mbr,
             min_score: settings.min_score,
             chunk_size: settings.chunk_size,
             dtype: model.dtype().name().into(),
@@ -459,6 +474,7 @@ mod tests {
             score: true,
             candidates: 1,
             lm_weight: 0.0,
+            mbr: false,
             min_score,
             chunk_size: 2,
             dtype: "f32".into(),

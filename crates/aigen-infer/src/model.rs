@@ -113,6 +113,31 @@ pub struct GenerateOptions {
     /// unless the step limit stopped it). 0 = the critic alone; large = the generator's order,
     /// the critic breaking near-ties.
     pub lm_weight: f64,
+    /// Choose among the candidates by minimum Bayes risk ([`mbr_choice`]) instead of by the
+    /// critic: no discriminator needed (`score` still asks the critic for the chosen one's).
+    pub mbr: bool,
+}
+
+/// Minimum-Bayes-risk selection (Kumar & Byrne, 2004; for sampled text, Freitag et al., 2022):
+/// the candidate whose mean ROUGE-L F (coco's, on coco-caption tokens) against the other
+/// candidates is highest, the first of equals. The samples stand in for the distribution of
+/// instructions the generator believes in, so the choice is the one it is most sure of as a
+/// whole, not the likeliest string: a rare garbled or looping sample agrees with nobody.
+pub fn mbr_choice(texts: &[String]) -> usize {
+    if texts.len() < 2 {
+        return 0;
+    }
+    let tokens = aigen_metrics::tokenize::tokenize_call(texts);
+    let n = tokens.len();
+    let mut total = vec![0.0; n];
+    for i in 0..n {
+        for j in i + 1..n {
+            // ROUGE-L F is not symmetric (beta weighs recall): both directions count.
+            total[i] += aigen_metrics::rouge_l::pair_score(&tokens[i], &tokens[j]);
+            total[j] += aigen_metrics::rouge_l::pair_score(&tokens[j], &tokens[i]);
+        }
+    }
+    (1..n).fold(0, |best, c| if total[c] > total[best] { c } else { best })
 }
 
 /// Which candidate reranking keeps: the highest key (see [`GenerateOptions::lm_weight`]), the
@@ -461,6 +486,14 @@ impl Model {
         Ok(scores)
     }
 
+    /// The instructions `tokens` spell, as `generate` writes them.
+    fn texts(&self, tokens: &[Vec<i64>]) -> Result<Vec<String>> {
+        tokens
+            .iter()
+            .map(|t| Ok(self.tokenizer.decode(t)?.trim().to_owned()))
+            .collect()
+    }
+
     /// Greedy decoding and sampling by continuous batching (`batch_size` rows at a time).
     /// Sampling candidate `c` of item `i` draws from its own stream `mix(seed, i, c)`, so
     /// results do not depend on the batch size, the chunking or the sharding.
@@ -500,7 +533,7 @@ impl Model {
             }
             return Ok((tokens, scores));
         }
-        let critic = options.candidates > 1 || options.score;
+        let critic = (options.candidates > 1 && !options.mbr) || options.score;
         for (i, cands) in decoded.chunks(per_item).enumerate() {
             // An item's candidates are scored in one call (the same group whatever the batch
             // size, so the choice does not depend on it).
@@ -514,7 +547,11 @@ impl Model {
                 .iter()
                 .map(|c| mean_log_prob(c, options.decode.max_new_tokens))
                 .collect();
-            let c = best_candidate(&cand_scores, &lms, options.lm_weight);
+            let c = if options.mbr {
+                mbr_choice(&self.texts(&cand_tokens)?)
+            } else {
+                best_candidate(&cand_scores, &lms, options.lm_weight)
+            };
             tokens.push(cand_tokens[c].clone());
             if critic {
                 scores[i] = Some(cand_scores[c]);
@@ -550,12 +587,21 @@ impl Model {
                     }
                     rows.push(start..cands.len());
                 }
-                let s = scorer.score(&cand_items, &cands)?;
+                let critic = !options.mbr || options.score;
+                let s = if critic {
+                    scorer.score(&cand_items, &cands)?
+                } else {
+                    vec![0.0; cands.len()]
+                };
                 for (row, &i) in rows.into_iter().zip(batch) {
                     let c = row.start
-                        + best_candidate(&s[row.clone()], &lms[row.clone()], options.lm_weight);
+                        + if options.mbr {
+                            mbr_choice(&self.texts(&cands[row.clone()])?)
+                        } else {
+                            best_candidate(&s[row.clone()], &lms[row.clone()], options.lm_weight)
+                        };
                     tokens[i] = cands[c].clone();
-                    scores[i] = Some(s[c]);
+                    scores[i] = critic.then_some(s[c]);
                 }
                 continue;
             }
@@ -589,7 +635,7 @@ impl Model {
             ));
         }
         let inputs = self.inputs(conditioning, items, context)?;
-        let scoring = options.score || options.candidates > 1;
+        let scoring = options.score || (options.candidates > 1 && !options.mbr);
         let critic_rows = match &self.critic {
             Some(critic) if scoring => {
                 let contexts: Vec<String> = items
@@ -637,6 +683,23 @@ impl Model {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The consensus candidate wins; a lone garbled one never does; equals keep the first; one
+    /// candidate is its own choice.
+    #[test]
+    fn mbr_keeps_the_candidate_most_like_the_others() {
+        let t = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let texts = t(&[
+            "Turn on the tapapapap",
+            "Go to the kitchen and bring me the cup",
+            "Go to the kitchen and clean the cup",
+            "Go to the bedroom and bring me the cup",
+        ]);
+        assert_eq!(mbr_choice(&texts), 1);
+        assert_eq!(mbr_choice(&t(&["a b", "c d", "a b", "c d"])), 0);
+        assert_eq!(mbr_choice(&t(&["only"])), 0);
+        assert_eq!(mbr_choice(&[]), 0);
+    }
 
     #[test]
     fn reranking_weighs_the_critic_against_the_generator() {

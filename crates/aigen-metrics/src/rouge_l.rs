@@ -16,6 +16,12 @@ pub fn rouge_l(items: &[TokenizedItem]) -> MetricScore {
     }
 }
 
+/// ROUGE-L F of one tokenized candidate against one tokenized reference (coco's item score
+/// with a single reference): the similarity minimum-Bayes-risk selection averages.
+pub fn pair_score(candidate: &str, reference: &str) -> f64 {
+    item_score(&TokenizedItem::new(candidate, vec![reference]))
+}
+
 fn item_score(item: &TokenizedItem) -> f64 {
     let cand: Vec<&str> = item.candidate.split(' ').collect();
     let mut prec_max = f64::NEG_INFINITY;

@@ -335,6 +335,7 @@ impl<'a> Slots<'a> {
             .map(|r| r.as_ref().map(|r| r.tokens.clone()).unwrap_or_default())
             .collect();
         ban(&mut logits, &histories, self.opts.no_repeat_ngram);
+        self.head.force(&mut logits);
         force_lengths(&mut logits, &self.rows, self.requests, self.eos);
         let u: Vec<f64> = if self.sampling {
             self.rows
@@ -345,6 +346,7 @@ impl<'a> Slots<'a> {
             Vec::new()
         };
         let (idv, lpv) = choose(&logits, &self.opts.strategy, &u);
+        self.head.push(&idv)?;
         self.stats.steps += 1;
         self.stats.computed_row_steps += self.slots;
         let mut advance = vec![false; self.slots];

@@ -13,6 +13,15 @@
 //!
 //! and the head returns `log p`, which every consumer of logits reads unchanged
 //! (`log_softmax(log p) = log p`). A row whose prompt has no object tokens generates only.
+//!
+//! What the pointer points at is the head's [`CopyUnit`]. With `piece` (the first speakers) it
+//! is every object token, so a decoder can copy a name's pieces out of order or loop on one
+//! ("tapapap"). With `name` it is each object *name* of the prompt: the names are the runs of
+//! object tokens between separators, a name's key and value are the decoder's state at its last
+//! piece (which has read the whole name), and pointing at it puts mass on its first piece. When
+//! a decoder takes that piece as a copy (the copied mass of the token exceeds the generated
+//! mass), the rest of the name is forced ([`crate::decode`]), so a copied name is always written
+//! whole, as the prompt spells it.
 
 use crate::batch::{PrefixTensors, SEGMENT_OBJECT};
 use crate::error::{ModelError, Result};
@@ -23,6 +32,25 @@ use tch::{Device, Kind, Tensor};
 /// Probabilities below this are written as it before the log (float32's normal range).
 const FLOOR: f64 = 1e-30;
 
+/// What the copy head points at. Recorded in the generator's configuration as
+/// `"copy_unit": "piece"` (absent: the default) or `{"name": {"separator": ID}}`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum CopyUnit {
+    /// Any object token of the prompt (a sub-word piece).
+    #[default]
+    Piece,
+    /// A whole object name: the object tokens between two `separator` tokens (the tokenizer's
+    /// `,` in `" sofa, floor lamp"`).
+    Name { separator: i64 },
+}
+
+impl CopyUnit {
+    pub fn is_piece(&self) -> bool {
+        matches!(self, CopyUnit::Piece)
+    }
+}
+
 /// Parameters `copy.query`, `copy.key`, `copy.gate`.
 #[derive(Debug)]
 pub struct CopyHead {
@@ -30,6 +58,18 @@ pub struct CopyHead {
     key: Linear,
     gate: Linear,
     hidden: i64,
+    unit: CopyUnit,
+}
+
+/// The mixture's parts at decoder states `(.., H)`: what a decoder needs to tell a copied token
+/// from a generated one.
+pub struct Mixture {
+    /// `(.., V)` float32 `log p(w)`.
+    pub log_probs: Tensor,
+    /// `(.., V)` float32 `g softmax(logits)`: the generated mass of each token.
+    pub generated: Tensor,
+    /// `(.., M)` float32 `(1 - g) a_j`: the copied mass of each memory slot.
+    pub copied: Tensor,
 }
 
 /// What a row can copy from: its prompt's positions, object ones marked.
@@ -43,16 +83,24 @@ pub struct CopyMemory {
     ids: Tensor,
     /// `(B, P)` float32, 1 on object positions.
     weight: Tensor,
+    /// Per row, per memory slot, the tokens a copy of the slot writes: the whole name with
+    /// [`CopyUnit::Name`]; empty with [`CopyUnit::Piece`] (a copy is its one token).
+    names: Vec<Vec<Vec<i64>>>,
 }
 
 impl CopyHead {
-    pub fn new(p: Path, hidden: i64, std: f64) -> Self {
+    pub fn new(p: Path, hidden: i64, std: f64, unit: CopyUnit) -> Self {
         CopyHead {
             query: Linear::new(&p / "query", hidden, hidden, std),
             key: Linear::new(&p / "key", hidden, hidden, std),
             gate: Linear::new(&p / "gate", 2 * hidden, 1, std),
             hidden,
+            unit,
         }
+    }
+
+    pub fn unit(&self) -> CopyUnit {
+        self.unit
     }
 
     /// The memory of a prefilled prompt: `hidden: (B, P, H)` at the prefix positions, `objects:
@@ -75,12 +123,70 @@ impl CopyHead {
                 ),
             ));
         }
+        if let CopyUnit::Name { separator } = self.unit {
+            return self.name_memory(hidden, objects, separator);
+        }
         let present = objects.ge(0);
         Ok(CopyMemory {
             keys: self.key.forward(hidden),
             values: hidden.shallow_clone(),
             ids: objects.clamp_min(0),
             weight: present.to_kind(Kind::Float),
+            names: vec![Vec::new(); b as usize],
+        })
+    }
+
+    /// One slot per name of each row ([`name_spans`]): the mean of the decoder's states over
+    /// the name's pieces (the last has read the whole name, the first anchors where it stands
+    /// in the prompt), its first piece as the id the slot's mass goes to.
+    fn name_memory(&self, hidden: &Tensor, objects: &Tensor, separator: i64) -> Result<CopyMemory> {
+        let (b, p) = (objects.size()[0], objects.size()[1]);
+        let flat = Vec::<i64>::try_from(objects.to_device(Device::Cpu).view([-1]))
+            .map_err(|e| ModelError::input("copy", format!("object ids: {e}")))?;
+        let spans: Vec<Vec<(usize, usize)>> = flat
+            .chunks(p.max(1) as usize)
+            .map(|row| name_spans(row, separator))
+            .collect();
+        let m = spans.iter().map(Vec::len).max().unwrap_or(0).max(1);
+        let (mut pool, mut ids, mut weight) = (
+            vec![0f32; b as usize * m * p as usize],
+            Vec::new(),
+            Vec::new(),
+        );
+        let mut names = Vec::with_capacity(b as usize);
+        for (r, row) in spans.iter().enumerate() {
+            let base = r * p as usize;
+            let mut pieces = Vec::with_capacity(row.len());
+            for j in 0..m {
+                match row.get(j) {
+                    Some(&(s, e)) => {
+                        let at = (r * m + j) * p as usize;
+                        pool[at + s..at + e].fill(1.0 / (e - s) as f32);
+                        ids.push(flat[base + s]);
+                        weight.push(1.0f32);
+                        pieces.push(flat[base + s..base + e].to_vec());
+                    }
+                    None => {
+                        ids.push(0);
+                        weight.push(0.0);
+                    }
+                }
+            }
+            names.push(pieces);
+        }
+        let device = hidden.device();
+        let m = m as i64;
+        let pool = Tensor::from_slice(&pool)
+            .view([b, m, p])
+            .to_device(device)
+            .to_kind(hidden.kind());
+        let values = pool.bmm(hidden);
+        Ok(CopyMemory {
+            keys: self.key.forward(&values),
+            values,
+            ids: Tensor::from_slice(&ids).view([b, m]).to_device(device),
+            weight: Tensor::from_slice(&weight).view([b, m]).to_device(device),
+            names,
         })
     }
 
@@ -92,6 +198,16 @@ impl CopyHead {
         logits: &Tensor,
         memory: &CopyMemory,
     ) -> Result<Tensor> {
+        Ok(self.mixture(hidden, logits, memory)?.log_probs)
+    }
+
+    /// [`Self::log_probs`] with the mixture's parts.
+    pub fn mixture(
+        &self,
+        hidden: &Tensor,
+        logits: &Tensor,
+        memory: &CopyMemory,
+    ) -> Result<Mixture> {
         let flat = hidden.dim() == 2;
         let (h, logits) = if flat {
             (hidden.unsqueeze(1), logits.unsqueeze(1))
@@ -133,10 +249,16 @@ impl CopyHead {
             &memory.ids.unsqueeze(1).expand([b, t, p], false),
             &attn,
         );
-        let generated = logits.to_kind(Kind::Float).softmax(-1, Kind::Float);
-        let mixed: Tensor = &gate * generated + (1.0 - &gate) * copied;
+        let generated = &gate * logits.to_kind(Kind::Float).softmax(-1, Kind::Float);
+        let slots = (1.0 - &gate) * attn;
+        let mixed: Tensor = &generated + (1.0 - &gate) * copied;
         let out = mixed.clamp_min(FLOOR).log();
-        Ok(if flat { out.squeeze_dim(1) } else { out })
+        let unflat = |t: Tensor| if flat { t.squeeze_dim(1) } else { t };
+        Ok(Mixture {
+            log_probs: unflat(out),
+            generated: unflat(generated),
+            copied: unflat(slots),
+        })
     }
 }
 
@@ -148,7 +270,21 @@ impl CopyMemory {
             values: Tensor::zeros([rows, p, hidden], (kind, device)),
             ids: Tensor::zeros([rows, p], (Kind::Int64, device)),
             weight: Tensor::zeros([rows, p], (Kind::Float, device)),
+            names: vec![Vec::new(); rows as usize],
         }
+    }
+
+    /// The tokens a copy of slot `slot` in row `row` writes (empty with [`CopyUnit::Piece`]).
+    pub fn name(&self, row: usize, slot: usize) -> &[i64] {
+        self.names
+            .get(row)
+            .and_then(|r| r.get(slot))
+            .map_or(&[], Vec::as_slice)
+    }
+
+    /// Row `row`'s slots, as the tokens each writes.
+    pub fn names(&self, row: usize) -> &[Vec<i64>] {
+        self.names.get(row).map_or(&[], Vec::as_slice)
     }
 
     /// Keeps (or repeats) rows `index`, as the KV cache's rows are reordered.
@@ -157,6 +293,15 @@ impl CopyMemory {
         self.values = self.values.index_select(0, index);
         self.ids = self.ids.index_select(0, index);
         self.weight = self.weight.index_select(0, index);
+        self.names = if self.names.iter().all(Vec::is_empty) {
+            // Pieces: nothing to carry, and no index to read back from the device.
+            vec![Vec::new(); index.size()[0] as usize]
+        } else {
+            let rows = crate::decode::to_vec_i64(index);
+            rows.iter()
+                .map(|&r| self.names[r as usize].clone())
+                .collect()
+        };
     }
 
     /// Writes `group`'s rows into rows `index`; its width may be smaller (the rest is cleared).
@@ -177,6 +322,9 @@ impl CopyMemory {
         let _ = self.values.index_copy_(0, index, &pad(&group.values));
         let _ = self.ids.index_copy_(0, index, &pad(&group.ids));
         let _ = self.weight.index_copy_(0, index, &pad(&group.weight));
+        for (j, &r) in crate::decode::to_vec_i64(index).iter().enumerate() {
+            self.names[r as usize] = group.names[j].clone();
+        }
         Ok(())
     }
 }
@@ -201,4 +349,40 @@ pub fn object_ids(prefix: &PrefixTensors) -> Tensor {
         .eq(SEGMENT_OBJECT)
         .logical_and(&prefix.mask.ne(0));
     ids.where_self(&is_object, &none)
+}
+
+/// The names of one prompt row of object ids (-1 where not an object): the maximal runs of
+/// object tokens other than `separator`, as `start..end` positions.
+pub fn name_spans(row: &[i64], separator: i64) -> Vec<(usize, usize)> {
+    let mut spans = Vec::new();
+    let mut start = None;
+    for (i, &id) in row.iter().enumerate() {
+        let inside = id >= 0 && id != separator;
+        match (inside, start) {
+            (true, None) => start = Some(i),
+            (false, Some(s)) => {
+                spans.push((s, i));
+                start = None;
+            }
+            _ => {}
+        }
+    }
+    if let Some(s) = start {
+        spans.push((s, row.len()));
+    }
+    spans
+}
+
+#[cfg(test)]
+mod tests {
+    use super::name_spans;
+
+    #[test]
+    fn names_are_the_runs_between_separators() {
+        // " sofa, floor lamp" as [-1 (visual), 5, 11, 7, 8, -1 (BOS)] with separator 11.
+        assert_eq!(name_spans(&[-1, 5, 11, 7, 8, -1], 11), vec![(1, 2), (3, 5)]);
+        assert_eq!(name_spans(&[5, 6], 11), vec![(0, 2)]);
+        assert_eq!(name_spans(&[11, 11, -1], 11), Vec::<(usize, usize)>::new());
+        assert_eq!(name_spans(&[], 11), Vec::<(usize, usize)>::new());
+    }
 }

@@ -103,9 +103,20 @@ pub struct DecodeStart {
 
 /// Next-token scores of the rows being decoded: the tied LM head's logits, or with a copying
 /// head the log-probabilities of its mixture. Its rows follow the cache's reorderings.
+///
+/// With a head that copies whole names ([`crate::copy::CopyUnit::Name`]) it also keeps, per
+/// row, the pieces still owed to a name being copied: a decoder calls [`Self::force`] after its
+/// bans (those pieces are the only choice, at log-probability 0) and [`Self::push`] with the
+/// tokens it took. A token is a copy when its copied mass exceeds its generated mass (the more
+/// likely of the two ways the mixture made it); the copied name is the slot of most mass among
+/// the names starting with it.
 pub(crate) struct Head<'a> {
     lm: &'a Gpt2Model,
     copy: Option<(&'a CopyHead, CopyMemory)>,
+    /// Per row, the rest of the name being copied, next piece first.
+    owed: Vec<std::collections::VecDeque<i64>>,
+    /// The last [`Self::scores`] call's mixture parts: generated `(R, V)`, copied `(R, M)`.
+    parts: Option<(Tensor, Tensor)>,
 }
 
 impl<'a> Head<'a> {
@@ -126,7 +137,13 @@ impl<'a> Head<'a> {
                 ))
             }
         };
-        Ok(Head { lm, copy })
+        let rows = hidden.size()[0] as usize;
+        Ok(Head {
+            lm,
+            copy,
+            owed: vec![Default::default(); rows],
+            parts: None,
+        })
     }
 
     /// A copying head whose `rows` hold nothing yet ([`Self::admit`] fills them).
@@ -140,21 +157,115 @@ impl<'a> Head<'a> {
         Head {
             lm,
             copy: copy.map(|c| (c, CopyMemory::empty(rows, width, h, kind, device))),
+            owed: vec![Default::default(); rows as usize],
+            parts: None,
         }
     }
 
+    /// Whether copies are whole names (the state [`Self::force`] and [`Self::push`] keep).
+    fn copies_names(&self) -> bool {
+        matches!(&self.copy, Some((head, _)) if !head.unit().is_piece())
+    }
+
     /// `(R, H) -> (R, V)` float32 scores.
-    pub(crate) fn scores(&self, last: &Tensor) -> Result<Tensor> {
+    pub(crate) fn scores(&mut self, last: &Tensor) -> Result<Tensor> {
         let logits = self.lm.logits(last);
+        let names = self.copies_names();
         match &self.copy {
             None => Ok(logits.to_kind(Kind::Float)),
+            Some((head, memory)) if names => {
+                let mix = head.mixture(last, &logits, memory)?;
+                self.parts = Some((mix.generated, mix.copied));
+                Ok(mix.log_probs)
+            }
             Some((head, memory)) => head.log_probs(last, &logits, memory),
         }
+    }
+
+    /// Makes the next piece of a name being copied the only choice of its row (after the
+    /// decoder's bans, which a name's own pieces are exempt from).
+    pub(crate) fn force(&self, scores: &mut Tensor) {
+        let (mut rows, mut toks) = (Vec::new(), Vec::new());
+        for (r, owed) in self.owed.iter().enumerate() {
+            if let Some(&t) = owed.front() {
+                rows.push(r as i64);
+                toks.push(t);
+            }
+        }
+        if rows.is_empty() {
+            return;
+        }
+        let device = scores.device();
+        let v = scores.size()[1];
+        let r = Tensor::from_slice(&rows).to_device(device);
+        let t = Tensor::from_slice(&toks).to_device(device);
+        let only = Tensor::full(
+            [rows.len() as i64, v],
+            f64::NEG_INFINITY,
+            (scores.kind(), device),
+        )
+        .scatter_value(1, &t.unsqueeze(1), 0.0);
+        let _ = scores.index_copy_(0, &r, &only);
+    }
+
+    /// Records the token each row took after the last [`Self::scores`]: a row owing pieces pays
+    /// one; a row whose token is a copy of a name of several pieces now owes the rest.
+    pub(crate) fn push(&mut self, tokens: &[i64]) -> Result<()> {
+        if !self.copies_names() {
+            return Ok(());
+        }
+        let Some((generated, copied)) = &self.parts else {
+            return Err(ModelError::input("copy", "push before scores"));
+        };
+        let Some((_, memory)) = &self.copy else {
+            return Ok(());
+        };
+        let device = generated.device();
+        let ids = Tensor::from_slice(tokens).to_device(device).unsqueeze(1);
+        let gen = to_vec_f64(&generated.gather(1, &ids, false));
+        let m = copied.size()[1] as usize;
+        let slots = to_vec_f64(copied);
+        for (r, &tok) in tokens.iter().enumerate() {
+            let owed = &mut self.owed[r];
+            if let Some(next) = owed.pop_front() {
+                if next != tok {
+                    owed.clear(); // a forced length cut the name: the row is ending anyway
+                }
+                continue;
+            }
+            let mut best: Option<(f64, usize)> = None;
+            let mut mass = 0.0;
+            for (j, name) in memory.names(r).iter().enumerate() {
+                if name.first() == Some(&tok) {
+                    let a = slots[r * m + j];
+                    mass += a;
+                    if best.is_none_or(|(b, _)| a > b) {
+                        best = Some((a, j));
+                    }
+                }
+            }
+            if let Some((_, j)) = best {
+                if mass > gen[r] {
+                    owed.extend(memory.name(r, j)[1..].iter().copied());
+                }
+            }
+        }
+        Ok(())
     }
 
     pub(crate) fn select_rows(&mut self, index: &Tensor) {
         if let Some((_, memory)) = &mut self.copy {
             memory.select_rows(index);
+        }
+        if self.copies_names() {
+            let rows = to_vec_i64(index);
+            self.owed = rows
+                .iter()
+                .map(|&r| self.owed[r as usize].clone())
+                .collect();
+            if let Some((g, c)) = &self.parts {
+                self.parts = Some((g.index_select(0, index), c.index_select(0, index)));
+            }
         }
     }
 
@@ -162,6 +273,9 @@ impl<'a> Head<'a> {
     pub(crate) fn admit(&mut self, index: &Tensor, group: &Head) -> Result<()> {
         if let (Some((_, memory)), Some((_, new))) = (&mut self.copy, &group.copy) {
             memory.admit(index, new)?;
+        }
+        for r in to_vec_i64(index) {
+            self.owed[r as usize].clear();
         }
         Ok(())
     }
@@ -367,11 +481,13 @@ pub fn decode(
             for step in 0..opts.max_new_tokens {
                 let mut logits = head.scores(&last)?;
                 ban(&mut logits, &tokens, opts.no_repeat_ngram);
+                head.force(&mut logits);
                 let u: Vec<f64> = match opts.strategy {
                     Strategy::Sample { .. } => (0..b).map(|_| rng.gen::<f64>()).collect(),
                     _ => Vec::new(),
                 };
                 let (idv, lpv) = choose(&logits, &opts.strategy, &u);
+                head.push(&idv)?;
                 for r in 0..b as usize {
                     if done[r] {
                         continue;
@@ -438,6 +554,7 @@ fn beam(
         let n = active.len();
         let mut logp = head.scores(&last)?.log_softmax(-1, Kind::Float);
         ban(&mut logp, &running, opts.no_repeat_ngram);
+        head.force(&mut logp);
         let v = logp.size()[1];
         let total = logp
             + Tensor::from_slice(&beam_scores)
@@ -504,6 +621,7 @@ fn beam(
         let src_t = Tensor::from_slice(&src).to_device(device);
         cache.select_rows(&src_t);
         head.select_rows(&src_t);
+        head.push(&next_tok)?;
         pos = pos.index_select(0, &src_t);
         last = step_fn(
             cache,

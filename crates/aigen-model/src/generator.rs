@@ -6,7 +6,7 @@ use crate::batch::{positions_from_mask, PrefixTensors, TextBatch};
 use crate::batch::{PrefixBatch, TrajectoryInput};
 use crate::config::Gpt2Config;
 use crate::continuous::{decode_continuous, Item, Request, Schedule, Stats};
-use crate::copy::{object_ids, CopyHead, CopyMemory};
+use crate::copy::{object_ids, CopyHead, CopyMemory, CopyUnit};
 use crate::decode::{decode, DecodeOptions, DecodeStart, Decoded};
 use crate::error::{ModelError, Result};
 use crate::gpt2::{Gpt2Input, Gpt2Model, GrowingCache};
@@ -35,6 +35,10 @@ pub struct GeneratorConfig {
     /// the file when off, so directories written before it read and write back unchanged.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub copy: bool,
+    /// What the copy head points at ([`CopyUnit`]); absent from the file for `piece`, the unit
+    /// of every directory written before names existed.
+    #[serde(default, skip_serializing_if = "CopyUnit::is_piece")]
+    pub copy_unit: CopyUnit,
 }
 
 impl GeneratorConfig {
@@ -46,6 +50,7 @@ impl GeneratorConfig {
             bos_token_id: 50256,
             eos_token_id: 50256,
             copy: false,
+            copy_unit: CopyUnit::Piece,
         }
     }
 
@@ -60,6 +65,20 @@ impl GeneratorConfig {
                 return Err(ModelError::config(
                     field,
                     format!("{id} outside vocabulary of {}", self.gpt2.vocab_size),
+                ));
+            }
+        }
+        if let CopyUnit::Name { separator } = self.copy_unit {
+            if !self.copy {
+                return Err(ModelError::config(
+                    "copy_unit",
+                    "copying whole names needs the copy head (copy = true)",
+                ));
+            }
+            if separator < 0 || separator >= self.gpt2.vocab_size {
+                return Err(ModelError::config(
+                    "copy_unit.separator",
+                    format!("{separator} outside vocabulary of {}", self.gpt2.vocab_size),
                 ));
             }
         }
@@ -98,9 +117,14 @@ impl Generator {
             g.layer_norm_epsilon,
         )?;
         // Built last, so a model without it draws the same initialisation as before it existed.
-        let copy = config
-            .copy
-            .then(|| CopyHead::new(vs.root() / "copy", g.n_embd, g.initializer_range));
+        let copy = config.copy.then(|| {
+            CopyHead::new(
+                vs.root() / "copy",
+                g.n_embd,
+                g.initializer_range,
+                config.copy_unit,
+            )
+        });
         Ok(Generator {
             vs,
             lm,

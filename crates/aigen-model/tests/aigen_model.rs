@@ -442,6 +442,7 @@ mod decoding {
             bos_token_id: V - 1,
             eos_token_id: V - 1,
             copy,
+            copy_unit: Default::default(),
         };
         let g = Generator::new(&config, Device::Cpu).unwrap();
         // Larger weights than HF's init, so that greedy paths are long and varied, drawn from a

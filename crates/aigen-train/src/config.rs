@@ -258,6 +258,22 @@ pub enum TokenizerConfig {
     Pretrained { path: PathBuf },
 }
 
+/// `generator.copy_unit`: the copy head's [`aigen_model::copy::CopyUnit`], named without the
+/// separator token (the trainer takes it from the tokenizer).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CopyUnitKey {
+    #[default]
+    Piece,
+    Name,
+}
+
+impl CopyUnitKey {
+    pub fn is_piece(&self) -> bool {
+        matches!(self, CopyUnitKey::Piece)
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GeneratorSize {
@@ -270,6 +286,11 @@ pub struct GeneratorSize {
     /// (`aigen_model::copy`); recorded in the model directory.
     #[serde(default)]
     pub copy: bool,
+    /// What the copy head points at: `piece` (any object token, the default and the first
+    /// speakers' unit) or `name` (a whole object name of the prompt, written whole: no partial
+    /// or looping copies). `name` needs `copy = true`.
+    #[serde(default, skip_serializing_if = "CopyUnitKey::is_piece")]
+    pub copy_unit: CopyUnitKey,
     /// Start the language model from a Hugging Face GPT-2 directory (`config.json`,
     /// `GPT2LMHeadModel` `model.safetensors`, `tokenizer.json`; the paper fine-tunes `gpt2`):
     /// its sizes replace `layers`/`hidden`/`heads`/`positions` and its tokenizer replaces
@@ -579,6 +600,7 @@ impl TrainConfig {
                 positions: 1024,
                 dropout: 0.1,
                 copy: false,
+                copy_unit: CopyUnitKey::Piece,
                 init_from: None,
             },
             discriminator: DiscriminatorSize {
@@ -678,6 +700,7 @@ impl TrainConfig {
                 positions: 256,
                 dropout: 0.1,
                 copy: false,
+                copy_unit: CopyUnitKey::Piece,
                 init_from: None,
             },
             discriminator: DiscriminatorSize {
@@ -735,6 +758,7 @@ impl TrainConfig {
                 positions: 128,
                 dropout: 0.0,
                 copy: false,
+                copy_unit: CopyUnitKey::Piece,
                 init_from: None,
             },
             discriminator: DiscriminatorSize {
@@ -933,6 +957,12 @@ impl TrainConfig {
     fn validate_combinations(&self, path: &Path) -> Result<()> {
         let bad = |key: &str, message: &str| config_error(path, key, message);
         let a = &self.adversarial;
+        if !self.generator.copy_unit.is_piece() && !self.generator.copy {
+            return bad(
+                "generator.copy_unit",
+                "\"name\" is what the copy head points at: needs generator.copy = true",
+            );
+        }
         if self.generator.init_from.is_some() && a.init_from.is_some() {
             return bad(
                 "generator.init_from",

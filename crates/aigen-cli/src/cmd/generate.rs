@@ -91,6 +91,10 @@ pub struct Args {
     /// instead of the critic's score alone (0): the generator's own ranking counts too.
     #[arg(long, default_value_t = 0.0, value_name = "W")]
     pub lm_weight: f64,
+    /// Keep the candidate most like the other candidates (minimum Bayes risk: mean ROUGE-L F
+    /// against them) instead of the discriminator's favourite; needs no discriminator.
+    #[arg(long)]
+    pub mbr: bool,
     /// Redo finished chunks that no longer match what was recorded when they were written
     /// (without it they are an error naming them).
     #[arg(long)]
@@ -209,6 +213,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             score: args.score,
             candidates: args.candidates,
             lm_weight: args.lm_weight,
+            mbr: args.mbr,
         },
         min_score: args.min_score,
         chunk_size: args.chunk_size,

@@ -125,6 +125,7 @@ fn train_generate_score(args: &Args, data: &std::path::Path) -> anyhow::Result<(
         score: true,
         candidates: 1,
         lm_weight: 0.0,
+        mbr: false,
     };
     let generated = model.generate(
         &mut conditioning,

@@ -211,6 +211,21 @@ impl TextTokenizer {
         self.encode(&format!(" {}", names.join(", ")))
     }
 
+    /// The token between two names of [`Self::object_tokens`] (the `,`), which a copy head of
+    /// whole names splits the prompt's object tokens on; refused unless it is one token.
+    pub fn name_separator(&self) -> Result<i64> {
+        match self.encode(",")?.as_slice() {
+            [id] => Ok(*id),
+            other => Err(tok_err(
+                &self.source,
+                format!(
+                    "\",\" is {} tokens, not one: names cannot be told apart",
+                    other.len()
+                ),
+            )),
+        }
+    }
+
     /// Entries including added (special) tokens.
     pub fn vocab_size(&self) -> usize {
         self.inner.get_vocab_size(true)

@@ -24,7 +24,7 @@ mod mle;
 mod rollout;
 pub mod seeding;
 
-use crate::config::TrainConfig;
+use crate::config::{CopyUnitKey, TrainConfig};
 use crate::dataset::{self, Example, TrainingData};
 use crate::error::{Result, TrainError};
 use crate::optim::Adam;
@@ -32,6 +32,7 @@ use crate::run::RunDir;
 use aigen_data::trainlog::LogRecord;
 use aigen_model::batch::{PrefixBatch, PrefixTensors, TextBatch, TrajectoryInput};
 use aigen_model::config::{BertConfig, Gpt2Config};
+use aigen_model::copy::CopyUnit;
 use aigen_model::discriminator::{Discriminator, DiscriminatorConfig};
 use aigen_model::generator::{Generator, GeneratorConfig};
 use aigen_model::prefix::PrefixConfig;
@@ -154,7 +155,8 @@ fn generator_config(
     visual_width: i64,
     eos: i64,
     start: Option<&Gpt2Config>,
-) -> GeneratorConfig {
+    tokenizer: &TextTokenizer,
+) -> Result<GeneratorConfig> {
     let g = &c.generator;
     let mut gpt2 = match start {
         Some(hf) => hf.clone(),
@@ -163,13 +165,20 @@ fn generator_config(
     gpt2.resid_pdrop = g.dropout;
     gpt2.embd_pdrop = g.dropout;
     gpt2.attn_pdrop = g.dropout;
-    GeneratorConfig {
+    let copy_unit = match g.copy_unit {
+        CopyUnitKey::Piece => CopyUnit::Piece,
+        CopyUnitKey::Name => CopyUnit::Name {
+            separator: tokenizer.name_separator()?,
+        },
+    };
+    Ok(GeneratorConfig {
         gpt2,
         prefix: prefix_config(c, visual_width),
         bos_token_id: eos,
         eos_token_id: eos,
         copy: g.copy,
-    }
+        copy_unit,
+    })
 }
 
 pub(crate) fn prefix_config(c: &TrainConfig, visual_width: i64) -> PrefixConfig {
@@ -354,8 +363,14 @@ impl Trainer {
         let vw = data.conditioning.visual_width() as i64;
         let rng_guard = aigen_model::torch_rng_lock();
         tch::manual_seed(mix(config.seed, &[0xA11CE]) as i64);
-        let gen_config =
-            generator_config(&config, vocab, vw, eos, hf_start.as_ref().map(|h| &h.gpt2));
+        let gen_config = generator_config(
+            &config,
+            vocab,
+            vw,
+            eos,
+            hf_start.as_ref().map(|h| &h.gpt2),
+            &data.tokenizer,
+        )?;
         let mut generator = Generator::new(&gen_config, device)?;
         // A fresh run takes the language model's weights; a resumed one has them in its checkpoint.
         if let (Some(start), None) = (&hf_start, &checkpoint) {

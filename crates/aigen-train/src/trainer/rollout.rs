@@ -147,6 +147,7 @@ mod tests {
             bos_token_id: EOS,
             eos_token_id: EOS,
             copy: false,
+            copy_unit: Default::default(),
         };
         let generator = {
             let _rng = aigen_model::torch_rng_lock();
