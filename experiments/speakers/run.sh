@@ -41,7 +41,7 @@ if [ "$dataset" = reverie ]; then
         split=${spec%%=*} file=${spec#*=}
         python3 experiments/speakers/pooled_refs.py "$file" > "$run/${split}_path_pooled_refs.json"
         "$AIGEN" eval --refs "$run/${split}_path_pooled_refs.json" --preds "$out/${split}_predictions.json" \
-            --train "$train" --json "$run/${split}_path_pooled_eval.json" | tail -n 12
+            --train "$train" --json "$run/${split}_path_pooled_eval.json" | sed "/^text (/,\$d" | tail -n 12
         python3 - "$run/${split}_path_pooled_eval.json" "$out/path_pooled_${split}_eval.json" <<'PY'
 import json, sys
 r = json.load(open(sys.argv[1]))

@@ -1171,6 +1171,89 @@ fn eval_grounding_reports_model_and_human_rows() {
     );
 }
 
+/// `aigen eval`'s text block on the demo world: a one-template speaker beside the human row,
+/// in the table and the JSON, the same bytes twice; object names and garbled copies only with
+/// an object table, paths only with annotation records.
+#[test]
+fn eval_text_reports_model_and_human_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    demo(dir.path());
+    let root = dir.path().to_str().unwrap();
+    let refs = dir.path().join("REVERIE/REVERIE_val_seen.json");
+    let items: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&refs).unwrap()).unwrap();
+    let preds: Vec<serde_json::Value> = items
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|it| serde_json::json!({"id": it["id"], "instruction": "Go to the kitchen and bring me the zzqxv"}))
+        .collect();
+    let n = preds.len();
+    let preds_path = dir.path().join("preds.json");
+    std::fs::write(&preds_path, serde_json::to_string(&preds).unwrap()).unwrap();
+    let eval = |json: &Path, extra: &[&str]| {
+        let mut a = vec![
+            "eval",
+            "--refs",
+            refs.to_str().unwrap(),
+            "--preds",
+            preds_path.to_str().unwrap(),
+            "--metrics",
+            "bleu",
+            "--json",
+            json.to_str().unwrap(),
+        ];
+        a.extend_from_slice(extra);
+        let o = aigen(&a);
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        let r: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+        (text(&o.stdout), r["text"].clone())
+    };
+    let grounded = dir.path().join("grounded.json");
+    let (out, t) = eval(&grounded, &["--grounding", "--data-root", root]);
+    for label in [
+        "text (words: English and the object names",
+        "distinct per item",
+        "garbled copies",
+    ] {
+        assert!(out.contains(label), "{label}: {out}");
+    }
+    let (m, h) = (&t["model"], &t["human"]);
+    assert_eq!(
+        (m["outputs"].as_u64(), h["outputs"].as_u64()),
+        (Some(n as u64), Some(n as u64))
+    );
+    assert_eq!(m["distinct_outputs"], 1);
+    assert_eq!(m["opening"]["text"], "go to the");
+    assert_eq!(m["unknown_words"], 1.0);
+    assert_eq!(m["unknown"][0]["text"], "zzqxv");
+    assert!(m["garbled"].is_number() && t["object_names"] == true, "{t}");
+    assert!(h["distinct_per_item"].as_f64().unwrap() > 0.5, "{h}");
+    assert!(h["unknown_words"].as_f64().unwrap() < 1.0, "{h}");
+    // The same input gives the same bytes.
+    let again = dir.path().join("again.json");
+    eval(&again, &["--grounding", "--data-root", root]);
+    assert_eq!(
+        std::fs::read(&grounded).unwrap(),
+        std::fs::read(&again).unwrap()
+    );
+    // Without an object table: English words only, no garbled copies, and the table says so;
+    // the paths still come from the annotation file.
+    let plain = dir.path().join("plain.json");
+    let (out, t) = eval(&plain, &[]);
+    assert!(out.contains("English only"), "{out}");
+    assert!(
+        t["model"]["garbled"].is_null() && t["object_names"] == false,
+        "{t}"
+    );
+    assert!(t["garbled_unavailable"]
+        .as_str()
+        .unwrap()
+        .contains("object table"));
+    assert_eq!(t["paths_from_annotations"], true);
+}
+
 #[cfg(feature = "model")]
 #[test]
 fn beam_n_best_is_reranked_by_the_critic() {
@@ -1243,6 +1326,28 @@ fn beam_n_best_is_reranked_by_the_critic() {
         let (code, err, _) = run("refused.jsonl", flags);
         assert_eq!(code, Some(2), "{err}");
         assert!(err.contains("lm_weight") && err.contains(says), "{err}");
+    }
+    // Minimum Bayes risk chooses among the same n-best by agreement: each choice is one of the
+    // candidates, it is recorded, it is no critic's choice (no score), and it is refused alone
+    // or with a weight for the critic.
+    let (code, err, mbr) = run("mbr.jsonl", &["--candidates", "4", "--mbr"]);
+    assert_eq!(code, Some(0), "{err}");
+    assert_eq!(mbr.len(), top.len());
+    assert!(mbr
+        .iter()
+        .all(|l| l.get("score").is_none_or(|s| s.is_null())));
+    let prov = std::fs::read_to_string(dir.path().join("mbr.jsonl.provenance.json")).unwrap();
+    assert!(prov.contains("\"mbr\": true"), "{prov}");
+    for (flags, says) in [
+        (&["--mbr"][..], "candidates above 1"),
+        (
+            &["--candidates", "4", "--mbr", "--lm-weight", "1"][..],
+            "lm_weight",
+        ),
+    ] {
+        let (code, err, _) = run("refused.jsonl", flags);
+        assert_eq!(code, Some(2), "{err}");
+        assert!(err.contains("mbr") && err.contains(says), "{err}");
     }
 }
 

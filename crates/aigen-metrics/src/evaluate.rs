@@ -175,6 +175,9 @@ pub struct Report {
     /// human row measured the same way.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub grounding: Option<crate::grounding::Grounding>,
+    /// Whether the writing reads like people's (templates, repeats, broken words, over-produced
+    /// phrases), with the human row measured the same way.
+    pub text: crate::text::Text,
 }
 
 /// Loads the native METEOR data (or says why it cannot).
@@ -248,12 +251,30 @@ pub fn evaluate_with(
 }
 
 /// [`evaluate_with`], plus the grounding measures when `grounding` is given (an error names
-/// the item whose annotation record or target is missing).
+/// the item whose annotation record or target is missing); the text measures use the same
+/// records and object table.
 pub fn evaluate_grounded(
     set: &MatchedSet,
     options: &Options,
     meteor_options: &MeteorOptions,
     grounding: Option<&crate::grounding::GroundingInputs>,
+) -> Result<Report, String> {
+    let text = crate::text::TextInputs {
+        episodes: grounding.map(|g| (g.episodes, g.grouping)),
+        objects: grounding.map(|g| g.objects),
+        options: crate::text::TextOptions::default(),
+    };
+    evaluate_full(set, options, meteor_options, grounding, &text)
+}
+
+/// [`evaluate_grounded`] with the text measures' own inputs: annotation records and an object
+/// table may be at hand without the grounding measures.
+pub fn evaluate_full(
+    set: &MatchedSet,
+    options: &Options,
+    meteor_options: &MeteorOptions,
+    grounding: Option<&crate::grounding::GroundingInputs>,
+    text: &crate::text::TextInputs,
 ) -> Result<Report, String> {
     // The METEOR data (jar tables, paraphrase index) loads while the text is tokenized.
     let wants_native =
@@ -310,11 +331,13 @@ pub fn evaluate_grounded(
     let grounding = grounding
         .map(|inputs| crate::grounding::grounding(&set.keys, &items, inputs))
         .transpose()?;
+    let text = crate::text::text(&set.keys, &items, text)?;
     Ok(Report {
         keys: set.keys.clone(),
         metrics,
         diversity,
         grounding,
+        text,
     })
 }
 

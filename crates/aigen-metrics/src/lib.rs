@@ -19,6 +19,7 @@ pub mod numpy;
 pub mod protocol;
 pub mod rouge_l;
 pub mod spice;
+pub mod text;
 pub mod tokenize;
 
 pub use error::{MetricsError, Result};

@@ -7,13 +7,14 @@ use aigen_data::annotations::{load_episodes, Grouping};
 use aigen_data::objects::ObjectTable;
 use aigen_data::validate::validate_episodes;
 use aigen_data::{Dataset, GraphSet};
-use aigen_metrics::evaluate::{evaluate_grounded, MeteorEngine, MeteorOptions, Metric, Options};
+use aigen_metrics::evaluate::{evaluate_full, MeteorEngine, MeteorOptions, Metric, Options};
 use aigen_metrics::grounding::{GroundingInputs, TrainingPhrases};
 use aigen_metrics::nav::{load_predictions, predictions_from_value, NavEvaluator, NavJsonReport};
 use aigen_metrics::protocol::{
     clean_line_breaks, load_candidates, load_references, load_sentences, match_sets,
     parse_candidates, parse_references, parse_sentences,
 };
+use aigen_metrics::text::{TextInputs, TextOptions};
 use aigen_metrics::tokenize::tokenize_call;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -103,7 +104,25 @@ pub(crate) fn evaluate(
             objects: &g.2,
             training: g.3.as_ref(),
         });
-        let report = evaluate_grounded(&set, &options, &meteor_options, inputs.as_ref())
+        // The text block's paths come from the annotation records when `refs` is a file of
+        // them; its object names from the grounding's table.
+        let records = match &grounding {
+            Some(_) => None,
+            None => episodes_of(&refs).ok().filter(|eps| !eps.is_empty()),
+        };
+        let text = TextInputs {
+            episodes: match (&grounding, &records) {
+                (Some(g), _) => Some((g.0.as_slice(), g.1)),
+                (None, Some(eps)) => Some((
+                    eps.as_slice(),
+                    grouping.unwrap_or(eps[0].dataset.default_grouping()),
+                )),
+                (None, None) => None,
+            },
+            objects: grounding.as_ref().map(|g| &g.2),
+            options: TextOptions::default(),
+        };
+        let report = evaluate_full(&set, &options, &meteor_options, inputs.as_ref(), &text)
             .map_err(|e| PyValueError::new_err(format!("{}: {e}", refs.0.display())))?;
         json_text(&report)
     })

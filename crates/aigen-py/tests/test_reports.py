@@ -92,6 +92,29 @@ def test_evaluate_grounding_equals_the_cli(data, cli, tmp_path):
         assert got == json.loads(out.read_text())
 
 
+def test_evaluate_text_block(data):
+    split = data / "REVERIE/REVERIE_val_seen.json"
+    preds = cases.eval_predictions(data)
+    plain = aigen.evaluate(split, preds, metrics=["bleu"])
+    t = plain["text"]
+    assert t["model"]["outputs"] == t["human"]["outputs"] == len(plain["keys"])
+    # Paths from the annotation file; without an object table, English words only.
+    assert t["paths_from_annotations"] and not t["object_names"]
+    assert t["model"]["garbled"] is None and "object table" in t["garbled_unavailable"]
+    assert 0 < t["human"]["distinct_per_item"] <= 1 and t["human"]["references"] > 0
+    assert t["options"]["top_k"] == 20 and len(t["model"]["top_k"]) <= 20
+    grounded = aigen.evaluate(split, preds, metrics=["bleu"], grounding=True, data_root=data)["text"]
+    assert grounded["object_names"] and grounded["model"]["garbled"] is not None
+    assert grounded["model"]["distinct_per_item"] == t["model"]["distinct_per_item"]
+    # A JSON map of references: each key its own path; the human row compares first references
+    # with the remaining ones (here one).
+    m = aigen.evaluate({"a": ["walk left", "go left"], "b": ["walk right"]}, {"a": "walk", "b": "walk"},
+                       metrics=["bleu"])["text"]
+    assert not m["paths_from_annotations"] and m["model"]["distinct_per_item"] == 0.5
+    assert (m["model"]["references"], m["human"]["references"]) == (3, 1)
+    assert m["human"]["opening"]["text"] == "walk left"
+
+
 def test_evaluate_errors():
     refs, preds, _ = r2r_mixed()
     with pytest.raises(ValueError, match="have references but no candidate"):

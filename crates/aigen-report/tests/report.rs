@@ -255,6 +255,56 @@ fn r2r_split_without_scores_or_objects() {
     assert!(!page.contains("id=\"discriminator\""));
 }
 
+/// The index shows the text block: the model's row beside the human one, and the phrases a
+/// one-template speaker over-produces.
+#[test]
+fn text_block_shows_model_and_human_rows_and_over_produced_phrases() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = small_world(dir.path());
+    let split = data.join("REVERIE/REVERIE_val_seen.json");
+    let episodes = load_episodes(&split).unwrap();
+    assert!(episodes.len() >= 10, "{} episodes", episodes.len());
+    let records: Vec<Value> = episodes
+        .iter()
+        .map(
+            |ep| json!({"id": ep.item_id, "instruction": "Walk to the purple zebra lamp and wait"}),
+        )
+        .collect();
+    let preds = dir.path().join("preds.json");
+    std::fs::write(&preds, serde_json::to_string(&records).unwrap()).unwrap();
+    let site = dir.path().join("site");
+    write_report(&config(&data, &split, &preds), &site).unwrap();
+    assert_valid(&site);
+    let index = read(&site.join("index.html"));
+    let block = index
+        .split("<table id=\"text\">")
+        .nth(1)
+        .expect("no text table");
+    let block = &block[..block.find("</table>").unwrap()];
+    assert!(block.contains("<th scope=\"col\" class=\"n\">model</th>"));
+    assert!(block.contains("<th scope=\"col\" class=\"n\">human</th>"));
+    // One string for every item: 1/n distinct, the top-20 share and the opening all 1.
+    let distinct = format!("{:.4}", 1.0 / episodes.len() as f64);
+    assert!(
+        block.contains(&format!(
+            "distinct outputs per item</th><td class=\"n\">{distinct}</td>"
+        )),
+        "{block}"
+    );
+    assert!(block.contains("top-20 outputs&#39; share</th><td class=\"n\">1.0000</td>"));
+    assert!(block.contains("over-produced 4-token phrases</th><td class=\"n\">1.0000</td>"));
+    assert!(index.contains("Known words: English words and the object table&#39;s names"));
+    let phrases = index
+        .split("<table id=\"over-produced\">")
+        .nth(1)
+        .expect("no phrases");
+    assert!(
+        phrases.contains("<th scope=\"row\">walk to the purple</th>"),
+        "{phrases}"
+    );
+    assert!(phrases.contains("purple zebra lamp and"));
+}
+
 #[test]
 fn frontal_views_are_copied_into_the_site() {
     let dir = tempfile::tempdir().unwrap();

@@ -6,12 +6,13 @@ use aigen_data::annotations::load_episodes;
 use aigen_data::annotations::Grouping;
 use aigen_data::objects::ObjectTable;
 use aigen_metrics::evaluate::{
-    evaluate_grounded, MeteorEngine, MeteorOptions, Metric, Options, Outcome as MetricOutcome,
+    evaluate_full, MeteorEngine, MeteorOptions, Metric, Options, Outcome as MetricOutcome,
 };
 use aigen_metrics::grounding::{Grounding, GroundingInputs, TrainingPhrases};
 use aigen_metrics::protocol::{
     clean_line_breaks, load_candidates, load_references, load_sentences, match_sets,
 };
+use aigen_metrics::text::{Text, TextInputs, TextOptions, TextRow};
 use aigen_metrics::tokenize::tokenize_call;
 use anyhow::Context;
 use std::path::PathBuf;
@@ -52,7 +53,7 @@ pub struct Args {
     /// Print per-item scores in the table.
     #[arg(long)]
     per_item: bool,
-    /// Write the full report (corpus, per-item, diversity, grounding) as JSON.
+    /// Write the full report (corpus, per-item, diversity, grounding, text) as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
     /// Also measure grounding: object mentions off the path (CHAIR-style), recitation of
@@ -117,7 +118,12 @@ pub fn run_with(
         objects: &g.objects,
         training: g.training.as_ref(),
     });
-    let report = evaluate_grounded(&set, &options, &meteor_options, grounding.as_ref())
+    let records = match &inputs {
+        Some(_) => None,
+        None => load_episodes(&args.refs).ok(),
+    };
+    let text = text_inputs(args.grouping, inputs.as_ref(), records.as_deref());
+    let report = evaluate_full(&set, &options, &meteor_options, grounding.as_ref(), &text)
         .map_err(|e| anyhow::anyhow!("{}: {e}", args.refs.display()))?;
 
     println!("{} items", report.keys.len());
@@ -152,6 +158,10 @@ pub fn run_with(
     if let (Some(g), Some(inputs)) = (&report.grounding, &inputs) {
         print_grounding(g, inputs);
     }
+    print_text(
+        &report.text,
+        inputs.as_ref().map(|g| g.objects_path.as_path()),
+    );
     if args.per_item {
         let names: Vec<&String> = report
             .metrics
@@ -318,5 +328,118 @@ fn print_grounding(g: &Grounding, inputs: &LoadedGrounding) {
             Some(ht.per_path),
         );
         row("one-per-path ceiling", g.one_per_path_ceiling, None);
+    }
+}
+
+/// The text block's inputs: the grounding's records and object table; without --grounding,
+/// the records of --refs when it is an annotation file (`records`, for the paths), and English
+/// words only.
+fn text_inputs<'a>(
+    grouping: Option<Grouping>,
+    grounding: Option<&'a LoadedGrounding>,
+    records: Option<&'a [aigen_data::Episode]>,
+) -> TextInputs<'a> {
+    let episodes = match (grounding, records) {
+        (Some(g), _) => Some((g.episodes.as_slice(), g.grouping)),
+        (None, Some(eps)) => eps
+            .first()
+            .map(|first| (eps, grouping.unwrap_or(first.dataset.default_grouping()))),
+        (None, None) => None,
+    };
+    TextInputs {
+        episodes,
+        objects: grounding.map(|g| &g.objects),
+        options: TextOptions::default(),
+    }
+}
+
+/// The text block: the model's row beside the human one, then the model's garbled copies and
+/// over-produced phrases.
+fn print_text(t: &Text, objects: Option<&std::path::Path>) {
+    println!();
+    let words = match objects {
+        Some(p) if t.object_names => format!("English and the object names of {}", p.display()),
+        _ => "English only: no object table (--grounding with --data-root, or --bboxes)".into(),
+    };
+    let paths = if t.paths_from_annotations {
+        "scan and viewpoints"
+    } else {
+        "reference keys (--refs is no annotation file)"
+    };
+    println!("text (words: {words}; paths: {paths}; human = each item's first reference)");
+    println!("{:<28} {:>8} {:>8}", "measure", "model", "human");
+    let row = |name: &str, f: &dyn Fn(&TextRow) -> Option<f64>, note: &str| {
+        let cell = |r: &TextRow| {
+            f(r).map(|x| format!("{x:.4}"))
+                .unwrap_or_else(|| "-".into())
+        };
+        let note = if note.is_empty() {
+            String::new()
+        } else {
+            format!("  ({note})")
+        };
+        println!(
+            "{name:<28} {:>8} {:>8}{note}",
+            cell(&t.model),
+            cell(&t.human)
+        );
+    };
+    let (m, h, o) = (&t.model, &t.human, &t.options);
+    println!("{:<28} {:>8} {:>8}", "outputs", m.outputs, h.outputs);
+    row("distinct per item", &|r| Some(r.distinct_per_item), "");
+    row(
+        "distinct per path",
+        &|r| Some(r.distinct_per_path),
+        &format!("{} paths", m.paths),
+    );
+    row(
+        &format!("top-{} outputs' share", o.top_k),
+        &|r| Some(r.top_k_share),
+        "",
+    );
+    row(
+        "most frequent opening",
+        &|r| Some(r.opening.share),
+        &format!("model \"{}\", human \"{}\"", m.opening.text, h.opening.text),
+    );
+    row(
+        &format!("repeated content word ({}+)", o.repeat_min),
+        &|r| Some(r.repeated_content_words),
+        "",
+    );
+    row("unknown words", &|r| Some(r.unknown_words), "");
+    row(
+        "garbled copies",
+        &|r| r.garbled,
+        t.garbled_unavailable.as_deref().unwrap_or(""),
+    );
+    row(
+        &format!("over-produced {}-grams", o.phrase_len),
+        &|r| r.over_produced,
+        &format!(
+            "{}+ outputs, {}x the references' rate",
+            o.phrase_min_outputs, o.phrase_min_ratio
+        ),
+    );
+    if !m.garbled_words.is_empty() {
+        let words: Vec<String> = m
+            .garbled_words
+            .iter()
+            .take(10)
+            .map(|g| format!("{} ({}) {}", g.word, g.name, g.count))
+            .collect();
+        println!("garbled (model): {}", words.join(", "));
+    }
+    if !m.over_produced_phrases.is_empty() {
+        println!(
+            "over-produced (model; outputs of {}, references of {}, ratio):",
+            m.outputs, m.references
+        );
+        for p in m.over_produced_phrases.iter().take(10) {
+            println!(
+                "  {:<32} {:>6} {:>6} {:>8.1}",
+                p.phrase, p.outputs, p.references, p.ratio
+            );
+        }
     }
 }

@@ -29,7 +29,8 @@ def evaluate(
     phrase_len=4,
     phrase_min_count=3,
 ):
-    """The report of ``aigen eval --json`` as a dict: ``{"keys", "metrics", "diversity"}``.
+    """The report of ``aigen eval --json`` as a dict: ``{"keys", "metrics", "diversity",
+    "text"}``.
 
     ``refs``: an R2R/REVERIE annotation file, or ``{id: [reference, ...]}`` (a path or the
     object). ``preds``: ``[{"instr_id"|"id"|"path_id": ..., "instruction": str}]`` or
@@ -45,7 +46,14 @@ def evaluate(
     object mentions off the path, recitation (when ``train`` is an annotation file) and REVERIE
     target naming, each with the human row; ``refs`` must then be an annotation file and the
     object table is ``bboxes`` or ``<data_root>/REVERIE/BBoxes.json`` (``data_root`` defaults to
-    AIGEN_DATA)."""
+    AIGEN_DATA).
+
+    ``"text"`` says whether the writing reads like people's, as ``aigen eval`` prints it: distinct
+    outputs per item and per path, the top-20 outputs' share, the most frequent opening, repeated
+    content words, unknown words, garbled copies of a prompt name and over-produced phrases, a
+    ``"model"`` and a ``"human"`` row (each item's first reference against its others). Paths come
+    from ``refs`` when it is an annotation file; object names (and garbled copies) need the
+    grounding's object table."""
     if isinstance(metrics, str):
         metrics = metrics.split(",")
     jar = _sources.meteor_jar(meteor_jar)

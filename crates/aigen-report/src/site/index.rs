@@ -4,6 +4,7 @@
 use super::{file_name, metric_label, Metrics, ReportConfig, Site, INDEX_METRICS};
 use crate::html::{close_page, esc};
 use aigen_metrics::evaluate::{Outcome, Report, Score};
+use aigen_metrics::text::TextRow;
 use std::fmt::Write;
 
 /// One row of the items table.
@@ -31,7 +32,7 @@ impl Site {
     pub(super) fn index_page(&self, page: &IndexPage) -> String {
         let mut out = String::with_capacity(400 * page.rows.len() + 8192);
         self.open(&mut out, page.title, "");
-        for section in [facts, corpus, diversity, items] {
+        for section in [facts, corpus, diversity, text, items] {
             section(&mut out, page);
         }
         close_page(&mut out, Some(INDEX_JS));
@@ -141,6 +142,125 @@ fn diversity(out: &mut String, page: &IndexPage) {
         );
     }
     out.push_str("</tbody>\n</table>\n</section>\n");
+}
+
+/// How many over-produced phrases the index lists (the JSON of `aigen eval` has all).
+const PHRASES_SHOWN: usize = 20;
+
+/// The text measures, the model's beside the human row, and the phrases the model
+/// over-produces.
+fn text(out: &mut String, page: &IndexPage) {
+    let t = &page.report.text;
+    let (m, h, o) = (&t.model, &t.human, &t.options);
+    let words = if t.object_names {
+        "English words and the object table's names"
+    } else {
+        "English words only (no object table)"
+    };
+    let _ = write!(
+        out,
+        "<section aria-labelledby=\"text-h\">\n<h2 id=\"text-h\">Text</h2>\n\
+         <p class=\"muted\">Does the writing read like people's? Each measure for the generated \
+         instructions and, the same way, for the human ones (each item's first reference, against \
+         the others). Known words: {}.</p>\n\
+         <table id=\"text\">\n<caption>Text measures (fractions of instructions)</caption>\n\
+         <thead><tr><th scope=\"col\">measure</th><th scope=\"col\" class=\"n\">model</th>\
+         <th scope=\"col\" class=\"n\">human</th></tr></thead>\n<tbody>\n",
+        esc(words)
+    );
+    let row = |out: &mut String, name: &str, f: &dyn Fn(&TextRow) -> Option<f64>| {
+        let cell = |r: &TextRow| f(r).map_or_else(|| "-".to_string(), |x| format!("{x:.4}"));
+        let _ = writeln!(
+            out,
+            "<tr><th scope=\"row\">{}</th><td class=\"n\">{}</td><td class=\"n\">{}</td></tr>",
+            esc(name),
+            cell(m),
+            cell(h)
+        );
+    };
+    row(out, "distinct outputs per item", &|r| {
+        Some(r.distinct_per_item)
+    });
+    row(
+        out,
+        &format!("distinct outputs per path ({} paths)", m.paths),
+        &|r| Some(r.distinct_per_path),
+    );
+    row(out, &format!("top-{} outputs' share", o.top_k), &|r| {
+        Some(r.top_k_share)
+    });
+    row(
+        out,
+        &format!(
+            "most frequent opening (model \u{201c}{}\u{201d}, human \u{201c}{}\u{201d})",
+            m.opening.text, h.opening.text
+        ),
+        &|r| Some(r.opening.share),
+    );
+    row(
+        out,
+        &format!("a content word {}+ times", o.repeat_min),
+        &|r| Some(r.repeated_content_words),
+    );
+    row(out, "unknown words", &|r| Some(r.unknown_words));
+    row(out, "garbled copies of a prompt name", &|r| r.garbled);
+    row(
+        out,
+        &format!("over-produced {}-token phrases", o.phrase_len),
+        &|r| r.over_produced,
+    );
+    out.push_str("</tbody>\n</table>\n");
+    if let Some(reason) = &t.garbled_unavailable {
+        let _ = writeln!(
+            out,
+            "<p class=\"muted\">Garbled copies unavailable: {}.</p>",
+            esc(reason)
+        );
+    }
+    if !m.garbled_words.is_empty() {
+        let words: Vec<String> = m
+            .garbled_words
+            .iter()
+            .take(PHRASES_SHOWN)
+            .map(|g| format!("{} ({}) {}", g.word, g.name, g.count))
+            .collect();
+        let _ = writeln!(
+            out,
+            "<p id=\"garbled\">Garbled copies (word, the name it resembles, outputs): {}</p>",
+            esc(&words.join(", "))
+        );
+    }
+    over_produced(out, m);
+    out.push_str("</section>\n");
+}
+
+/// The model's over-produced phrases with their counts.
+fn over_produced(out: &mut String, m: &TextRow) {
+    if m.over_produced_phrases.is_empty() {
+        return;
+    }
+    let _ = write!(
+        out,
+        "<table id=\"over-produced\">\n<caption>Phrases the model over-produces: {} in all, \
+         the first {} (outputs of {}, references of {})</caption>\n\
+         <thead><tr><th scope=\"col\">phrase</th><th scope=\"col\" class=\"n\">outputs</th>\
+         <th scope=\"col\" class=\"n\">references</th><th scope=\"col\" class=\"n\">ratio</th></tr></thead>\n<tbody>\n",
+        m.over_produced_phrases.len(),
+        m.over_produced_phrases.len().min(PHRASES_SHOWN),
+        m.outputs,
+        m.references
+    );
+    for p in m.over_produced_phrases.iter().take(PHRASES_SHOWN) {
+        let _ = writeln!(
+            out,
+            "<tr><th scope=\"row\">{}</th><td class=\"n\">{}</td><td class=\"n\">{}</td><td class=\"n\">{:.1}</td></tr>",
+            esc(&p.phrase),
+            p.outputs,
+            p.references,
+            p.ratio
+        );
+    }
+    out.push_str("</tbody>\n</table>\n");
 }
 
 /// The sortable, filterable table of items with their per-item scores.

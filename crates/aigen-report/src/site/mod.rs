@@ -20,8 +20,9 @@ use aigen_data::objects::ObjectTable;
 use aigen_data::prompt::{load_prompts_jsonl, PromptExplanation};
 use aigen_data::trajectory::{trajectory_views, TrajectoryViews};
 use aigen_data::GraphSet;
-use aigen_metrics::evaluate::{evaluate, Options, Outcome, Report, Score};
+use aigen_metrics::evaluate::{evaluate_full, MeteorOptions, Options, Outcome, Report, Score};
 use aigen_metrics::protocol::{load_candidates, load_references, match_sets};
+use aigen_metrics::text::{TextInputs, TextOptions};
 use index::{IndexPage, IndexRow};
 use item::ItemPage;
 use serde_json::Value;
@@ -140,11 +141,29 @@ pub fn write_report(config: &ReportConfig, out: &Path) -> Result<Summary> {
     let refs = load_references(&config.split, config.grouping)?;
     let cands = load_candidates(&config.predictions, &refs)?;
     let set = match_sets(&refs, &cands)?;
-    let report = evaluate(&set, &config.evaluation);
+    let episodes = load_episodes(&config.split)?;
+    // The text measures: paths from the split's records, object names from the table.
+    let text = TextInputs {
+        episodes: episodes.first().map(|ep| {
+            let grouping = config
+                .grouping
+                .unwrap_or_else(|| ep.dataset.default_grouping());
+            (episodes.as_slice(), grouping)
+        }),
+        objects: config.objects.as_ref(),
+        options: TextOptions::default(),
+    };
+    let report = evaluate_full(
+        &set,
+        &config.evaluation,
+        &MeteorOptions::default(),
+        None,
+        &text,
+    )
+    .map_err(|message| ReportError::field(&config.split, "text measures", "records", message))?;
     let metrics = Metrics::new(&report);
     let scores = discriminator_scores(config, &cands, &set)?;
     let has_scores = scores.iter().any(Option::is_some);
-    let episodes = load_episodes(&config.split)?;
     let mut episode_of: HashMap<String, usize> = HashMap::new();
     for (i, ep) in episodes.iter().enumerate() {
         let g = config
