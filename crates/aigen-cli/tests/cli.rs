@@ -664,17 +664,49 @@ fn bench_generate(model: &Path, input: &Path, root: &str, extra: &[&str]) -> std
     aigen(&a)
 }
 
-/// `generator.copy = true` trains a copying speaker from the CLI; `aigen generate` decodes it
-/// (the same lines for any batch size), and the Hugging Face export is refused with the reason.
+/// `generator.copy = true` trains a copying speaker from the CLI, copying pieces or (with
+/// `copy_unit = "name"`) whole names; `aigen generate` decodes it (the same lines for any batch
+/// size, so a name being copied survives the continuous batcher's admissions and compactions),
+/// and the Hugging Face export is refused with the reason. Whole names need the head.
 #[cfg(feature = "model")]
 #[test]
 fn a_copying_speaker_trains_generates_and_refuses_the_hf_export() {
+    for unit in ["piece", "name"] {
+        copying_speaker(unit);
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("no-head.toml");
+    std::fs::write(
+        &cfg,
+        "preset = \"demo\"\n[generator]\ncopy_unit = \"name\"\n",
+    )
+    .unwrap();
+    let o = aigen(&[
+        "train",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        dir.path().join("run").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = text(&o.stderr);
+    assert!(
+        err.contains("generator.copy_unit") && err.contains("generator.copy = true"),
+        "{err}"
+    );
+}
+
+#[cfg(feature = "model")]
+fn copying_speaker(unit: &str) {
     let dir = tempfile::tempdir().unwrap();
     demo(dir.path());
     let cfg = dir.path().join("copy.toml");
     std::fs::write(
         &cfg,
-        "preset = \"demo\"\n[generator]\ncopy = true\n[mle]\nsteps = 30\n[adversarial]\nsteps = 4\n",
+        format!(
+            "preset = \"demo\"\n[generator]\ncopy = true\ncopy_unit = \"{unit}\"\n[mle]\nsteps = 30\n\
+             [adversarial]\nsteps = 4\n"
+        ),
     )
     .unwrap();
     let run = dir.path().join("run");
@@ -689,6 +721,11 @@ fn a_copying_speaker_trains_generates_and_refuses_the_hf_export() {
     let model = run.join("best");
     let config = std::fs::read_to_string(model.join("aigen_generator.json")).unwrap();
     assert!(config.contains("\"copy\": true"), "{config}");
+    assert_eq!(
+        config.contains("\"separator\""),
+        unit == "name",
+        "{unit}: {config}"
+    );
     let input = dir.path().join("REVERIE/REVERIE_train.json");
     let root = dir.path().to_str().unwrap().to_owned();
     let lines = |name: &str, batch: &str| {
