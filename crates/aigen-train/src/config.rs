@@ -368,6 +368,16 @@ pub struct MleConfig {
     /// Chance to drop each prompt object the instruction does not name (never the known goal).
     #[serde(default)]
     pub object_dropout: f64,
+    /// Weight of token-level unlikelihood (Welleck et al., ICLR 2020) beside the cross-entropy:
+    /// at each position, `-sum log(1 - p(c))` over the instruction's earlier tokens `c` other
+    /// than the target, so repeating what was already written costs (0 = off; absent from the
+    /// file when 0, so runs from before it read and write back unchanged).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub unlikelihood: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -641,6 +651,7 @@ impl TrainConfig {
                 label_smoothing: 0.0,
                 object_substitution: 0.0,
                 object_dropout: 0.0,
+                unlikelihood: 0.0,
             },
             adversarial: AdversarialConfig {
                 enabled: true,
@@ -935,6 +946,13 @@ impl TrainConfig {
             if !(value.is_finite() && (0.0..1.0).contains(&value)) {
                 return bad(key, &format!("must be in [0, 1), not {value}"));
             }
+        }
+        let ul = self.mle.unlikelihood;
+        if !(ul.is_finite() && ul >= 0.0) {
+            return bad(
+                "mle.unlikelihood",
+                &format!("must be a number of at least 0, not {ul}"),
+            );
         }
         if self.discriminator.minibatch_features < 0 {
             return bad("discriminator.minibatch_features", "must be >= 0");

@@ -96,8 +96,11 @@ fn tiny_with_every_fix(mle: u64, adv: u64) -> TrainConfig {
     c.mle.object_substitution = 0.5;
     c.mle.object_dropout = 0.3;
     c.data.selection = aigen_train::config::Selection::HeldoutScans;
-    // The copying head: MLE, differentiable rollouts and decoding through its mixture.
+    // The copying head: MLE, differentiable rollouts and decoding through its mixture, over
+    // whole names; unlikelihood beside the cross-entropy.
     c.generator.copy = true;
+    c.generator.copy_unit = aigen_train::config::CopyUnitKey::Name;
+    c.mle.unlikelihood = 0.5;
     c
 }
 
@@ -130,6 +133,8 @@ fn heldout_scans_leave_training_and_new_keys_are_validated() {
         ("mle.object_dropout", "1.5"),
         ("mle.object_substitution", "-0.1"),
         ("mle.label_smoothing", "1.0"),
+        ("mle.unlikelihood", "-1"),
+        ("mle.unlikelihood", "nan"),
     ] {
         let (table, field) = key.split_once('.').unwrap();
         let text = format!("preset = \"demo\"\n[{table}]\n{field} = {value}\n");

@@ -36,6 +36,26 @@ pub fn masked_cross_entropy(
     (nll * &m).sum(Kind::Float) / m.sum(Kind::Float).clamp_min(1.0)
 }
 
+/// Token-level unlikelihood (Welleck et al., ICLR 2020) of `scores (B, T, V)` (logits or
+/// log-probabilities: they are normalised here) for `targets (B, T)`: at each real position
+/// `t`, `-sum_c log(1 - p(c))` over the distinct real targets before `t` other than target
+/// `t`, averaged over the real positions where `mask` is 1.
+pub fn masked_unlikelihood(scores: &Tensor, targets: &Tensor, mask: &Tensor) -> Tensor {
+    let v = scores.size()[2];
+    let m: Tensor = mask.to_kind(Kind::Float);
+    let onehot: Tensor = targets.one_hot(v).to_kind(Kind::Float) * m.unsqueeze(-1);
+    // Tokens seen strictly before each position: the inclusive running count less its own.
+    let before: Tensor = onehot.cumsum(1, Kind::Float) - &onehot;
+    let others: Tensor = onehot.neg().g_add_scalar(1.0);
+    let candidates: Tensor = before.gt(0.0).to_kind(Kind::Float) * others;
+    let p: Tensor = scores.softmax(-1, Kind::Float);
+    let log_not: Tensor = p.neg().g_add_scalar(1.0).clamp_min(1e-5).log();
+    let per_position: Tensor = (candidates * log_not)
+        .sum_dim_intlist(-1, false, Kind::Float)
+        .neg();
+    (per_position * &m).sum(Kind::Float) / m.sum(Kind::Float).clamp_min(1.0)
+}
+
 /// Mean entropy (nats) of `softmax(logits (B, T, V))` over the positions where `mask` is 1.
 pub fn masked_entropy(logits: &Tensor, mask: &Tensor) -> f64 {
     let _guard = tch::no_grad_guard();
@@ -118,6 +138,24 @@ fn per_sample(z_real: &Tensor, w_real: &Tensor, z_fake: &Tensor) -> (Tensor, Ten
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Against the definition written out by hand: targets [a, b, a, pad] over V = 3 with
+    /// uniform scores (p = 1/3 everywhere): position 0 has no earlier token, position 1 has `a`,
+    /// position 2 has `b` (`a` is its own target), the padded position does not count.
+    #[test]
+    fn unlikelihood_penalises_earlier_tokens_only() {
+        let scores = Tensor::zeros([1, 4, 3], (Kind::Float, tch::Device::Cpu));
+        let targets = Tensor::from_slice(&[0i64, 1, 0, 0]).view([1, 4]);
+        let mask = Tensor::from_slice(&[1i64, 1, 1, 0]).view([1, 4]);
+        let ul = masked_unlikelihood(&scores, &targets, &mask).double_value(&[]);
+        let one = -(1.0f64 - 1.0 / 3.0).ln();
+        assert!((ul - 2.0 * one / 3.0).abs() < 1e-6, "{ul}");
+        // A model sure of the repeat pays much more than one that avoids it.
+        let sure = Tensor::zeros([1, 4, 3], (Kind::Float, tch::Device::Cpu));
+        let _ = sure.narrow(1, 2, 1).narrow(2, 1, 1).fill_(10.0); // p(b) at position 2
+        let worse = masked_unlikelihood(&sure, &targets, &mask).double_value(&[]);
+        assert!(worse > ul + 1.0, "{worse} vs {ul}");
+    }
 
     fn t(v: &[f32]) -> Tensor {
         Tensor::from_slice(v)

@@ -3,7 +3,7 @@
 use super::{seeding, Event, Limits, Observer, Stage, Trainer};
 use crate::error::Result;
 use crate::optim::learning_rate;
-use crate::trainer::losses::{masked_cross_entropy, mle_update};
+use crate::trainer::losses::{masked_cross_entropy, masked_unlikelihood, mle_update};
 use aigen_data::trainlog::{LogRecord, MleStep};
 use aigen_model::batch::TrajectoryInput;
 use std::time::Instant;
@@ -41,8 +41,11 @@ impl Trainer {
             seeding::seed_dropout(self.config.seed, Stage::Mle.tag(), step);
             self.opt_g.zero_grad();
             let logits = self.generator.teacher_forced_logits(&prefix, &text, true)?;
-            let loss =
+            let mut loss =
                 masked_cross_entropy(&logits, &text.targets, &text.mask, cfg.label_smoothing);
+            if cfg.unlikelihood > 0.0 {
+                loss += masked_unlikelihood(&logits, &text.targets, &text.mask) * cfg.unlikelihood;
+            }
             let loss_value = loss.double_value(&[]);
             self.check_finite("MLE loss", loss_value)?;
             let lr = learning_rate(
