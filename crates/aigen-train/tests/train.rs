@@ -161,9 +161,20 @@ fn adversarial_init_from_a_model_directory() {
     let mut base = tiny(40, 0);
     base.adversarial.enabled = false;
     base.generator.copy = true;
+    base.generator.copy_unit = aigen_train::config::CopyUnitKey::Name;
     let mut t = Trainer::new(base.clone(), mle.path(), false).unwrap();
     t.run(&mut Silent, Limits::default()).unwrap();
     let mle_cider = t.state.best_cider;
+    // The same weights copying pieces would be another model: refused, naming the field.
+    let mut pieces = tiny_with_every_fix(0, 6);
+    pieces.data.selection = aigen_train::config::Selection::Val;
+    pieces.adversarial.init_from = Some(mle.path().join("best"));
+    pieces.generator.copy_unit = aigen_train::config::CopyUnitKey::Piece;
+    let e = Trainer::new(pieces, tempfile::tempdir().unwrap().path(), false)
+        .and_then(|mut t| t.run(&mut Silent, Limits::default()))
+        .expect_err("another copy unit is refused")
+        .to_string();
+    assert!(e.contains("copy_unit"), "{e}");
 
     let mut config = tiny_with_every_fix(0, 6);
     // Validated where the MLE model was, so the starting score can be compared with its own.

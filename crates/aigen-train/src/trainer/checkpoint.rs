@@ -220,6 +220,9 @@ impl Trainer {
             ),
             field("prefix", &theirs.prefix, &ours.prefix),
             field("eos_token_id", &theirs.eos_token_id, &ours.eos_token_id),
+            // The same weights point at pieces or at names: another unit is another model.
+            field("copy", &theirs.copy, &ours.copy),
+            field("copy_unit", &theirs.copy_unit, &ours.copy_unit),
         ] {
             if !same {
                 return Err(TrainError::Config {
