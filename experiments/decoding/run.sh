@@ -7,6 +7,8 @@
 # and on REVERIE v1 val_unseen, then scored with `aigen eval` (CIDEr-D, the text block and, on
 # val_unseen, grounding). Choices are made on the selection rows; val_unseen is the report.
 #   AIGEN_DATA=../shared/data bash experiments/decoding/run.sh
+# DATASET=r2r decodes R2R instead (SPEAKER=models/r2r-speaker; its selection split is the R2R
+# training records of the same eight scans, val_unseen R2R's; the REVERIE critic has no R2R rows).
 # Optional: SPEAKER (models/reverie-speaker-known-goal), CRITIC (models/reverie-critic-minilm),
 # K (8), OUT (experiments/decoding/<speaker's name>), AIGEN (target/release/aigen), ONLY (names
 # of the decodings to run, space-separated; default all), EVAL=0 (decode only; a later run
@@ -24,15 +26,22 @@ out=${OUT:-experiments/decoding/$(basename "$SPEAKER")}
 mkdir -p "$out"
 work=${WORK:-$out/work}
 mkdir -p "$work"
-train=$AIGEN_DATA/REVERIE/data_v2/REVERIE_train.json
-val=$AIGEN_DATA/REVERIE/REVERIE_val_unseen.json
+dataset=${DATASET:-reverie}
+case $dataset in
+  reverie) train=$AIGEN_DATA/REVERIE/data_v2/REVERIE_train.json
+           val=$AIGEN_DATA/REVERIE/REVERIE_val_unseen.json ;;
+  r2r) train=$AIGEN_DATA/R2R/R2R_train.json
+       val=$AIGEN_DATA/R2R/R2R_val_unseen.json ;;
+  *) echo "DATASET must be reverie or r2r, not $dataset" >&2; exit 2 ;;
+esac
 selection=$work/selection.json
-python3 - "$train" "$selection" <<'PY'
+python3 - "$train" "$selection" "$dataset" <<'PY'
 import hashlib, json, sys
 records = json.load(open(sys.argv[1]))
 scans = sorted({r["scan"] for r in records}, key=lambda s: hashlib.sha256(s.encode()).hexdigest())[:8]
 kept = [r for r in records if r["scan"] in scans]
-assert len(kept) == 428, len(kept)
+if sys.argv[3] == "reverie":
+    assert len(kept) == 428, len(kept)
 json.dump(kept, open(sys.argv[2], "w"))
 PY
 sample=(--strategy sample --top-p 0.9 --temperature 1.0)
