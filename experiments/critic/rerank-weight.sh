@@ -25,14 +25,7 @@ train=$AIGEN_DATA/REVERIE/data_v2/REVERIE_train.json
 val=$AIGEN_DATA/REVERIE/REVERIE_val_unseen.json
 selection=$tmp/selection.json
 # The selection scans: the first eight training scans in SHA-256 order of their ids.
-python3 - "$train" "$selection" <<'PY'
-import hashlib, json, sys
-records = json.load(open(sys.argv[1]))
-scans = sorted({r["scan"] for r in records}, key=lambda s: hashlib.sha256(s.encode()).hexdigest())[:8]
-kept = [r for r in records if r["scan"] in scans]
-assert len(kept) == 428, len(kept)
-json.dump(kept, open(sys.argv[2], "w"))
-PY
+python3 experiments/selection.py "$train" "$selection" 428
 run() {
   local split=$1 name=$2; shift 2
   local file=$selection

@@ -35,15 +35,9 @@ case $dataset in
   *) echo "DATASET must be reverie or r2r, not $dataset" >&2; exit 2 ;;
 esac
 selection=$work/selection.json
-python3 - "$train" "$selection" "$dataset" <<'PY'
-import hashlib, json, sys
-records = json.load(open(sys.argv[1]))
-scans = sorted({r["scan"] for r in records}, key=lambda s: hashlib.sha256(s.encode()).hexdigest())[:8]
-kept = [r for r in records if r["scan"] in scans]
-if sys.argv[3] == "reverie":
-    assert len(kept) == 428, len(kept)
-json.dump(kept, open(sys.argv[2], "w"))
-PY
+expected=()
+[ "$dataset" = reverie ] && expected=(428)
+python3 experiments/selection.py "$train" "$selection" "${expected[@]}"
 sample=(--strategy sample --top-p 0.9 --temperature 1.0)
 declare -A flags=(
   [greedy]="--strategy greedy"

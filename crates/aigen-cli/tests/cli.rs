@@ -1109,28 +1109,33 @@ fn predictions_export_is_what_eval_reads() {
     );
 }
 
+/// The demo world in `dir` and predictions for its REVERIE val_seen split, one per record as
+/// `pred` makes it: (the split, the predictions file, their count).
+fn demo_val_seen_preds(
+    dir: &Path,
+    pred: impl Fn(&serde_json::Value) -> serde_json::Value,
+) -> (std::path::PathBuf, std::path::PathBuf, usize) {
+    demo(dir);
+    let refs = dir.join("REVERIE/REVERIE_val_seen.json");
+    let items: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&refs).unwrap()).unwrap();
+    let preds: Vec<serde_json::Value> = items.as_array().unwrap().iter().map(pred).collect();
+    let path = dir.join("preds.json");
+    std::fs::write(&path, serde_json::to_string(&preds).unwrap()).unwrap();
+    (refs, path, preds.len())
+}
+
 /// `aigen eval --grounding` on the demo world: the report carries a model and a human row, the
 /// human instructions (used as predictions) name their targets, recitation is measured against
 /// the training file's scans, and the inputs it needs are asked for by name.
 #[test]
 fn eval_grounding_reports_model_and_human_rows() {
     let dir = tempfile::tempdir().unwrap();
-    demo(dir.path());
     let root = dir.path().to_str().unwrap();
-    let refs = dir.path().join("REVERIE/REVERIE_val_seen.json");
-    let items: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&refs).unwrap()).unwrap();
-    let preds: Vec<serde_json::Value> = items
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|it| {
-            let id = format!("{}_0", it["id"].as_str().unwrap());
-            serde_json::json!({"instr_id": id, "instruction": it["instructions"][0]})
-        })
-        .collect();
-    let preds_path = dir.path().join("preds.json");
-    std::fs::write(&preds_path, serde_json::to_string(&preds).unwrap()).unwrap();
+    let (refs, preds_path, n) = demo_val_seen_preds(dir.path(), |it| {
+        let id = format!("{}_0", it["id"].as_str().unwrap());
+        serde_json::json!({"instr_id": id, "instruction": it["instructions"][0]})
+    });
     let train = dir.path().join("REVERIE/REVERIE_train.json");
     let report = dir.path().join("eval.json");
     let args = |extra: &[&str]| -> Vec<String> {
@@ -1168,7 +1173,7 @@ fn eval_grounding_reports_model_and_human_rows() {
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     let g = &r["grounding"];
-    let n = items.as_array().unwrap().len() as u64;
+    let n = n as u64;
     assert_eq!(g["model"]["instructions"], n);
     assert_eq!(g["per_item"].as_array().unwrap().len() as u64, n);
     assert!(
@@ -1214,20 +1219,11 @@ fn eval_grounding_reports_model_and_human_rows() {
 #[test]
 fn eval_text_reports_model_and_human_rows() {
     let dir = tempfile::tempdir().unwrap();
-    demo(dir.path());
     let root = dir.path().to_str().unwrap();
-    let refs = dir.path().join("REVERIE/REVERIE_val_seen.json");
-    let items: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&refs).unwrap()).unwrap();
-    let preds: Vec<serde_json::Value> = items
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|it| serde_json::json!({"id": it["id"], "instruction": "Go to the kitchen and bring me the zzqxv"}))
-        .collect();
-    let n = preds.len();
-    let preds_path = dir.path().join("preds.json");
-    std::fs::write(&preds_path, serde_json::to_string(&preds).unwrap()).unwrap();
+    let (refs, preds_path, n) = demo_val_seen_preds(
+        dir.path(),
+        |it| serde_json::json!({"id": it["id"], "instruction": "Go to the kitchen and bring me the zzqxv"}),
+    );
     let eval = |json: &Path, extra: &[&str]| {
         let mut a = vec![
             "eval",

@@ -486,12 +486,14 @@ impl Model {
         Ok(scores)
     }
 
-    /// The instructions `tokens` spell, as `generate` writes them.
+    /// The instruction `tokens` spell, as `generate` writes it.
+    fn text(&self, tokens: &[i64]) -> Result<String> {
+        Ok(self.tokenizer.decode(tokens)?.trim().to_owned())
+    }
+
+    /// [`Self::text`] of each candidate.
     fn texts(&self, tokens: &[Vec<i64>]) -> Result<Vec<String>> {
-        tokens
-            .iter()
-            .map(|t| Ok(self.tokenizer.decode(t)?.trim().to_owned()))
-            .collect()
+        tokens.iter().map(|t| self.text(t)).collect()
     }
 
     /// Greedy decoding and sampling by continuous batching (`batch_size` rows at a time).
@@ -672,7 +674,7 @@ impl Model {
                     heading: t.heading,
                     objid: t.objid.clone(),
                     pos_vps: t.pos_vps.clone(),
-                    instruction: self.tokenizer.decode(&tok)?.trim().to_owned(),
+                    instruction: self.text(&tok)?,
                     score,
                 })
             })

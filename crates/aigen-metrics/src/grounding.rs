@@ -487,6 +487,29 @@ struct ItemFacts {
     targets: Vec<String>,
 }
 
+/// The annotation records of each of `keys` (the references' keys under `grouping`), in
+/// file order; an error names the first key without one.
+pub(crate) fn records_by_key<'a>(
+    keys: &[String],
+    episodes: &'a [Episode],
+    grouping: Grouping,
+) -> Result<Vec<Vec<&'a Episode>>, String> {
+    let mut by_key: HashMap<String, Vec<&Episode>> = HashMap::new();
+    for ep in episodes {
+        by_key
+            .entry(ep.reference_key(grouping))
+            .or_default()
+            .push(ep);
+    }
+    keys.iter()
+        .map(|key| {
+            by_key
+                .remove(key)
+                .ok_or_else(|| format!("item `{key}`: no annotation record (path, scan) for it"))
+        })
+        .collect()
+}
+
 /// Grounding of matched, tokenized items keyed by `keys` (the references' keys). Every key must
 /// have an annotation record; it is an error naming the key otherwise.
 pub fn grounding(
@@ -495,18 +518,9 @@ pub fn grounding(
     inputs: &GroundingInputs,
 ) -> Result<Grounding, String> {
     let vocab = Vocabulary::from_table(inputs.objects);
-    let mut by_key: HashMap<String, Vec<&Episode>> = HashMap::new();
-    for ep in inputs.episodes {
-        by_key
-            .entry(ep.reference_key(inputs.grouping))
-            .or_default()
-            .push(ep);
-    }
+    let records = records_by_key(keys, inputs.episodes, inputs.grouping)?;
     let mut facts = Vec::with_capacity(keys.len());
-    for key in keys {
-        let eps = by_key
-            .get(key)
-            .ok_or_else(|| format!("item `{key}`: no annotation record (path, scan) for it"))?;
+    for (key, eps) in keys.iter().zip(records) {
         let ep = eps[0];
         if ep.is_start_only() {
             return Err(format!(

@@ -207,16 +207,11 @@ fn item_facts(
             Some("needs the references' annotation records (paths, scans)".into()),
         ));
     };
-    let mut by_key: HashMap<String, &Episode> = HashMap::new();
-    for ep in episodes {
-        by_key.entry(ep.reference_key(grouping)).or_insert(ep);
-    }
+    let records = crate::grounding::records_by_key(keys, episodes, grouping)?;
     let mut facts = Vec::with_capacity(keys.len());
     let mut start_only = false;
-    for key in keys {
-        let ep = by_key
-            .get(key)
-            .ok_or_else(|| format!("item `{key}`: no annotation record (path, scan) for it"))?;
+    for eps in records {
+        let ep = eps[0];
         start_only |= ep.is_start_only();
         let viewpoints: Vec<String> = ep.path.iter().map(ToString::to_string).collect();
         let mut prompt_words = BTreeSet::new();

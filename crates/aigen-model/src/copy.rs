@@ -274,17 +274,14 @@ impl CopyMemory {
         }
     }
 
-    /// The tokens a copy of slot `slot` in row `row` writes (empty with [`CopyUnit::Piece`]).
-    pub fn name(&self, row: usize, slot: usize) -> &[i64] {
-        self.names
-            .get(row)
-            .and_then(|r| r.get(slot))
-            .map_or(&[], Vec::as_slice)
-    }
-
-    /// Row `row`'s slots, as the tokens each writes.
+    /// Row `row`'s slots, as the tokens a copy of each writes (none with [`CopyUnit::Piece`]).
     pub fn names(&self, row: usize) -> &[Vec<i64>] {
         self.names.get(row).map_or(&[], Vec::as_slice)
+    }
+
+    /// Whether no row holds a name: a piece memory (or one whose prompts named nothing).
+    fn copies_pieces(&self) -> bool {
+        self.names.iter().all(Vec::is_empty)
     }
 
     /// Keeps (or repeats) rows `index`, as the KV cache's rows are reordered.
@@ -293,8 +290,8 @@ impl CopyMemory {
         self.values = self.values.index_select(0, index);
         self.ids = self.ids.index_select(0, index);
         self.weight = self.weight.index_select(0, index);
-        self.names = if self.names.iter().all(Vec::is_empty) {
-            // Pieces: nothing to carry, and no index to read back from the device.
+        self.names = if self.copies_pieces() {
+            // Nothing to carry, and no index to read back from the device.
             vec![Vec::new(); index.size()[0] as usize]
         } else {
             let rows = crate::decode::to_vec_i64(index);
@@ -322,8 +319,10 @@ impl CopyMemory {
         let _ = self.values.index_copy_(0, index, &pad(&group.values));
         let _ = self.ids.index_copy_(0, index, &pad(&group.ids));
         let _ = self.weight.index_copy_(0, index, &pad(&group.weight));
-        for (j, &r) in crate::decode::to_vec_i64(index).iter().enumerate() {
-            self.names[r as usize] = group.names[j].clone();
+        if !(self.copies_pieces() && group.copies_pieces()) {
+            for (j, &r) in crate::decode::to_vec_i64(index).iter().enumerate() {
+                self.names[r as usize] = group.names[j].clone();
+            }
         }
         Ok(())
     }

@@ -246,7 +246,7 @@ impl<'a> Head<'a> {
             }
             if let Some((_, j)) = best {
                 if mass > gen[r] {
-                    owed.extend(memory.name(r, j)[1..].iter().copied());
+                    owed.extend(memory.names(r)[j][1..].iter().copied());
                 }
             }
         }
@@ -274,8 +274,10 @@ impl<'a> Head<'a> {
         if let (Some((_, memory)), Some((_, new))) = (&mut self.copy, &group.copy) {
             memory.admit(index, new)?;
         }
-        for r in to_vec_i64(index) {
-            self.owed[r as usize].clear();
+        if self.copies_names() {
+            for r in to_vec_i64(index) {
+                self.owed[r as usize].clear();
+            }
         }
         Ok(())
     }

@@ -43,6 +43,16 @@ fn config(copy: bool) -> GeneratorConfig {
     }
 }
 
+/// The one step every toy prompt walks.
+fn one_step() -> Vec<StepGeometry> {
+    vec![StepGeometry {
+        turn_rad: 0.3,
+        elevation_change_rad: 0.0,
+        distance_m: 2.0,
+        level: 0.0,
+    }]
+}
+
 /// A prompt of four distinct names; the instruction is "go to <the first of them>".
 fn example(rng: &mut ChaCha8Rng, names: std::ops::Range<i64>) -> (TrajectoryInput, Vec<i64>) {
     let mut pool: Vec<i64> = names.collect();
@@ -50,12 +60,7 @@ fn example(rng: &mut ChaCha8Rng, names: std::ops::Range<i64>) -> (TrajectoryInpu
     let objects = pool[..4].to_vec();
     let input = TrajectoryInput {
         visual: Vec::new(),
-        geometry: vec![StepGeometry {
-            turn_rad: 0.3,
-            elevation_change_rad: 0.0,
-            distance_m: 2.0,
-            level: 0.0,
-        }],
+        geometry: one_step(),
         object_tokens: objects.clone(),
     };
     (input, vec![GO, TO, objects[0]])
@@ -203,12 +208,7 @@ fn names(
 fn name_prompt(names: &[Vec<i64>]) -> TrajectoryInput {
     TrajectoryInput {
         visual: Vec::new(),
-        geometry: vec![StepGeometry {
-            turn_rad: 0.3,
-            elevation_change_rad: 0.0,
-            distance_m: 2.0,
-            level: 0.0,
-        }],
+        geometry: one_step(),
         object_tokens: names.join(&SEP),
     }
 }

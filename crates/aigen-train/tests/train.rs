@@ -146,6 +146,33 @@ fn heldout_scans_leave_training_and_new_keys_are_validated() {
     }
 }
 
+/// `mle.unlikelihood` reaches the loss: the same first step (weights, batch, dropout) logs the
+/// cross-entropy alone without it and more with it, and the weights then differ.
+#[test]
+fn unlikelihood_is_added_to_the_mle_loss() {
+    let first_loss = |weight: f64| {
+        let mut c = tiny(1, 0);
+        c.adversarial.enabled = false;
+        c.mle.unlikelihood = weight;
+        let dir = tempfile::tempdir().unwrap();
+        let mut t = Trainer::new(c, dir.path(), false).unwrap();
+        t.run(&mut Silent, Limits::default()).unwrap();
+        let log = log_without_timing(dir.path());
+        let step = log.iter().find(|r| r["event"] == "mle_step").unwrap();
+        (
+            step["loss"].as_f64().unwrap(),
+            std::fs::read(dir.path().join("final/model.safetensors")).unwrap(),
+        )
+    };
+    let (plain, plain_weights) = first_loss(0.0);
+    let (with, with_weights) = first_loss(1.0);
+    assert!(
+        with > plain + 1e-3,
+        "with unlikelihood {with}, without {plain}"
+    );
+    assert_ne!(plain_weights, with_weights);
+}
+
 #[test]
 fn resume_is_bit_exact() {
     for config in [tiny(14, 8), tiny_with_every_fix(14, 8)] {
